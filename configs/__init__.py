@@ -1,0 +1,1 @@
+"""The packaged pipeline configurations (installed as radarmap.configs)."""

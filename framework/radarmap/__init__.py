@@ -1,0 +1,66 @@
+"""radarmap: radar occupancy-grid mapping with measurement likelihood filtering.
+
+The public API for users and plugin authors. Plugins (the built-ins included) import only
+what is exported here and from the documented modules ``radarmap.geometry``,
+``radarmap.metrics`` and ``radarmap.formats``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, DataError, ParameterError, PluginError, RadarmapError
+from .markers import PROJECT_NAME, hookimpl
+from .params import SourceParams, check_range
+from .plugin_manager import PluginHost
+from .sources import ScanSource
+from .types import (
+    BuildContext,
+    CellMeasurements,
+    Detections,
+    GridSpec,
+    GroundTruth,
+    Likelihoods,
+    OccupancyMap,
+    Pose2D,
+    Scan,
+    StepResult,
+)
+
+__all__ = [
+    "PROJECT_NAME", "hookimpl", "create",
+    "RadarmapError", "ConfigError", "PluginError", "DataError", "ParameterError",
+    "SourceParams", "check_range", "ScanSource", "PluginHost",
+    "BuildContext", "CellMeasurements", "Detections", "GridSpec", "GroundTruth", "Likelihoods",
+    "OccupancyMap", "Pose2D", "Scan", "StepResult",
+]
+
+
+def create(kind: str, mapping: Mapping[str, Any] | str, *, context: BuildContext | None = None,
+           host: PluginHost | None = None) -> Any:
+    """Build one component from a mapping, the way a config section is built.
+
+    Parameters
+    ----------
+    kind : str
+        ``source``, ``noise_model``, ``detector``, ``likelihood``, ``filter`` or ``exporter``.
+    mapping : mapping or str
+        For example ``{"type": "fixed", "pfa": 1e-6}``; a bare name uses the defaults.
+    context : BuildContext or None
+        Defaults to the default :class:`GridSpec` and a generator seeded with 0.
+    host : PluginHost or None
+        Defaults to the installed plugins.
+
+    Examples
+    --------
+    >>> detector = radarmap.create("detector", {"type": "fixed", "pfa": 1e-4})
+    """
+    from .registry import KINDS, Registry
+
+    if kind not in KINDS:
+        raise ConfigError(f"{kind}: unknown component kind; kinds: {', '.join(KINDS)}")
+    context = context or BuildContext(grid=GridSpec(), rng=np.random.default_rng(0))
+    return Registry(kind, host or PluginHost()).create(mapping, kind, context)

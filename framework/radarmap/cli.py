@@ -1,0 +1,201 @@
+"""The ``radarmap`` command line: run, check, plugins, simulate.
+
+Errors meant for the user are printed as one line and exit with status 1 (2 for usage
+errors); ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .config import apply_overrides, load_config, locate_config, override_value, packaged_configs
+from .errors import ConfigError, DataError, PluginError, RadarmapError
+from .files import staging_directory
+from .formats.oxford import write_log
+from .mapio import write_truth_npz
+from .pipeline import build_pipeline
+from .plugin_manager import PluginHost, own_distribution
+from .registry import KINDS, Registry
+from .runner import execute
+from .types import BuildContext, GridSpec
+
+PROG = "radarmap"
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Radar occupancy-grid mapping with measurement "
+                                     "likelihood filtering.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {own_distribution()[1]}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def overrides(sub: argparse.ArgumentParser) -> None:
+        sub.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                         help="override a config key, e.g. --set detector.pfa=1e-4 (repeatable)")
+
+    run = commands.add_parser("run", help="map a log or simulation as a config describes")
+    run.add_argument("config", nargs="?", help="a YAML config file or a packaged config's name "
+                     f"({', '.join(packaged_configs())}); default: default (the simulated car park)")
+    overrides(run)
+    run.add_argument("--out", help="output folder (default: the config's output.dir)")
+    run.add_argument("--quiet", action="store_true", help="print only errors")
+
+    check = commands.add_parser("check", help="validate a config and build its components, reading no data")
+    check.add_argument("config", help="a YAML config file or a packaged config's name")
+    overrides(check)
+
+    commands.add_parser("plugins", help="list every component: kind, name, plugin, version")
+
+    simulate = commands.add_parser("simulate", help="write a simulated log in the Oxford format, with truth.npz")
+    simulate.add_argument("--scene", default="carpark", help="simulator scene (default: carpark)")
+    simulate.add_argument("--out", required=True, help="an empty or new folder for the log")
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    simulate.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                          help="a simulator parameter, e.g. --set n_scans=20 (repeatable)")
+    simulate.add_argument("--db-per-count", type=float, default=0.5, help="8-bit power scale (default: 0.5)")
+    simulate.add_argument("--truth-resolution", type=float, default=0.1,
+                          help="cell size of truth.npz in metres (default: 0.1)")
+    return parser
+
+
+def _say(args: argparse.Namespace, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text, flush=True)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    path = locate_config(args.config)
+    config = apply_overrides(load_config(path), args.overrides)
+    if args.quiet:
+        os.environ["RADARMAP_PROGRESS"] = "0"
+    assembly = build_pipeline(config, output_dir=args.out)
+    pipeline = assembly.pipeline
+    grid = pipeline.grid
+    names = " -> ".join(f"{assembly.effective_config[slot]['type']}"
+                        for slot in ("noise_model", "detector", "likelihood", "filter"))
+    _say(args, f"radarmap {own_distribution()[1]}: {path}")
+    _say(args, f"source    {pipeline.source.describe()}")
+    _say(args, f"pipeline  {names}; grid {grid.shape[1]} x {grid.shape[0]} cells of {grid.resolution_m} m")
+    report = execute(assembly, config_file=str(path))
+    record = report.record
+    times = ", ".join(f"{stage} {value:.2f} s" for stage, value in record["timings_s"].items())
+    _say(args, f"processed {record['scans']['processed']} scans in {record['wall_time_s']:.1f} s "
+               f"({record['scans_per_second']} scans/s): {times}")
+    if record["bins_outside_grid"]:
+        share = record["bins_outside_grid"] / max(record["cell_updates"], 1)
+        if share > 0.01:
+            _say(args, f"note      {record['bins_outside_grid']} informative bins fell outside the grid; "
+                       "enlarge grid.size_m to map them")
+    metrics = record["metrics"]
+    if metrics:
+        _say(args, "metrics   " + ", ".join(f"{k} {_fmt(v)}" for k, v in metrics.items()))
+    _say(args, "wrote     " + ", ".join(str(p) for p in report.outputs))
+    return 0
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return "n/a" if value is None else str(value)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    path = locate_config(args.config)
+    assembly = build_pipeline(apply_overrides(load_config(path), args.overrides))
+    effective = assembly.effective_config
+    print(f"{path}: ok")
+    print(yaml.safe_dump(effective, sort_keys=False, default_flow_style=None).rstrip())
+    return 0
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    host = PluginHost()
+    rows = [("KIND", "NAME", "PLUGIN", "DISTRIBUTION")]
+    for kind in KINDS:
+        for entry in Registry(kind, host).entries.values():
+            rows.append((kind, entry.name, entry.plugin.name, f"{entry.plugin.distribution} {entry.plugin.version}"))
+    for name, info in host.info.items():
+        for hook in ("radarmap_run_started", "radarmap_scan_done", "radarmap_run_finished"):
+            if any(impl.plugin_name == name for impl in getattr(host.pm.hook, hook).get_hookimpls()):
+                rows.append(("observer", name.rsplit(".", 1)[-1], name, f"{info.distribution} {info.version}"))
+                break
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out: {out} exists and is not an empty folder")
+    if not args.truth_resolution > 0:
+        raise ConfigError(f"--truth-resolution: must be positive, got {args.truth_resolution}")
+    section: dict[str, object] = {"type": "simulator", "scene": args.scene}
+    for item in args.overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. n_scans=20")
+        section[key.strip()] = override_value(value, key.strip())
+    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(np.random.SeedSequence(args.seed).spawn(1)[0]))
+    source = Registry("source", PluginHost()).create(section, "source", context)
+    if not hasattr(source, "truth_grid"):
+        raise ConfigError(f"--scene: source {source.name!r} has no scene to write ground truth from")
+    print(f"simulating {source.describe()}", flush=True)
+    with staging_directory(out) as stage:
+        n = write_log(source, stage, db_per_count=args.db_per_count)
+        truth = source.ground_truth(source.truth_grid(args.truth_resolution))
+        write_truth_npz(stage / "truth.npz", truth)
+        (stage / "log.yaml").write_text(_log_config(args, source), encoding="utf-8")
+    print(f"wrote {n} scans to {out}/radar, {out}/gt/radar_odometry.csv, {out}/truth.npz; "
+          f"map it with: radarmap run {out / 'log.yaml'}")
+    return 0
+
+
+def _log_config(args: argparse.Namespace, source: object) -> str:
+    """A config that maps the written log like the scene's packaged config maps the simulation."""
+    packaged = packaged_configs()
+    base = load_config(packaged.get(args.scene, packaged["default"])).data
+    base["source"] = {"type": "oxford", "path": ".", "resolution_m": source.params.resolution_m,
+                      "db_per_count": args.db_per_count, "truth": "truth.npz"}
+    base["output"] = dict(base.get("output") or {}, dir="out")
+    header = (f"# Maps the log written by `radarmap simulate --scene {args.scene} --seed {args.seed}`;\n"
+              "# paths are relative to this file.\n")
+    return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
+
+
+COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "simulate": cmd_simulate}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except RadarmapError as exc:
+        if args.debug:
+            traceback.print_exc()
+        kind = ("config error" if isinstance(exc, ConfigError) else "data error" if isinstance(exc, DataError)
+                else "plugin error" if isinstance(exc, PluginError) else "error")
+        print(f"{PROG}: {kind}: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: say so in one line unless asked for the traceback
+        if args.debug:
+            traceback.print_exc()
+        print(f"{PROG}: internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""Reading pipeline configurations: YAML with safe semantics, overrides, packaged configs.
+
+A configuration is a mapping with the fixed top-level keys of :data:`TOP_LEVEL_KEYS`. Each
+component slot names its component with ``type:``; its other keys are that component's
+``Params`` fields. Configs never name code to import: YAML tags that would construct Python
+objects are refused, and components are chosen from the registered names only.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+from .params import check_range
+from .registry import suggest
+from .typecheck import CommandLineValue
+
+COMPONENT_SLOTS = ("source", "noise_model", "detector", "likelihood", "filter")
+TOP_LEVEL_KEYS = ("seed", *COMPONENT_SLOTS, "grid", "output")
+
+
+class ConfigLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, plus: ``1e-3`` is a float, and a repeated key is an error.
+
+    PyYAML's own resolver (YAML 1.1) reads ``1e-3`` as the string ``'1e-3'``. The resolver is
+    added to this subclass only; ``yaml.safe_load`` is unchanged.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                mark = key_node.start_mark
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (line {mark.line + 1})", mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def parse_yaml(text: str, source_name: str) -> Any:
+    """Parse YAML text with :class:`ConfigLoader`; errors name ``source_name``, line and column."""
+    try:
+        return yaml.load(text, Loader=ConfigLoader)  # noqa: S506 -- ConfigLoader is a SafeLoader
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        position = f":{mark.line + 1}:{mark.column + 1}" if mark else ""
+        problem = exc.problem or exc.context or "invalid YAML"
+        if "could not determine a constructor" in str(exc):
+            problem = f"{problem} (configs cannot construct Python objects)"
+        raise ConfigError(f"{source_name}{position}: invalid YAML: {problem}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{source_name}: invalid YAML: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class RawConfig:
+    """A configuration as read, before validation.
+
+    Attributes
+    ----------
+    data : dict
+        The mapping.
+    base_dir : Path or None
+        Directory that relative paths in it are relative to.
+    origin : str
+        Where it came from, for messages.
+    """
+
+    data: dict
+    base_dir: Path | None
+    origin: str
+
+
+def packaged_configs() -> dict[str, Path]:
+    """The configurations shipped with radarmap, by name (``default``, ``oxford``, ...)."""
+    found = {}
+    folder = importlib.resources.files("radarmap.configs")
+    for entry in folder.iterdir():
+        if entry.name.endswith(".yaml"):
+            found[entry.name[: -len(".yaml")]] = Path(str(entry))
+    return dict(sorted(found.items()))
+
+
+def locate_config(argument: str | Path | None) -> Path:
+    """Return the config file named on the command line: a path, or a packaged config's name.
+
+    ``None`` is the packaged ``default`` config.
+    """
+    if argument is None:
+        argument = "default"
+    path = Path(argument)
+    if path.is_file():
+        return path
+    packaged = packaged_configs()
+    if str(argument) in packaged:
+        return packaged[str(argument)]
+    if path.exists():
+        raise ConfigError(f"{path}: is a directory, expected a YAML config file")
+    raise ConfigError(f"{argument}: no such config file, and no packaged config of that name"
+                      f"{suggest(str(argument), list(packaged))}; packaged: {', '.join(packaged)}")
+
+
+def load_config(path: str | Path) -> RawConfig:
+    """Read a YAML config file. Relative paths inside it are relative to its folder."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read config: {exc}") from exc
+    data = parse_yaml(text, str(path))
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of {', '.join(TOP_LEVEL_KEYS)} at the top level, "
+                          f"got {type(data).__name__}")
+    return RawConfig(data, path.resolve().parent, str(path))
+
+
+def override_value(text: str, key: str) -> Any:
+    """Read the VALUE of ``--set KEY=VALUE`` as YAML; strings are marked as given on the command line."""
+    value = parse_yaml(text, f"--set {key}")
+    return CommandLineValue(value) if isinstance(value, str) else value
+
+
+def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
+    """Apply ``KEY=VALUE`` overrides; VALUE is read as YAML (``1e-4`` is a float, ``[1, 2]`` a list).
+
+    Keys are dotted paths (``detector.pfa``); intermediate mappings are created as needed.
+    """
+    data = copy.deepcopy(config.data)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. detector.pfa=1e-4")
+        parts = key.split(".")
+        if any(not p for p in parts):
+            raise ConfigError(f"--set {item!r}: empty component in key {key!r}")
+        if parts[0] not in TOP_LEVEL_KEYS:
+            raise ConfigError(f"{key}: unknown top-level key {parts[0]!r}{suggest(parts[0], list(TOP_LEVEL_KEYS))}; "
+                              f"accepted: {', '.join(TOP_LEVEL_KEYS)}")
+        value = override_value(text, key)
+        node = data
+        for depth, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            elif isinstance(child, str) and parts[0] in COMPONENT_SLOTS and depth == 0:
+                child = node[part] = {"type": child}
+            elif not isinstance(child, dict):
+                raise ConfigError(f"{'.'.join(parts[: depth + 1])}: is {child!r}, not a mapping; "
+                                  f"cannot set {key}")
+            node = child
+        node[parts[-1]] = value
+    return RawConfig(data, config.base_dir, config.origin)
+
+
+@dataclass(frozen=True)
+class OutputParams:
+    """The ``output`` section.
+
+    Attributes
+    ----------
+    dir : str
+        Output folder, relative to the working directory (``--out`` overrides it).
+    exporters : tuple
+        Exporter names, or mappings ``{type: name, ...parameters}``.
+    """
+
+    dir: str = "out"
+    exporters: tuple[Any, ...] = ("npz", "png", "nav2")
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """The ``seed`` key: the root of every component's random stream."""
+
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_range("seed", self.seed, low=0)
+
+
+def check_top_level(data: Mapping[str, Any], origin: str) -> None:
+    """Reject unknown top-level keys and missing component slots."""
+    for key in data:
+        if key not in TOP_LEVEL_KEYS:
+            raise ConfigError(f"{key}: unknown top-level key{suggest(str(key), list(TOP_LEVEL_KEYS))} "
+                              f"in {origin}; accepted: {', '.join(TOP_LEVEL_KEYS)}")
+    for slot in COMPONENT_SLOTS:
+        if slot not in data:
+            raise ConfigError(f"{slot}: missing in {origin}; every config names its {', '.join(COMPONENT_SLOTS)}")

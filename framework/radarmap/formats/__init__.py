@@ -1,0 +1,1 @@
+"""Readers and writers of radar log formats, shared by sources and the command line."""

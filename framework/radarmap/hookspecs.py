@@ -1,0 +1,134 @@
+"""Hook specifications: every way a plugin can extend radarmap.
+
+Registration hooks, one per component kind, are called once when the component registries
+are built, after every plugin is loaded. They return component **classes**, never instances.
+Each class has a lowercase ``name`` (its config ``type``, unique across plugins), a frozen
+dataclass ``Params`` and ``__init__(self, params, *, context)``.
+
+Observer hooks are called by the pipeline while it runs. They take no part in the
+computation: progress displays, loggers and live viewers are observers. An exception raised by
+an observer stops the run with an error naming its plugin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any
+
+from .markers import hookspec
+
+if TYPE_CHECKING:
+    from .pipeline import Pipeline, RunSummary
+    from .types import StepResult
+
+
+# -- registration hooks: one per component kind ----------------------------------------------
+
+
+@hookspec
+def radarmap_sources() -> Iterable[type]:
+    """Return scan source classes (simulators, log readers, hardware clients), selectable as ``source.type``.
+
+    A source's ``Params`` inherits from :class:`radarmap.SourceParams`, so it takes
+    ``max_scans``; the class implements ``__iter__() -> Iterator[Scan]`` yielding complete scans
+    in time order, and sets ``n_scans_yielded``. Subclassing :class:`radarmap.ScanSource` does both.
+    It may provide ``expected_scans`` (int or None), ``ground_truth(grid) -> GroundTruth | None``,
+    ``describe() -> str`` and ``close()``. The constructor validates its parameters and may check
+    that files exist, but reads no scan data.
+
+    :returns: the source classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
+def radarmap_noise_models() -> Iterable[type]:
+    """Return noise model classes, selectable as ``noise_model.type``.
+
+    A noise model implements ``whiten(power) -> ndarray``: the transform of measured power (or
+    envelope) of shape ``(n_azimuths, n_bins)`` to the unit-scale exponential power domain in
+    which every detector's false-alarm formulas hold.
+
+    :returns: the noise model classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
+def radarmap_detectors() -> Iterable[type]:
+    """Return detector classes, selectable as ``detector.type``.
+
+    A detector implements ``detect(power) -> Detections`` on whitened power of shape
+    ``(n_azimuths, n_bins)``, has the attribute ``pfa`` (its design false-alarm probability), and
+    ``pd(snr, n_reference)``: its probability of detection of a Swerling I target of mean
+    linear SNR ``snr`` with ``n_reference`` reference cells.
+
+    :returns: the detector classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
+def radarmap_likelihoods() -> Iterable[type]:
+    """Return measurement likelihood estimator classes, selectable as ``likelihood.type``.
+
+    An estimator implements ``estimate(power, detections, detector) -> Likelihoods``: per bin
+    the probability of detection given an occupied cell and of false alarm given an empty one,
+    with their uncertainty.
+
+    :returns: the likelihood estimator classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
+def radarmap_filters() -> Iterable[type]:
+    """Return occupancy filter classes, selectable as ``filter.type``.
+
+    A filter is built for the run's grid (``context.grid``), implements
+    ``update(measurements: CellMeasurements) -> None`` and ``map() -> OccupancyMap``, the
+    latter giving per cell a mean occupancy and a variance whose meaning it states.
+
+    :returns: the filter classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
+def radarmap_exporters() -> Iterable[type]:
+    """Return map exporter classes, selectable by name in ``output.exporters``.
+
+    An exporter implements ``export(occupancy_map, directory) -> list[Path]``, writing its files
+    into ``directory`` (a staging folder the run moves into place when every exporter has
+    succeeded) and returning their paths.
+
+    :returns: the exporter classes this plugin provides; ``[]`` for none.
+    """
+
+
+# -- observer hooks: progress, logging, live viewers -------------------------------------------
+
+
+@hookspec
+def radarmap_run_started(pipeline: Pipeline, config: Mapping[str, Any]) -> None:
+    """Called once before the first scan is read.
+
+    :param pipeline: the assembled pipeline; ``pipeline.source.expected_scans`` may give the
+        number of scans to come (or None).
+    :param config: the effective configuration, every default filled in (empty when the
+        pipeline was built from objects rather than a config).
+    """
+
+
+@hookspec
+def radarmap_scan_done(pipeline: Pipeline, step: StepResult) -> None:
+    """Called after each scan has updated the map.
+
+    :param pipeline: the running pipeline.
+    :param step: the scan and every stage's output for it; treat it as read-only.
+    """
+
+
+@hookspec
+def radarmap_run_finished(pipeline: Pipeline, summary: RunSummary) -> None:
+    """Called once after the last scan, before the outputs are written (also after an error).
+
+    :param pipeline: the pipeline.
+    :param summary: scan counts and per-stage timings; ``summary.error`` is the message of the
+        error that stopped the run, or None.
+    """

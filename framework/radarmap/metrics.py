@@ -1,0 +1,126 @@
+"""Map quality against ground truth (method.md section 7).
+
+Scored cells are those the map observed and the truth marks scorable. Occupied cells are rare,
+so besides ROC AUC the report has average precision and the recall / false-positive pair at
+nav2's 0.65 threshold.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from .mapio import resample_truth
+from .types import GroundTruth, OccupancyMap
+
+LOG_LOSS_EPS = 1e-6
+
+
+def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve: P(score of an occupied cell > score of a free one), ties half.
+
+    Computed from the Mann-Whitney U statistic with average ranks. NaN if one class is empty.
+    """
+    scores = np.asarray(scores, dtype=float).ravel()
+    labels = np.asarray(labels, dtype=bool).ravel()
+    n_pos = int(labels.sum())
+    n_neg = labels.size - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return math.nan
+    ranks = stats.rankdata(scores)
+    return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Average precision: ``sum_n (R_n - R_{n-1}) P_n`` over the distinct score thresholds,
+    from the highest down. NaN without occupied cells."""
+    scores = np.asarray(scores, dtype=float).ravel()
+    labels = np.asarray(labels, dtype=bool).ravel()
+    n_pos = int(labels.sum())
+    if n_pos == 0:
+        return math.nan
+    order = np.argsort(-scores, kind="stable")
+    s, y = scores[order], labels[order]
+    last_of_group = np.flatnonzero(np.r_[s[1:] != s[:-1], True])
+    tp = np.cumsum(y)[last_of_group]
+    fp = (last_of_group + 1) - tp
+    precision = tp / (tp + fp)
+    recall = tp / n_pos
+    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
+
+
+def brier_score(probability: np.ndarray, labels: np.ndarray) -> float:
+    """Mean squared difference between probability and outcome."""
+    p = np.asarray(probability, dtype=float)
+    return float(np.mean((p - np.asarray(labels, dtype=float)) ** 2))
+
+
+def log_loss(probability: np.ndarray, labels: np.ndarray, eps: float = LOG_LOSS_EPS) -> float:
+    """Mean negative log-likelihood, probabilities clipped to ``[eps, 1 - eps]``."""
+    p = np.clip(np.asarray(probability, dtype=float), eps, 1.0 - eps)
+    y = np.asarray(labels, dtype=bool)
+    return float(-np.mean(np.where(y, np.log(p), np.log1p(-p))))
+
+
+def expected_calibration_error(probability: np.ndarray, labels: np.ndarray, n_bins: int = 10) -> float:
+    """Weighted mean of ``|mean probability - observed frequency|`` over equal-width bins."""
+    p = np.asarray(probability, dtype=float).ravel()
+    y = np.asarray(labels, dtype=float).ravel()
+    which = np.minimum((p * n_bins).astype(int), n_bins - 1)
+    count = np.bincount(which, minlength=n_bins)
+    gap = np.abs(np.bincount(which, weights=p, minlength=n_bins) - np.bincount(which, weights=y, minlength=n_bins))
+    return float(gap.sum() / max(count.sum(), 1))
+
+
+def rates_at(probability: np.ndarray, labels: np.ndarray, threshold: float) -> tuple[float, float]:
+    """Recall of occupied cells and false-positive rate of free cells when ``p > threshold``."""
+    called = np.asarray(probability) > threshold
+    labels = np.asarray(labels, dtype=bool)
+    recall = float(called[labels].mean()) if labels.any() else math.nan
+    fpr = float(called[~labels].mean()) if (~labels).any() else math.nan
+    return recall, fpr
+
+
+def uncertainty_correlation(std: np.ndarray, abs_error: np.ndarray) -> float:
+    """Spearman rank correlation between reported standard deviation and absolute error
+    (positive when the reported uncertainty is informative); NaN if either is constant."""
+    std, abs_error = np.asarray(std, dtype=float).ravel(), np.asarray(abs_error, dtype=float).ravel()
+    if std.size < 3 or np.ptp(std) == 0 or np.ptp(abs_error) == 0:
+        return math.nan
+    return float(stats.spearmanr(std, abs_error).statistic)
+
+
+def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth, threshold: float = 0.65) -> dict[str, float | int]:
+    """Every metric of method.md section 7 for a map against ground truth.
+
+    Truth on a different grid is resampled to the map's (see :func:`radarmap.mapio.resample_truth`).
+
+    Returns
+    -------
+    dict
+        ``cells_scored``, ``cells_occupied``, ``roc_auc``, ``average_precision``, ``brier``,
+        ``log_loss``, ``ece``, ``recall_at_065``, ``false_positive_rate_at_065`` (named for the
+        threshold), ``std_error_spearman``.
+    """
+    truth = resample_truth(truth, occupancy_map.spec)
+    scored = (occupancy_map.observations > 0) & truth.scorable
+    p = occupancy_map.mean[scored]
+    y = truth.occupied[scored]
+    recall, fpr = rates_at(p, y, threshold)
+    tag = f"{threshold:.2f}".replace("0.", "0")
+    std = np.sqrt(np.maximum(occupancy_map.variance[scored], 0.0))
+    result: dict[str, float | int] = {
+        "cells_scored": int(scored.sum()),
+        "cells_occupied": int(y.sum()),
+        "roc_auc": roc_auc(p, y),
+        "average_precision": average_precision(p, y),
+        "brier": brier_score(p, y) if p.size else math.nan,
+        "log_loss": log_loss(p, y) if p.size else math.nan,
+        "ece": expected_calibration_error(p, y) if p.size else math.nan,
+        f"recall_at_{tag}": recall,
+        f"false_positive_rate_at_{tag}": fpr,
+        "std_error_spearman": uncertainty_correlation(std, np.abs(p - y)),
+    }
+    return result

@@ -1,0 +1,56 @@
+"""Helpers for components' ``Params`` dataclasses: range checks that name their field."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import ParameterError
+
+
+def check_range(
+    field: str,
+    value: float,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """Raise :class:`ParameterError` unless ``value`` lies in the stated interval.
+
+    Parameters
+    ----------
+    field : str
+        Name of the ``Params`` field, used in the message.
+    value : float
+        The value to check.
+    low, high : float or None
+        Bounds; ``None`` means unbounded on that side.
+    low_open, high_open : bool
+        Whether the bound itself is excluded.
+    """
+    too_low = low is not None and (value <= low if low_open else value < low)
+    too_high = high is not None and (value >= high if high_open else value > high)
+    if too_low or too_high:
+        left = "(" if low_open else "["
+        right = ")" if high_open else "]"
+        lo = "-inf" if low is None else f"{low:g}"
+        hi = "inf" if high is None else f"{high:g}"
+        raise ParameterError(field, f"must be in {left}{lo}, {hi}{right}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SourceParams:
+    """Fields every source accepts. A source's ``Params`` inherits from this class.
+
+    Attributes
+    ----------
+    max_scans : int or None
+        Stop after this many complete scans; ``None`` reads everything.
+    """
+
+    max_scans: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_scans is not None:
+            check_range("max_scans", self.max_scans, low=1)

@@ -1,0 +1,448 @@
+"""The data passed between pipeline stages.
+
+All are frozen dataclasses validated on construction. Arrays are treated as read-only: every
+stage returns new arrays. Polar arrays are shaped ``(n_azimuths, n_bins)``; per-bin quantities
+that do not depend on the azimuth may be given with shape ``(n_bins,)`` or as scalars, and are
+broadcast. Grids are indexed ``[iy, ix]`` with row 0 at the lowest y.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import DataError, ParameterError
+from .params import check_range
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2D:
+    """A rigid transform in SE(2): the pose of a frame in a parent frame.
+
+    Attributes
+    ----------
+    x_m, y_m : float
+        Translation in metres.
+    yaw_rad : float
+        Rotation in radians, counter-clockwise (z up).
+    """
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+
+    def as_array(self) -> np.ndarray:
+        """Return ``[x_m, y_m, yaw_rad]``, shape (3,)."""
+        return np.array([self.x_m, self.y_m, self.yaw_rad])
+
+    def as_matrix(self) -> np.ndarray:
+        """Return the homogeneous matrix, shape (3, 3)."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return np.array([[c, -s, self.x_m], [s, c, self.y_m], [0.0, 0.0, 1.0]])
+
+    @classmethod
+    def from_matrix(cls, matrix: np.ndarray) -> Pose2D:
+        """Build a pose from a homogeneous matrix, shape (3, 3)."""
+        return cls(float(matrix[0, 2]), float(matrix[1, 2]), math.atan2(matrix[1, 0], matrix[0, 0]))
+
+    def compose(self, other: Pose2D) -> Pose2D:
+        """Return ``self * other``: ``other`` expressed in this pose's parent frame."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        yaw = math.remainder(self.yaw_rad + other.yaw_rad, math.tau)
+        return Pose2D(self.x_m + c * other.x_m - s * other.y_m, self.y_m + s * other.x_m + c * other.y_m, yaw)
+
+    def inverse(self) -> Pose2D:
+        """Return the inverse transform."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return Pose2D(-c * self.x_m - s * self.y_m, s * self.x_m - c * self.y_m, -self.yaw_rad)
+
+    def transform(self, points_xy: np.ndarray) -> np.ndarray:
+        """Map points from this pose's frame to its parent frame.
+
+        Parameters
+        ----------
+        points_xy : ndarray, shape (..., 2)
+            Points in metres.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+        """
+        points_xy = np.asarray(points_xy, dtype=float)
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        x, y = points_xy[..., 0], points_xy[..., 1]
+        return np.stack([self.x_m + c * x - s * y, self.y_m + s * x + c * y], axis=-1)
+
+
+def _fail(label: str, message: str) -> None:
+    raise DataError(f"{label or 'scan'}: {message}")
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """One radar revolution (or sector) in polar form.
+
+    Attributes
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+        Linear (square-law) power, finite and non-negative.
+    azimuths_rad : ndarray, shape (n_azimuths,)
+        Beam angle of each row in the sensor frame, counter-clockwise from the sensor's x axis.
+    resolution_m : float
+        Range bin size; bin ``k`` is centred at ``(k + 0.5) * resolution_m``.
+    timestamp_us : int
+        UNIX time of the scan in microseconds (the first azimuth's time where known).
+    pose : Pose2D
+        ``T_map_sensor`` at ``timestamp_us``.
+    azimuth_timestamps_us : ndarray of int64, shape (n_azimuths,), optional
+        Time of each azimuth, where the sensor reports it.
+    azimuth_poses : ndarray, shape (n_azimuths, 3), optional
+        ``T_map_sensor`` of each azimuth as ``[x_m, y_m, yaw_rad]`` (motion compensation);
+        where absent, every azimuth uses ``pose``.
+    index : int
+        Position of the scan in its source, counted from 0.
+    label : str
+        Where the scan came from (a file name), for messages.
+    """
+
+    power: np.ndarray
+    azimuths_rad: np.ndarray
+    resolution_m: float
+    timestamp_us: int
+    pose: Pose2D
+    azimuth_timestamps_us: np.ndarray | None = None
+    azimuth_poses: np.ndarray | None = None
+    index: int = 0
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        label = self.label or f"scan {self.index}"
+        power = self.power
+        if not isinstance(power, np.ndarray) or power.ndim != 2:
+            _fail(label, f"power must be a 2-D array (n_azimuths, n_bins), got {np.shape(power)}")
+        if power.shape[0] < 1 or power.shape[1] < 1:
+            _fail(label, f"power has an empty axis: shape {power.shape}")
+        if not np.issubdtype(power.dtype, np.floating):
+            _fail(label, f"power must be floating point linear power, got dtype {power.dtype}")
+        if np.shape(self.azimuths_rad) != (power.shape[0],):
+            _fail(label, f"azimuths_rad has shape {np.shape(self.azimuths_rad)}, "
+                         f"expected ({power.shape[0]},) to match power {power.shape}")
+        if not np.all(np.isfinite(self.azimuths_rad)):
+            _fail(label, "azimuths_rad contains non-finite values")
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
+            _fail(label, f"resolution_m must be a positive number, got {self.resolution_m!r}")
+        bad = ~np.isfinite(power)
+        if bad.any():
+            a, k = np.argwhere(bad)[0]
+            _fail(label, f"power is {power[a, k]} at azimuth {a}, bin {k} ({int(bad.sum())} such bins); "
+                         "expected finite linear power")
+        if power.min() < 0:
+            a, k = np.argwhere(power < 0)[0]
+            _fail(label, f"power is negative ({power[a, k]:g}) at azimuth {a}, bin {k}; "
+                         "expected linear power >= 0 (convert dB at the source)")
+        if self.azimuth_timestamps_us is not None and np.shape(self.azimuth_timestamps_us) != (power.shape[0],):
+            _fail(label, f"azimuth_timestamps_us has shape {np.shape(self.azimuth_timestamps_us)}, "
+                         f"expected ({power.shape[0]},)")
+        if self.azimuth_poses is not None:
+            if np.shape(self.azimuth_poses) != (power.shape[0], 3):
+                _fail(label, f"azimuth_poses has shape {np.shape(self.azimuth_poses)}, "
+                             f"expected ({power.shape[0]}, 3)")
+            if not np.all(np.isfinite(self.azimuth_poses)):
+                _fail(label, "azimuth_poses contains non-finite values")
+
+    @property
+    def n_azimuths(self) -> int:
+        return self.power.shape[0]
+
+    @property
+    def n_bins(self) -> int:
+        return self.power.shape[1]
+
+    @property
+    def ranges_m(self) -> np.ndarray:
+        """Bin centre ranges, shape (n_bins,)."""
+        return (np.arange(self.n_bins) + 0.5) * self.resolution_m
+
+    def poses_per_azimuth(self) -> np.ndarray:
+        """``T_map_sensor`` of every azimuth as ``[x_m, y_m, yaw_rad]``, shape (n_azimuths, 3)."""
+        if self.azimuth_poses is not None:
+            return np.asarray(self.azimuth_poses, dtype=float)
+        return np.broadcast_to(self.pose.as_array(), (self.n_azimuths, 3))
+
+
+@dataclass(frozen=True, slots=True)
+class Detections:
+    """The detector's output for one scan.
+
+    Attributes
+    ----------
+    mask : ndarray of bool, shape (n_azimuths, n_bins)
+        True where a target is declared (``Z = D``).
+    threshold : ndarray, shape (n_azimuths, n_bins)
+        The threshold applied, in the whitened (exponential power) domain.
+    noise_estimate : ndarray, shape (n_azimuths, n_bins)
+        The detector's estimate of the mean noise power ``mu_hat``.
+    n_reference : ndarray of int, broadcastable to (n_azimuths, n_bins)
+        Number of reference cells behind each noise estimate (0 for a fixed threshold).
+    tested : ndarray of bool, broadcastable to (n_azimuths, n_bins)
+        Bins the detector could test; the others carry no information.
+    pfa : float
+        Design probability of false alarm of every tested bin.
+    n_floored : int
+        Number of bins whose noise estimate was raised to the detector's noise floor.
+    """
+
+    mask: np.ndarray
+    threshold: np.ndarray
+    noise_estimate: np.ndarray
+    n_reference: np.ndarray
+    tested: np.ndarray
+    pfa: float
+    n_floored: int = 0
+
+    def __post_init__(self) -> None:
+        shape = np.shape(self.mask)
+        if np.asarray(self.mask).dtype != bool:
+            raise ValueError("Detections.mask must be a boolean array")
+        for name in ("threshold", "noise_estimate"):
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"Detections.{name} has shape {np.shape(getattr(self, name))}, expected {shape}")
+        for name in ("n_reference", "tested"):
+            try:
+                np.broadcast_shapes(np.shape(getattr(self, name)), shape)
+            except ValueError:
+                raise ValueError(f"Detections.{name} with shape {np.shape(getattr(self, name))} "
+                                 f"does not broadcast to {shape}") from None
+        if not 0.0 < self.pfa < 1.0:
+            raise ValueError(f"Detections.pfa must be in (0, 1), got {self.pfa!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Likelihoods:
+    """Measurement likelihoods of every bin: ``theta_d = p(D | occupied)``, ``theta_fa = p(D | empty)``.
+
+    Each array broadcasts to ``(n_azimuths, n_bins)``; the standard deviations describe the
+    uncertainty of the estimates (0 for deterministic likelihoods).
+
+    Attributes
+    ----------
+    theta_d, theta_d_std : ndarray
+        Mean and standard deviation of the probability of detection.
+    theta_fa, theta_fa_std : ndarray
+        Mean and standard deviation of the probability of false alarm.
+    informative : ndarray of bool
+        Bins whose measurement carries information; the others are not passed to the map.
+    """
+
+    theta_d: np.ndarray
+    theta_d_std: np.ndarray
+    theta_fa: np.ndarray
+    theta_fa_std: np.ndarray
+    informative: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("theta_d", "theta_fa"):
+            value = np.asarray(getattr(self, name))
+            if value.size and (np.nanmin(value) < 0.0 or np.nanmax(value) > 1.0):
+                raise ValueError(f"Likelihoods.{name} must lie in [0, 1]")
+        try:
+            np.broadcast_shapes(*(np.shape(getattr(self, n)) for n in
+                                  ("theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "informative")))
+        except ValueError:
+            raise ValueError("Likelihoods arrays do not broadcast to one shape") from None
+
+
+@dataclass(frozen=True, slots=True)
+class CellMeasurements:
+    """One scan's measurements aggregated to grid cells: at most one per cell.
+
+    Attributes
+    ----------
+    cells : ndarray of intp, shape (n,)
+        Flat, row-major indices ``iy * n_x + ix`` of the observed cells, unique and sorted.
+    detected : ndarray of bool, shape (n,)
+        The cell's decision: a detection in any of its bins.
+    theta_d, theta_d_std, theta_fa, theta_fa_std : ndarray, shape (n,)
+        Likelihoods of the cell's decision, consistent with the aggregation.
+    n_bins : ndarray of int, shape (n,)
+        Number of bins aggregated into each cell.
+    n_bins_outside : int
+        Informative bins that fell outside the grid.
+    """
+
+    cells: np.ndarray
+    detected: np.ndarray
+    theta_d: np.ndarray
+    theta_d_std: np.ndarray
+    theta_fa: np.ndarray
+    theta_fa_std: np.ndarray
+    n_bins: np.ndarray
+    n_bins_outside: int = 0
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.cells)
+        for name in ("detected", "theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "n_bins"):
+            if np.shape(getattr(self, name)) != n:
+                raise ValueError(f"CellMeasurements.{name} has shape {np.shape(getattr(self, name))}, expected {n}")
+
+    def __len__(self) -> int:
+        return len(self.cells)
+
+
+@dataclass(frozen=True, slots=True)
+class GridSpec:
+    """A square-cell grid in the map frame.
+
+    Attributes
+    ----------
+    resolution_m : float
+        Cell edge length.
+    size_m : tuple of float
+        Extent ``(x, y)``; the grid has ``ceil(size / resolution)`` cells per axis.
+    origin_m : tuple of float or None
+        Map-frame ``(x, y)`` of the lower-left corner of cell ``[0, 0]``. ``None`` centres the
+        grid on the map origin (the first scan's sensor position).
+    """
+
+    resolution_m: float = 0.25
+    size_m: tuple[float, float] = (200.0, 200.0)
+    origin_m: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
+        if len(self.size_m) != 2:
+            raise ParameterError("size_m", f"must have two entries (x, y), got {self.size_m!r}")
+        for axis, size in zip("xy", self.size_m):
+            if not size > 0:
+                raise ParameterError("size_m", f"must be positive, got {size!r} for {axis}")
+        if self.origin_m is None:
+            object.__setattr__(self, "origin_m", (-self.size_m[0] / 2.0, -self.size_m[1] / 2.0))
+        elif len(self.origin_m) != 2:
+            raise ParameterError("origin_m", f"must have two entries (x, y), got {self.origin_m!r}")
+        object.__setattr__(self, "size_m", tuple(float(v) for v in self.size_m))
+        object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
+        if self.shape[0] * self.shape[1] > 200_000_000:
+            raise ParameterError("size_m", f"a grid of {self.shape[1]} x {self.shape[0]} cells is too large; "
+                                           "raise resolution_m or reduce size_m")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Cells per axis as ``(n_y, n_x)``."""
+        n_x = max(1, math.ceil(self.size_m[0] / self.resolution_m - 1e-9))
+        n_y = max(1, math.ceil(self.size_m[1] / self.resolution_m - 1e-9))
+        return n_y, n_x
+
+    @property
+    def n_cells(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Map-frame coordinates of the cell centres: ``x`` shape (n_x,), ``y`` shape (n_y,)."""
+        n_y, n_x = self.shape
+        x = self.origin_m[0] + (np.arange(n_x) + 0.5) * self.resolution_m
+        y = self.origin_m[1] + (np.arange(n_y) + 0.5) * self.resolution_m
+        return x, y
+
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the grid, for plotting."""
+        n_y, n_x = self.shape
+        x0, y0 = self.origin_m
+        return x0, x0 + n_x * self.resolution_m, y0, y0 + n_y * self.resolution_m
+
+
+@dataclass(frozen=True, slots=True)
+class OccupancyMap:
+    """A filter's estimate: per cell a mean occupancy probability and a variance.
+
+    Attributes
+    ----------
+    spec : GridSpec
+    mean : ndarray, shape (n_y, n_x)
+        Posterior mean of P(occupied); the prior where ``observations == 0``.
+    variance : ndarray, shape (n_y, n_x)
+        The filter's variance of the occupancy estimate; see ``variance_meaning``.
+    observations : ndarray of int, shape (n_y, n_x)
+        Number of scans that measured each cell.
+    variance_meaning : str
+        What ``variance`` is for this filter (e.g. "Bernoulli variance p(1-p)").
+    layers : mapping of str to ndarray
+        Further per-cell layers a filter provides, each shape (n_y, n_x).
+    """
+
+    spec: GridSpec
+    mean: np.ndarray
+    variance: np.ndarray
+    observations: np.ndarray
+    variance_meaning: str
+    layers: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("mean", "variance", "observations"):
+            if np.shape(getattr(self, name)) != self.spec.shape:
+                raise ValueError(f"OccupancyMap.{name} has shape {np.shape(getattr(self, name))}, "
+                                 f"expected {self.spec.shape} from its GridSpec")
+        for name, layer in self.layers.items():
+            if np.shape(layer) != self.spec.shape:
+                raise ValueError(f"OccupancyMap layer {name!r} has shape {np.shape(layer)}, expected {self.spec.shape}")
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTruth:
+    """Ground-truth occupancy on a grid, for scoring maps.
+
+    Attributes
+    ----------
+    spec : GridSpec
+    occupied : ndarray of bool, shape (n_y, n_x)
+    scorable : ndarray of bool, shape (n_y, n_x)
+        Cells that count in metrics: False for occupied cells no beam can reach (the inside of
+        a solid object).
+    """
+
+    spec: GridSpec
+    occupied: np.ndarray
+    scorable: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("occupied", "scorable"):
+            if np.shape(getattr(self, name)) != self.spec.shape:
+                raise ValueError(f"GroundTruth.{name} has shape {np.shape(getattr(self, name))}, "
+                                 f"expected {self.spec.shape}")
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one scan produced, passed to the ``radarmap_scan_done`` observers.
+
+    Attributes
+    ----------
+    scan, detections, likelihoods, measurements
+        The stage outputs.
+    timings_s : mapping of str to float
+        Wall time of each stage for this scan.
+    """
+
+    scan: Scan
+    detections: Detections
+    likelihoods: Likelihoods
+    measurements: CellMeasurements
+    timings_s: Mapping[str, float]
+
+
+@dataclass(frozen=True, slots=True)
+class BuildContext:
+    """What a component may use from the run it belongs to.
+
+    Attributes
+    ----------
+    grid : GridSpec
+        The map grid.
+    rng : numpy.random.Generator
+        The component's own random stream, spawned from the run's seed.
+    """
+
+    grid: GridSpec
+    rng: np.random.Generator

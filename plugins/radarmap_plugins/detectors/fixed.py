@@ -1,0 +1,98 @@
+"""Fixed-threshold detection on exponential power (method.md section 3, first row)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from radarmap import BuildContext, Detections, check_range
+
+
+def fixed_threshold(pfa: float, mean_power: float) -> float:
+    """Threshold ``tau`` with ``P(x > tau) = pfa`` for exponential power of mean ``mu``: ``-mu ln(pfa)``."""
+    return -mean_power * math.log(pfa)
+
+
+def fixed_pd(snr: np.ndarray, pfa: float) -> np.ndarray:
+    """Swerling I probability of detection of a fixed threshold: ``pfa ** (1 / (1 + S))``.
+
+    Parameters
+    ----------
+    snr : ndarray
+        Mean signal-to-noise ratio ``S``, linear, >= 0.
+    pfa : float
+        Design false-alarm probability.
+    """
+    return np.power(pfa, 1.0 / (1.0 + np.asarray(snr, dtype=float)))
+
+
+def median_noise_power(power: np.ndarray) -> float:
+    """Estimate the mean of exponential noise from the median of a scan: ``median / ln 2``.
+
+    The median ignores the few bins that hold targets. Its relative variance is
+    ``1 / (n ln(2)^2)`` for ``n`` noise samples.
+    """
+    return float(np.median(power)) / math.log(2.0)
+
+
+class FixedThresholdDetector:
+    """Declare a target where power exceeds ``-mu ln(pfa)``.
+
+    The noise mean ``mu`` is the known ``noise_power`` or, when that is not given, estimated
+    once per scan from the median power of the whole scan.
+    """
+
+    name: ClassVar[str] = "fixed"
+
+    @dataclass(frozen=True)
+    class Params:
+        """
+        Attributes
+        ----------
+        pfa : float
+            Design probability of false alarm per bin, in (0, 1).
+        noise_power : float or None
+            Known mean noise power in the whitened domain; None estimates it per scan.
+        """
+
+        pfa: float = 1.0e-6
+        noise_power: float | None = None
+
+        def __post_init__(self) -> None:
+            check_range("pfa", self.pfa, low=0.0, high=1.0, low_open=True, high_open=True)
+            if self.noise_power is not None:
+                check_range("noise_power", self.noise_power, low=0.0, low_open=True)
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        self.pfa = params.pfa
+        self._n_estimate = None
+
+    def detect(self, power: np.ndarray) -> Detections:
+        """Apply the threshold to whitened power, shape (n_azimuths, n_bins)."""
+        mu = self.params.noise_power
+        if mu is None:
+            mu = max(median_noise_power(power), np.finfo(float).tiny)
+            self._n_estimate = power.size
+        tau = fixed_threshold(self.pfa, mu)
+        return Detections(
+            mask=power > tau,
+            threshold=np.broadcast_to(tau, power.shape),
+            noise_estimate=np.broadcast_to(mu, power.shape),
+            n_reference=np.zeros(1, dtype=np.int64),
+            tested=np.ones(1, dtype=bool),
+            pfa=self.pfa,
+        )
+
+    def pd(self, snr: np.ndarray, n_reference: np.ndarray | int = 0) -> np.ndarray:
+        """Swerling I probability of detection at mean SNR ``snr`` (linear)."""
+        return fixed_pd(snr, self.pfa)
+
+    def noise_relative_variance(self, n_reference: np.ndarray | int = 0) -> float:
+        """``Var(mu_hat) / mu^2``: 0 for a known noise power, ``1 / (n ln(2)^2)`` for the median."""
+        if self.params.noise_power is not None or not self._n_estimate:
+            return 0.0
+        return 1.0 / (self._n_estimate * math.log(2.0) ** 2)

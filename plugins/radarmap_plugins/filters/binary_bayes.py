@@ -1,0 +1,90 @@
+"""The binary Bayes (log-odds) occupancy filter, the classical baseline (method.md 5.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from scipy.special import expit, logit
+
+from radarmap import BuildContext, CellMeasurements, OccupancyMap, ParameterError, check_range
+
+
+def log_likelihood_ratio(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarray) -> np.ndarray:
+    """Log-odds increment of a decision: ``log(theta_d / theta_fa)`` on D, else
+    ``log((1 - theta_d) / (1 - theta_fa))``.
+
+    Parameters
+    ----------
+    detected : ndarray of bool, shape (n,)
+    theta_d, theta_fa : ndarray, shape (n,)
+        Probabilities of detection given occupied and given empty, in (0, 1).
+    """
+    hit = np.log(theta_d) - np.log(theta_fa)
+    miss = np.log1p(-theta_d) - np.log1p(-theta_fa)
+    return np.where(detected, hit, miss)
+
+
+class BinaryBayesFilter:
+    """Per-cell log-odds with deterministic likelihoods (the estimator's mean values).
+
+    Log-odds are clamped after each update (OctoMap's bounds by default) so that a cell can
+    change its mind; ``clamp_min: null`` and ``clamp_max: null`` switch clamping off. The
+    reported variance is the Bernoulli variance ``p(1 - p)`` of the occupancy indicator: this
+    filter has no notion of uncertainty in ``p`` itself.
+    """
+
+    name: ClassVar[str] = "binary_bayes"
+
+    @dataclass(frozen=True)
+    class Params:
+        """
+        Attributes
+        ----------
+        p_prior : float
+            Prior probability of occupancy.
+        clamp_min, clamp_max : float or None
+            Bounds on the occupancy probability (OctoMap: 0.1192 and 0.971); None = no bound.
+        """
+
+        p_prior: float = 0.5
+        clamp_min: float | None = 0.1192
+        clamp_max: float | None = 0.971
+
+        def __post_init__(self) -> None:
+            check_range("p_prior", self.p_prior, low=0.0, high=1.0, low_open=True, high_open=True)
+            for field in ("clamp_min", "clamp_max"):
+                value = getattr(self, field)
+                if value is not None:
+                    check_range(field, value, low=0.0, high=1.0, low_open=True, high_open=True)
+            if self.clamp_min is not None and self.clamp_min > self.p_prior:
+                raise ParameterError("clamp_min", f"{self.clamp_min} is above p_prior {self.p_prior}")
+            if self.clamp_max is not None and self.clamp_max < self.p_prior:
+                raise ParameterError("clamp_max", f"{self.clamp_max} is below p_prior {self.p_prior}")
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        self.spec = context.grid
+        self.log_odds = np.full(self.spec.n_cells, logit(params.p_prior))
+        self.observations = np.zeros(self.spec.n_cells, dtype=np.int32)
+        self._low = -np.inf if params.clamp_min is None else logit(params.clamp_min)
+        self._high = np.inf if params.clamp_max is None else logit(params.clamp_max)
+
+    def update(self, measurements: CellMeasurements) -> None:
+        """Add each observed cell's log-likelihood ratio, then clamp."""
+        cells = measurements.cells
+        llr = log_likelihood_ratio(measurements.detected, measurements.theta_d, measurements.theta_fa)
+        self.log_odds[cells] = np.clip(self.log_odds[cells] + llr, self._low, self._high)
+        self.observations[cells] += 1
+
+    def map(self) -> OccupancyMap:
+        mean = expit(self.log_odds).reshape(self.spec.shape)
+        return OccupancyMap(
+            spec=self.spec,
+            mean=mean,
+            variance=mean * (1.0 - mean),
+            observations=self.observations.reshape(self.spec.shape).copy(),
+            variance_meaning="Bernoulli variance p(1-p) of the occupancy indicator",
+            layers={"log_odds": self.log_odds.reshape(self.spec.shape).copy()},
+        )

@@ -1,0 +1,51 @@
+"""Deterministic likelihoods: a configured probability of detection, the detector's design Pfa."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from radarmap import BuildContext, ConfigError, Detections, Likelihoods, check_range
+
+
+class FixedPdLikelihood:
+    """``theta_d = pd`` for every bin and ``theta_fa`` = the detector's design Pfa, both exact.
+
+    This is the classical occupancy-grid assumption the paper argues against: every detection
+    is trusted alike, whatever its signal-to-noise ratio. Bins the detector could not test
+    carry no information.
+    """
+
+    name: ClassVar[str] = "fixed_pd"
+
+    @dataclass(frozen=True)
+    class Params:
+        """
+        Attributes
+        ----------
+        pd : float
+            Probability of detection of an occupied cell's bin, in (0, 1).
+        """
+
+        pd: float = 0.8
+
+        def __post_init__(self) -> None:
+            check_range("pd", self.pd, low=0.0, high=1.0, low_open=True, high_open=True)
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+
+    def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
+        """Likelihoods of every bin of a scan of shape (n_azimuths, n_bins)."""
+        if self.params.pd <= detections.pfa:
+            raise ConfigError(f"likelihood.pd: {self.params.pd:g} is not above the detector's design pfa "
+                              f"{detections.pfa:g}, so a detection would not be evidence of occupancy")
+        return Likelihoods(
+            theta_d=np.float64(self.params.pd),
+            theta_d_std=np.float64(0.0),
+            theta_fa=np.float64(detections.pfa),
+            theta_fa_std=np.float64(0.0),
+            informative=detections.tested,
+        )

@@ -1,0 +1,86 @@
+"""A one-line progress display on the terminal: scans done, scans per second, time left.
+
+It draws only when standard error is a terminal, and not before a run has taken half a
+second; ``RADARMAP_PROGRESS=0`` (or ``radarmap run --quiet``) turns it off.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import TextIO
+
+from radarmap import hookimpl
+
+REFRESH_S = 0.2
+DELAY_S = 0.5
+
+
+def format_progress(done: int, total: int | None, elapsed_s: float) -> str:
+    """The progress line, e.g. ``scan 12/198  8.3 scans/s  0:22 left``."""
+    rate = done / elapsed_s if elapsed_s > 0 else 0.0
+    count = f"scan {done}/{total}" if total else f"scan {done}"
+    line = f"{count}  {rate:.1f} scans/s"
+    if total and rate > 0 and done <= total:
+        left = int(round((total - done) / rate))
+        line += f"  {left // 60}:{left % 60:02d} left"
+    return line
+
+
+class ProgressLine:
+    """Redraws one status line on a terminal stream, at most every ``REFRESH_S`` seconds."""
+
+    def __init__(self, total: int | None, stream: TextIO) -> None:
+        self.total = total
+        self.stream = stream
+        self.start = time.monotonic()
+        self.last = 0.0
+        self.done = 0
+        self.width = 0
+
+    def update(self) -> None:
+        self.done += 1
+        now = time.monotonic()
+        if now - self.start < DELAY_S or now - self.last < REFRESH_S:
+            return
+        self.last = now
+        self._draw(format_progress(self.done, self.total, now - self.start))
+
+    def _draw(self, line: str) -> None:
+        self.stream.write("\r" + line.ljust(self.width))
+        self.stream.flush()
+        self.width = len(line)
+
+    def close(self) -> None:
+        if self.width:
+            self._draw(format_progress(self.done, self.total, time.monotonic() - self.start))
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def enabled(stream: TextIO) -> bool:
+    return os.environ.get("RADARMAP_PROGRESS", "1") != "0" and hasattr(stream, "isatty") and stream.isatty()
+
+
+_lines: dict[int, ProgressLine] = {}
+
+
+@hookimpl
+def radarmap_run_started(pipeline):
+    if enabled(sys.stderr):
+        _lines[id(pipeline)] = ProgressLine(getattr(pipeline.source, "expected_scans", None), sys.stderr)
+
+
+@hookimpl
+def radarmap_scan_done(pipeline):
+    line = _lines.get(id(pipeline))
+    if line is not None:
+        line.update()
+
+
+@hookimpl
+def radarmap_run_finished(pipeline):
+    line = _lines.pop(id(pipeline), None)
+    if line is not None:
+        line.close()

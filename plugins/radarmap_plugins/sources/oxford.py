@@ -1,0 +1,150 @@
+"""The ``oxford`` source: Oxford Radar RobotCar polar PNG logs with ground-truth radar odometry."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from radarmap import (
+    BuildContext,
+    ConfigError,
+    DataError,
+    GridSpec,
+    GroundTruth,
+    Pose2D,
+    Scan,
+    ScanSource,
+    SourceParams,
+    check_range,
+)
+from radarmap.formats import oxford
+from radarmap.geometry import compose, interpolate_poses, inverse
+from radarmap.mapio import read_truth_npz, resample_truth
+
+
+class OxfordSource(ScanSource):
+    """Read ``radar/<timestamp>.png`` scans in time order, with poses from ``gt/radar_odometry.csv``.
+
+    Power counts are converted to linear power at ``db_per_count``. Poses are chained from
+    the odometry (each row is the newer scan's pose in the older scan's frame, at mid-scan) and,
+    with ``motion_compensation``, interpolated to every azimuth's timestamp. The map frame is
+    the sensor frame at the first scan's first azimuth, with z up (x forward, y left).
+    """
+
+    name: ClassVar[str] = "oxford"
+
+    @dataclass(frozen=True, kw_only=True)
+    class Params(SourceParams):
+        """
+        Attributes
+        ----------
+        path : Path
+            The log folder, holding ``radar/`` and ``gt/radar_odometry.csv``.
+        resolution_m : float
+            Range bin size (the Oxford SDK's 0.0432 m; the dataset paper quotes 0.0438 m).
+        db_per_count : float
+            Scale of the 8-bit power values.
+        encoder_size : int
+            Encoder counts per revolution.
+        poses : "odometry" or "identity"
+            Chain the odometry, or hold the sensor still at the map origin.
+        motion_compensation : bool
+            Interpolate a pose for every azimuth from its timestamp.
+        truth : Path or None
+            A ground-truth ``.npz`` (``occupied``, ``resolution_m``, ``origin_m``) in the map
+            frame, e.g. the ``truth.npz`` of ``radarmap simulate``; enables metrics.
+        """
+
+        path: Path
+        resolution_m: float = 0.0432
+        db_per_count: float = 0.5
+        encoder_size: int = oxford.ENCODER_SIZE
+        poses: Literal["odometry", "identity"] = "odometry"
+        motion_compensation: bool = True
+        truth: Path | None = None
+
+        def __post_init__(self) -> None:
+            super().__post_init__()
+            check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
+            check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
+            check_range("encoder_size", self.encoder_size, low=1, high=65536)
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        super().__init__(params, context=context)
+        radar = params.path / "radar"
+        if not params.path.is_dir():
+            raise ConfigError(f"source.path: {params.path} is not a folder; expected an Oxford log "
+                              "with radar/ and gt/radar_odometry.csv")
+        if not radar.is_dir():
+            raise ConfigError(f"source.path: {params.path} has no radar/ folder of polar PNG scans")
+        self._files = sorted(radar.glob("*.png"), key=lambda f: (len(f.stem), f.stem))
+        if not self._files:
+            raise ConfigError(f"source.path: {radar} holds no .png scans")
+        bad = [f.name for f in self._files if not f.stem.isdigit()]
+        if bad:
+            raise DataError(f"{radar / bad[0]}: file name is not a UNIX timestamp in microseconds "
+                            "(expected radar/<timestamp>.png)")
+        self._odometry_path = params.path / "gt" / "radar_odometry.csv"
+        if params.poses == "odometry" and not self._odometry_path.is_file():
+            raise ConfigError(f"source.poses: odometry, but {self._odometry_path} does not exist "
+                              "(set source.poses: identity for a static sensor)")
+        if params.truth is not None and not params.truth.is_file():
+            raise ConfigError(f"source.truth: {params.truth} does not exist")
+
+    def _available_scans(self) -> int:
+        return len(self._files)
+
+    def describe(self) -> str:
+        return f"oxford: {self.params.path} ({self.expected_scans} of {len(self._files)} scans)"
+
+    def ground_truth(self, grid: GridSpec) -> GroundTruth | None:
+        if self.params.truth is None:
+            return None
+        return resample_truth(read_truth_npz(self.params.truth), grid)
+
+    def _scans(self) -> Iterator[Scan]:
+        p = self.params
+        files = self._files[: self.expected_scans]
+        stamps = [int(f.stem) for f in files]
+        if p.poses == "odometry":
+            key_times, key_poses, first_key = oxford.scan_keyframes(
+                oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path))
+        else:
+            key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
+        anchor = None
+        n_bins = None
+        for index, (path, stamp) in enumerate(zip(files, stamps)):
+            image = oxford.decode_polar_png(path, encoder_size=p.encoder_size)
+            label = str(path)
+            if n_bins is not None and image.counts.shape[1] != n_bins:
+                raise DataError(f"{label}: has {image.counts.shape[1]} range bins, expected {n_bins} "
+                                "like the scans before it")
+            n_bins = image.counts.shape[1]
+            if not image.valid.any():
+                raise DataError(f"{label}: no azimuth has the valid flag (byte 10 = 255)")
+            keep = image.valid
+            times = image.timestamps_us[keep]
+            if p.motion_compensation:
+                azimuth_poses = interpolate_poses(times, key_times, key_poses)
+                scan_pose = interpolate_poses(np.array([stamp]), key_times, key_poses)[0]
+            else:
+                azimuth_poses = None
+                scan_pose = key_poses[min(first_key + index, len(key_poses) - 1)]
+            if anchor is None:
+                anchor = inverse(scan_pose)
+            scan_pose = compose(anchor, scan_pose)
+            yield Scan(
+                power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
+                azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
+                resolution_m=p.resolution_m,
+                timestamp_us=stamp,
+                pose=Pose2D(*scan_pose),
+                azimuth_timestamps_us=times,
+                azimuth_poses=None if azimuth_poses is None else compose(anchor, azimuth_poses),
+                index=index,
+                label=label,
+            )
