@@ -89,11 +89,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     times = ", ".join(f"{stage} {value:.2f} s" for stage, value in record["timings_s"].items())
     _say(args, f"processed {record['scans']['processed']} scans in {record['wall_time_s']:.1f} s "
                f"({record['scans_per_second']} scans/s): {times}")
-    if record["bins_outside_grid"]:
-        share = record["bins_outside_grid"] / max(record["cell_updates"], 1)
-        if share > 0.01:
-            _say(args, f"note      {record['bins_outside_grid']} informative bins fell outside the grid; "
-                       "enlarge grid.size_m to map them")
+    outside = record["bins_outside_grid"]
+    if outside > 0.05 * (outside + record["bins_inside_grid"]):
+        share = outside / (outside + record["bins_inside_grid"])
+        _say(args, f"note      {share:.0%} of the informative bins fell outside the grid and were not "
+                   "mapped (grid.size_m, grid.origin_m set the extent)")
     metrics = record["metrics"]
     if metrics:
         _say(args, "metrics   " + ", ".join(f"{k} {_fmt(v)}" for k, v in metrics.items()))

@@ -19,7 +19,6 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError
-from .params import check_range
 from .registry import suggest
 from .typecheck import CommandLineValue
 
@@ -187,16 +186,6 @@ class OutputParams:
 
     dir: str = "out"
     exporters: tuple[Any, ...] = ("npz", "png", "nav2")
-
-
-@dataclass(frozen=True)
-class RunParams:
-    """The ``seed`` key: the root of every component's random stream."""
-
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        check_range("seed", self.seed, low=0)
 
 
 def check_top_level(data: Mapping[str, Any], origin: str) -> None:

@@ -253,6 +253,7 @@ def project_to_grid(
         theta_fa=-np.expm1(log_q),
         theta_fa_std=np.exp(log_q) * fa_sensitivity,
         n_bins=n_bins,
+        n_bins_inside=flat.size,
         n_bins_outside=n_outside,
     )
     fill = _nearest_bin_cells(scan, poses, counts, informative, grid)
@@ -272,6 +273,7 @@ def project_to_grid(
         theta_fa=np.concatenate([agg.theta_fa, at(likelihoods.theta_fa)]),
         theta_fa_std=np.concatenate([agg.theta_fa_std, at(likelihoods.theta_fa_std)]),
         n_bins=np.concatenate([agg.n_bins, np.ones(fill_cells.size, dtype=agg.n_bins.dtype)]),
+        n_bins_inside=flat.size,
         n_bins_outside=n_outside,
     )
 
@@ -308,3 +310,22 @@ def _nearest_bin_cells(
     ok[ok] = informative[az[ok], k[ok]]
     cells = ((ey[ok] + iy0) * n_x + (ex[ok] + ix0)).astype(np.intp)
     return cells, az[ok], k[ok]
+
+
+def bin_positions(scan: Scan, mask: np.ndarray) -> np.ndarray:
+    """Map-frame positions of the centres of the bins selected by ``mask``.
+
+    Parameters
+    ----------
+    scan : Scan
+    mask : ndarray of bool, shape (n_azimuths, n_bins)
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+    """
+    a, k = np.nonzero(mask)
+    poses = scan.poses_per_azimuth()
+    heading = poses[a, 2] + scan.azimuths_rad[a]
+    r = (k + 0.5) * scan.resolution_m
+    return np.column_stack([poses[a, 0] + r * np.cos(heading), poses[a, 1] + r * np.sin(heading)])

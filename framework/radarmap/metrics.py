@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy import spatial, stats
 
 from .mapio import resample_truth
 from .types import GroundTruth, OccupancyMap
@@ -124,3 +124,18 @@ def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth, threshold: float =
         "std_error_spearman": uncertainty_correlation(std, np.abs(p - y)),
     }
     return result
+
+
+def alignment_distance(points_a: np.ndarray, points_b: np.ndarray) -> float:
+    """Median distance from each point of ``points_b`` to its nearest neighbour in ``points_a``.
+
+    Applied to the strong returns of two scans in the map frame, it measures how well their
+    poses agree: walls seen twice fall on top of each other when the poses (and the sign
+    conventions behind them) are right.
+
+    Parameters
+    ----------
+    points_a, points_b : ndarray, shape (n, 2) and (m, 2)
+    """
+    distance, _ = spatial.cKDTree(points_a).query(points_b)
+    return float(np.median(distance))

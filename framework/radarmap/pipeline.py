@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from .config import COMPONENT_SLOTS, OutputParams, RawConfig, RunParams, check_top_level
+from .config import COMPONENT_SLOTS, OutputParams, RawConfig, check_top_level
 from .errors import ConfigError, PluginError, RadarmapError
 from .geometry import project_to_grid
 from .plugin_manager import PluginHost
 from .registry import ComponentEntry, Registry, construct
-from .typecheck import params_from_mapping, to_plain
+from .typecheck import convert, params_from_mapping, to_plain
 from .types import BuildContext, GridSpec, Scan, StepResult
 
 STAGES = ("source", "noise_model", "detector", "likelihood", "projection", "filter")
@@ -44,8 +44,8 @@ class RunSummary:
         Detected bins over all scans.
     cell_updates : int
         Cell measurements passed to the filter over all scans.
-    bins_outside_grid : int
-        Informative bins that fell outside the grid (enlarge ``grid.size_m`` if large).
+    bins_inside_grid, bins_outside_grid : int
+        Informative bins that fell inside and outside the grid (enlarge ``grid.size_m`` to map more).
     error : str or None
         The message of the error that stopped the run.
     """
@@ -56,6 +56,7 @@ class RunSummary:
     wall_time_s: float = 0.0
     detections: int = 0
     cell_updates: int = 0
+    bins_inside_grid: int = 0
     bins_outside_grid: int = 0
     error: str | None = None
 
@@ -154,6 +155,7 @@ class Pipeline:
         self.summary.scans_processed += 1
         self.summary.detections += int(np.count_nonzero(mask))
         self.summary.cell_updates += len(measurements)
+        self.summary.bins_inside_grid += measurements.n_bins_inside
         self.summary.bins_outside_grid += measurements.n_bins_outside
 
     def notify(self, hook_name: str, **kwargs: Any) -> None:
@@ -213,15 +215,17 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     data = config.data
     check_top_level(data, config.origin)
     host = host or PluginHost()
-    run = params_from_mapping(RunParams, {"seed": data["seed"]} if "seed" in data else {}, "seed")
+    seed = convert(data.get("seed", 0), int, "seed", None)
+    if seed < 0:
+        raise ConfigError(f"seed: must be a non-negative integer, got {seed}")
     grid = params_from_mapping(GridSpec, _section(data, "grid"), "grid")
     output = params_from_mapping(OutputParams, _section(data, "output"), "output")
 
     # one random stream per slot, in a fixed order, so adding a component shifts no other's numbers
-    seeds = np.random.SeedSequence(run.seed).spawn(len(COMPONENT_SLOTS) + 1)
+    seeds = np.random.SeedSequence(seed).spawn(len(COMPONENT_SLOTS) + 1)
     parts: dict[str, Any] = {}
     entries: dict[str, ComponentEntry] = {}
-    effective: dict[str, Any] = {"seed": run.seed}
+    effective: dict[str, Any] = {"seed": seed}
     for slot, seed in zip(COMPONENT_SLOTS, seeds):
         registry = Registry(slot, host)
         entry, params = registry.params(data[slot], slot, base_dir=config.base_dir)

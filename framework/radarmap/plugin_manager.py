@@ -53,6 +53,8 @@ class PluginInfo:
     version: str
 
     def __str__(self) -> str:
+        if not self.distribution:
+            return f"plugin {self.name!r} (registered in code)"
         return f"plugin {self.name!r} ({self.distribution} {self.version})"
 
 
@@ -99,13 +101,13 @@ class PluginHost:
             self._load_entrypoints()
         for plugin in plugins:
             name = getattr(plugin, "__name__", None) or type(plugin).__name__
-            self._register(plugin, PluginInfo(name, "(registered in code)", "-"))
+            self._register(plugin, PluginInfo(name, "", ""))
         try:
             self.pm.check_pending()
         except pluggy.PluginValidationError as exc:
             info = self.info.get(self.pm.get_name(exc.plugin) or "")
-            raise PluginError(f"{info or 'a plugin'} implements a hook radarmap does not define: {exc}; "
-                              f"the hooks are: {', '.join(hook_names())}") from exc
+            raise PluginError(f"{info or 'a plugin'} implements a hook radarmap does not define: "
+                              f"{_one_line(exc)}; the hooks are: {', '.join(hook_names())}") from exc
 
     def _register(self, plugin: object, info: PluginInfo) -> None:
         if self.pm.has_plugin(info.name):
@@ -113,7 +115,7 @@ class PluginHost:
         try:
             self.pm.register(plugin, name=info.name)
         except pluggy.PluginValidationError as exc:
-            raise PluginError(f"{info} has an invalid hook implementation: {exc}") from exc
+            raise PluginError(f"{info} has an invalid hook implementation: {_one_line(exc)}") from exc
         except ValueError as exc:
             raise PluginError(f"{info} cannot be registered: {exc}") from exc
         self.info[info.name] = info
@@ -139,6 +141,10 @@ class PluginHost:
     def plugins(self) -> list[PluginInfo]:
         """Every registered plugin, in registration order."""
         return list(self.info.values())
+
+
+def _one_line(exc: Exception) -> str:
+    return "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
 
 
 def hook_names() -> list[str]:

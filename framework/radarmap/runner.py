@@ -108,6 +108,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
         "scans_per_second": round(processed / summary.wall_time_s, 3) if summary.wall_time_s > 0 else None,
         "detections": summary.detections,
         "cell_updates": summary.cell_updates,
+        "bins_inside_grid": summary.bins_inside_grid,
         "bins_outside_grid": summary.bins_outside_grid,
         "map": {
             "shape": list(occupancy_map.spec.shape),

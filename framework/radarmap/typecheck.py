@@ -34,6 +34,10 @@ def _type_name(tp: Any) -> str:
         return "a string"
     if tp is Path:
         return "a path"
+    if tp is type(None):
+        return "null"
+    if typing.get_origin(tp) is typing.Literal:
+        return " or ".join(repr(a) for a in typing.get_args(tp))
     return str(tp).replace("typing.", "")
 
 
@@ -59,7 +63,7 @@ def convert(value: Any, tp: Any, where: str, base_dir: Path | None) -> Any:
                 errors.append(exc)
         if len(others) == 1:
             raise errors[0]
-        raise ConfigError(f"{where}: expected one of {', '.join(_type_name(a) for a in args)}, got {value!r}")
+        raise ConfigError(f"{where}: expected {' or '.join(_type_name(a) for a in args)}, got {value!r}")
     if origin is typing.Literal:
         if value in args:
             return value

@@ -269,8 +269,8 @@ class CellMeasurements:
         Likelihoods of the cell's decision, consistent with the aggregation.
     n_bins : ndarray of int, shape (n,)
         Number of bins aggregated into each cell.
-    n_bins_outside : int
-        Informative bins that fell outside the grid.
+    n_bins_inside, n_bins_outside : int
+        Informative bins that fell inside and outside the grid.
     """
 
     cells: np.ndarray
@@ -280,6 +280,7 @@ class CellMeasurements:
     theta_fa: np.ndarray
     theta_fa_std: np.ndarray
     n_bins: np.ndarray
+    n_bins_inside: int = 0
     n_bins_outside: int = 0
 
     def __post_init__(self) -> None:

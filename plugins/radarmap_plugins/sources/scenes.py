@@ -182,13 +182,14 @@ def carpark() -> Scene:
 def single_bearing() -> Scene:
     """The paper's experiment 1: one bearing, K = 800 bins to 200 m, a static radar.
 
-    Two targets (wide surfaces facing the radar at 47 m and 135 m) and one multipath
-    reflection: the 47 m target's double bounce at 94 m. Near-range leakage raises the first
-    few metres, as in the paper's spectrum.
+    Two targets and one multipath reflection: a post 0.5 m wide at 47 m, narrower than the
+    beam, so it hides only the beam's centre, and a wall at 135 m; the post's double bounce
+    comes back from 94 m. Near-range leakage raises the first few metres, as in the paper's
+    spectrum.
     """
     objects = [
-        _box(47.25, 0.0, 0.5, 12.0, 0.0, 16.0, "target", multipath=True),
-        _box(135.25, 0.0, 0.5, 12.0, 0.0, 24.0, "target", multipath=False),
+        _box(47.25, 0.0, 0.5, 0.5, 0.0, 21.0, "post", multipath=True),
+        _box(135.25, 0.0, 0.5, 12.0, 0.0, 26.0, "wall", multipath=False),
     ]
     return Scene(
         objects=objects,

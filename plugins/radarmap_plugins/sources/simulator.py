@@ -134,7 +134,7 @@ class SimulatorSource(ScanSource):
     def azimuth_times_s(self, scan_index: int) -> np.ndarray:
         """Time of every azimuth of a scan since the start, seconds, shape (n_azimuths,)."""
         period = 1.0 / self.params.scan_rate_hz
-        return (scan_index + (np.arange(self.params.n_azimuths) + 0.5) / self.params.n_azimuths) * period
+        return (scan_index + np.arange(self.params.n_azimuths) / self.params.n_azimuths) * period
 
     def _world_poses(self, times_s: np.ndarray) -> np.ndarray:
         return self.scene.sensor_poses(times_s, self.params.speed_mps)

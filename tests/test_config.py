@@ -1,0 +1,200 @@
+"""Configuration: YAML semantics, validation before any data is read, messages, overrides."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+
+from radarmap import ConfigError
+from radarmap.config import (
+    RawConfig,
+    apply_overrides,
+    load_config,
+    locate_config,
+    packaged_configs,
+    parse_yaml,
+)
+from radarmap.pipeline import build_pipeline
+
+BASE = {
+    "source": {"type": "simulator", "scene": "carpark", "n_scans": 2},
+    "noise_model": {"type": "exponential"},
+    "detector": {"type": "fixed", "pfa": 1e-4},
+    "likelihood": {"type": "fixed_pd"},
+    "filter": {"type": "binary_bayes"},
+}
+
+
+def build(data, host=None, base_dir=None, **kw):
+    return build_pipeline(RawConfig(data, base_dir, "test.yaml"), host=host, **kw)
+
+
+def with_(slot, **changes):
+    data = {k: dict(v) for k, v in BASE.items()}
+    data[slot].update(changes)
+    return data
+
+
+def message(data, host) -> str:
+    with pytest.raises(ConfigError) as info:
+        build(data, host)
+    return str(info.value)
+
+
+def test_scientific_notation_is_a_float_and_safe_load_is_untouched():
+    assert parse_yaml("a: 1e-3\nb: 2E+5\nc: 1.0e-6\nd: -e5\ne: .5e1", "t") == {
+        "a": 0.001, "b": 200000.0, "c": 1e-6, "d": "-e5", "e": 5.0}
+    assert yaml.safe_load("a: 1e-3") == {"a": "1e-3"}
+
+
+def test_yaml_cannot_construct_python_objects():
+    with pytest.raises(ConfigError, match=r"t:1:4: invalid YAML: .*cannot construct Python objects"):
+        parse_yaml("a: !!python/object/apply:os.system ['echo hi']", "t")
+
+
+def test_repeated_key_is_an_error_with_its_line():
+    with pytest.raises(ConfigError, match=r"t:3:1: invalid YAML: duplicate key 'seed'"):
+        parse_yaml("seed: 1\ngrid: {}\nseed: 2\n", "t")
+
+
+def test_yaml_syntax_error_names_file_line_and_column(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("source: {type: simulator\ndetector: [\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml:\d+:\d+: invalid YAML"):
+        load_config(path)
+
+
+def test_unknown_top_level_key_suggests(host):
+    assert message({**BASE, "detecter": {}}, host).startswith(
+        "detecter: unknown top-level key (did you mean 'detector'?) in test.yaml; accepted: seed, source,")
+
+
+def test_missing_slot(host):
+    data = dict(BASE)
+    del data["filter"]
+    assert message(data, host).startswith("filter: missing in test.yaml")
+
+
+def test_unknown_component_lists_available_and_suggests(host):
+    assert message(with_("detector", type="fixd"), host) == (
+        "detector.type: unknown detector 'fixd' (did you mean 'fixed'?); available: fixed")
+    assert message(with_("filter", type="octomap"), host) == (
+        "filter.type: unknown filter 'octomap'; available: binary_bayes")
+    data = with_("detector")
+    del data["detector"]["type"]
+    assert message(data, host).startswith("detector.type: unknown detector (missing); available: fixed")
+
+
+def test_unknown_parameter_suggests_and_lists(host):
+    assert message(with_("detector", pfaa=1e-3), host) == (
+        "detector.pfaa: unknown parameter (did you mean 'pfa'?); accepted: noise_power, pfa")
+
+
+@pytest.mark.parametrize("slot, key, value, expected", [
+    ("detector", "pfa", "abc", "detector.pfa: expected a number, got 'abc'"),
+    ("detector", "pfa", "1e-3x", "detector.pfa: expected a number, got '1e-3x'"),
+    ("detector", "pfa", "0.001", "detector.pfa: expected a number, got '0.001' (write numbers without quotes)"),
+    ("detector", "pfa", True, "detector.pfa: expected a number, got True"),
+    ("detector", "pfa", 2.0, "detector.pfa: must be in (0, 1), got 2.0"),
+    ("detector", "noise_power", -1.0, "detector.noise_power: must be in (0, inf], got -1.0"),
+    ("source", "n_scans", 2.5, "source.n_scans: expected an integer or 'scene', got 2.5"),
+    ("source", "scene", "car_park", "source.scene: unknown value 'car_park' (did you mean 'carpark'?); "
+                                    "expected one of carpark, single_bearing"),
+    ("source", "max_scans", 0, "source.max_scans: must be in [1, inf], got 0"),
+    ("filter", "clamp_min", 0.7, "filter.clamp_min: 0.7 is above p_prior 0.5"),
+])
+def test_bad_values_name_the_key(host, slot, key, value, expected):
+    assert message(with_(slot, **{key: value}), host) == expected
+
+
+def test_grid_and_output_are_validated(host):
+    assert message({**BASE, "grid": {"resolution_m": 0}}, host) == "grid.resolution_m: must be in (0, inf], got 0.0"
+    assert message({**BASE, "grid": {"size_m": [10.0]}}, host) == (
+        "grid.size_m: expected a list of 2 values, got 1: [10.0]")
+    assert message({**BASE, "output": {"exporters": ["npz", "pdf"]}}, host).startswith(
+        "output.exporters[1].type: unknown exporter 'pdf'; available: nav2, npz, png")
+    assert message({**BASE, "seed": -1}, host) == "seed: must be a non-negative integer, got -1"
+    assert message({**BASE, "seed": "x"}, host) == "seed: expected an integer, got 'x'"
+
+
+def test_missing_required_parameter(host):
+    data = dict(BASE, source={"type": "oxford"})
+    assert message(data, host) == "source.path: missing required parameter"
+
+
+def test_source_checks_paths_before_reading_data(host, tmp_path):
+    data = dict(BASE, source={"type": "oxford", "path": str(tmp_path / "nowhere")})
+    assert "source.path: " in message(data, host) and "is not a folder" in message(data, host)
+
+
+def test_effective_config_fills_every_default_and_rebuilds_identically(host):
+    assembly = build(BASE, host)
+    effective = assembly.effective_config
+    assert effective["detector"] == {"type": "fixed", "pfa": 1e-4, "noise_power": None}
+    assert effective["filter"] == {"type": "binary_bayes", "p_prior": 0.5, "clamp_min": 0.1192, "clamp_max": 0.971}
+    assert effective["source"]["n_bins"] == 576 and effective["source"]["resolution_m"] == 0.175
+    assert effective["grid"]["origin_m"] == [-100.0, -100.0]
+    again = build(yaml.safe_load(yaml.safe_dump(effective)), host).effective_config
+    assert again == effective
+
+
+def test_overrides(host):
+    raw = RawConfig({k: dict(v) for k, v in BASE.items()}, None, "t")
+    raw = apply_overrides(raw, ["detector.pfa=1e-5", "grid.resolution_m=0.5", "filter.clamp_min=null",
+                                "output.exporters=[npz]", "seed=3"])
+    effective = build_pipeline(raw, host=host).effective_config
+    assert effective["detector"]["pfa"] == 1e-5 and isinstance(effective["detector"]["pfa"], float)
+    assert effective["grid"]["resolution_m"] == 0.5
+    assert effective["filter"]["clamp_min"] is None
+    assert [e["type"] for e in effective["output"]["exporters"]] == ["npz"]
+    assert effective["seed"] == 3
+
+
+def test_override_switches_a_component_and_reports_bad_keys():
+    raw = RawConfig({"detector": "fixed"}, None, "t")
+    assert apply_overrides(raw, ["detector.pfa=1e-3"]).data["detector"] == {"type": "fixed", "pfa": 1e-3}
+    with pytest.raises(ConfigError, match=r"--set 'detector.pfa': expected KEY=VALUE"):
+        apply_overrides(raw, ["detector.pfa"])
+    with pytest.raises(ConfigError, match=r"detectr.pfa: unknown top-level key 'detectr' \(did you mean 'detector'\?\)"):
+        apply_overrides(raw, ["detectr.pfa=1"])
+    with pytest.raises(ConfigError, match=r"seed: is 0, not a mapping; cannot set seed.x"):
+        apply_overrides(RawConfig({"seed": 0}, None, "t"), ["seed.x=1"])
+
+
+def test_relative_paths_follow_the_config_file_but_overrides_follow_the_cwd(host, tmp_path, monkeypatch):
+    log = tmp_path / "configs" / "logs" / "a"
+    (log / "radar").mkdir(parents=True)
+    (log / "radar" / "1.png").write_bytes(b"")
+    config = tmp_path / "configs" / "x.yaml"
+    config.write_text(yaml.safe_dump(dict(BASE, source={"type": "oxford", "path": "logs/a", "poses": "identity"})))
+    assembly = build_pipeline(load_config(config), host=host)
+    assert assembly.effective_config["source"]["path"] == str(log.resolve())
+    monkeypatch.chdir(tmp_path)
+    raw = apply_overrides(load_config(config), ["source.path=configs/logs/a"])
+    assert build_pipeline(raw, host=host).effective_config["source"]["path"] == str(log.resolve())
+
+
+def test_packaged_configs_are_found_by_name_and_all_build(host):
+    names = packaged_configs()
+    assert {"default", "oxford", "single_bearing"} <= set(names)
+    assert locate_config(None) == names["default"]
+    assert locate_config("single_bearing") == names["single_bearing"]
+    with pytest.raises(ConfigError, match=r"singel_bearing: no such config file.*did you mean 'single_bearing'"):
+        locate_config("singel_bearing")
+    for name, path in names.items():
+        if name == "oxford" and not (Path(path).parent / "../../shared/data/real").exists():
+            continue
+        build_pipeline(load_config(path), host=host)
+
+
+def test_config_file_that_is_not_a_mapping(tmp_path):
+    path = tmp_path / "list.yaml"
+    path.write_text(textwrap.dedent("""\
+        - source
+        - detector
+    """))
+    with pytest.raises(ConfigError, match=r"list\.yaml: expected a mapping of seed, source, .* got list"):
+        load_config(path)

@@ -1,0 +1,102 @@
+"""Exporters: the nav2 map round-trips through map_server's loading rules; npz is lossless."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+import radarmap
+from radarmap import BuildContext, GridSpec, OccupancyMap
+from radarmap.mapio import read_map_npz
+
+
+@pytest.fixture
+def occupancy_map() -> OccupancyMap:
+    grid = GridSpec(resolution_m=0.5, size_m=(3.0, 2.0), origin_m=(-1.0, 4.0))
+    mean = np.array([[0.05, 0.2, 0.3, 0.5, 0.7, 0.99],
+                     [0.9, 0.6, 0.66, 0.1, 0.5, 0.24],
+                     [0.5, 0.5, 0.01, 0.8, 0.26, 0.64],
+                     [0.3, 0.95, 0.5, 0.5, 0.4, 0.1]])
+    observations = np.ones(grid.shape, int)
+    observations[0, 3] = observations[2, 0] = 0
+    return OccupancyMap(grid, mean, mean * (1 - mean), observations, "Bernoulli variance p(1-p)",
+                        {"log_odds": np.log(mean / (1 - mean))})
+
+
+def export(name, occupancy_map, directory, **params):
+    context = BuildContext(grid=occupancy_map.spec, rng=np.random.default_rng(0))
+    return radarmap.create("exporter", {"type": name, **params}, context=context).export(occupancy_map, directory)
+
+
+def read_pgm(path):
+    """A binary (P5) PGM parser written from the Netpbm specification, independent of Pillow."""
+    data = path.read_bytes()
+    fields, i = [], 0
+    while len(fields) < 4:
+        while data[i:i + 1].isspace():
+            i += 1
+        if data[i:i + 1] == b"#":
+            while data[i:i + 1] not in (b"\n", b""):
+                i += 1
+            continue
+        j = i
+        while not data[j:j + 1].isspace():
+            j += 1
+        fields.append(data[i:j])
+        i = j
+    assert fields[0] == b"P5" and int(fields[3]) == 255
+    width, height = int(fields[1]), int(fields[2])
+    return np.frombuffer(data[i + 1:i + 1 + width * height], dtype=np.uint8).reshape(height, width)
+
+
+def nav2_load(yaml_path):
+    """nav2 map_server's loadMapFromFile for a trinary grayscale image: cell values 100, 0, -1,
+    in grid order (row 0 at the bottom), with the origin of the bottom-left pixel."""
+    meta = yaml.safe_load(yaml_path.read_text())
+    pixels = read_pgm(yaml_path.parent / meta["image"])
+    shade = pixels / 255.0
+    occ = shade if meta["negate"] else 1.0 - shade
+    cells = np.where(occ > meta["occupied_thresh"], 100, np.where(occ < meta["free_thresh"], 0, -1))
+    return cells[::-1], meta
+
+
+def test_nav2_round_trip(occupancy_map, tmp_path):
+    written = export("nav2", occupancy_map, tmp_path)
+    assert [p.name for p in written] == ["map.pgm", "map.yaml"]
+    cells, meta = nav2_load(tmp_path / "map.yaml")
+    assert meta["mode"] == "trinary" and meta["resolution"] == 0.5 and meta["origin"] == [-1.0, 4.0, 0.0]
+    observed = occupancy_map.observations > 0
+    expected = np.where(~observed, -1, np.where(occupancy_map.mean > 0.65, 100,
+                                                np.where(occupancy_map.mean < 0.25, 0, -1)))
+    np.testing.assert_array_equal(cells, expected)
+    assert (cells == -1).sum() > 2       # unknown survives the round trip (nav2's own 0.25 would not)
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "map.pgm")), read_pgm(tmp_path / "map.pgm"))
+
+
+def test_nav2_thresholds_are_parameters(occupancy_map, tmp_path):
+    export("nav2", occupancy_map, tmp_path, occupied_p=0.9, free_p=0.1, basename="strict")
+    cells, _ = nav2_load(tmp_path / "strict.yaml")
+    assert (cells == 100).sum() == 2 and (cells == 0).sum() == 2     # strict inequalities, as nav2
+    with pytest.raises(radarmap.ConfigError, match="exporter.free_p: must be below occupied_p"):
+        export("nav2", occupancy_map, tmp_path, occupied_p=0.3, free_p=0.4)
+
+
+def test_npz_round_trip(occupancy_map, tmp_path):
+    export("npz", occupancy_map, tmp_path)
+    back = read_map_npz(tmp_path / "map.npz")
+    assert back.spec == occupancy_map.spec and back.variance_meaning == occupancy_map.variance_meaning
+    np.testing.assert_allclose(back.mean, occupancy_map.mean, rtol=1e-6)
+    np.testing.assert_allclose(back.variance, occupancy_map.variance, rtol=1e-6)
+    np.testing.assert_array_equal(back.observations, occupancy_map.observations)
+    np.testing.assert_allclose(back.layers["log_odds"], occupancy_map.layers["log_odds"])
+
+
+def test_png_images(occupancy_map, tmp_path):
+    written = export("png", occupancy_map, tmp_path)
+    assert [p.name for p in written] == ["map_mean.png", "map_variance.png"]
+    for path in written:
+        with Image.open(path) as image:
+            assert image.format == "PNG" and image.width >= 300 and image.height >= 200
+    assert not list(tmp_path.glob(".*tmp"))

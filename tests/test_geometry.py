@@ -1,0 +1,250 @@
+"""SE(2) algebra, pose interpolation and the polar-to-grid projection (method.md section 6)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from helpers import make_scan
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from radarmap import Detections, GridSpec, Likelihoods, Pose2D
+from radarmap.geometry import (
+    AzimuthLookup,
+    compose,
+    interpolate_poses,
+    inverse,
+    project_to_grid,
+    se2_exp,
+    se2_log,
+)
+
+finite = st.floats(-50, 50, allow_nan=False)
+angle = st.floats(-math.pi + 1e-6, math.pi - 1e-6, allow_nan=False)
+poses = st.tuples(finite, finite, angle)
+
+
+def matrix(p) -> np.ndarray:
+    return Pose2D(*p).as_matrix()
+
+
+@given(poses, poses)
+def test_compose_and_inverse_match_matrix_products(a, b):
+    np.testing.assert_allclose(Pose2D.from_matrix(matrix(a) @ matrix(b)).as_array(), compose(a, b), atol=1e-9)
+    np.testing.assert_allclose(Pose2D.from_matrix(np.linalg.inv(matrix(a))).as_array(), inverse(a), atol=1e-9)
+    np.testing.assert_allclose(Pose2D(*a).compose(Pose2D(*b)).as_array(), compose(a, b), atol=1e-9)
+    np.testing.assert_allclose(Pose2D(*a).inverse().as_array(), inverse(a), atol=1e-9)
+
+
+@given(poses)
+def test_transform_matches_the_matrix(a):
+    points = np.array([[1.0, 2.0], [-3.0, 0.5]])
+    expected = (matrix(a) @ np.c_[points, np.ones(2)].T).T[:, :2]
+    np.testing.assert_allclose(Pose2D(*a).transform(points), expected, atol=1e-9)
+
+
+@given(st.tuples(finite, finite, angle))
+def test_se2_log_inverts_exp(twist):
+    np.testing.assert_allclose(se2_log(se2_exp(twist)), twist, atol=1e-7)
+
+
+def test_exp_of_a_constant_velocity_twist_is_a_circular_arc():
+    v, omega = 3.0, 0.8   # 1 s at 3 m/s, turning 0.8 rad/s: the arc of radius v / omega
+    radius = v / omega
+    np.testing.assert_allclose(se2_exp([v, 0.0, omega]),
+                               [radius * math.sin(omega), radius * (1 - math.cos(omega)), omega], atol=1e-12)
+    np.testing.assert_allclose(se2_exp([v, 0.0, 1e-9]), [v, v * 1e-9 / 2, 1e-9], rtol=1e-9, atol=1e-15)
+
+
+def test_interpolation_follows_the_arc_and_extrapolates():
+    v, omega, radius = 2.0, 0.5, 4.0
+    arc = lambda t: np.array([radius * math.sin(omega * t), radius * (1 - math.cos(omega * t)), omega * t])  # noqa: E731
+    key_times = np.array([0, 1_000_000, 2_000_000])
+    keys = np.stack([arc(0), arc(1), arc(2)])
+    query = np.array([0, 250_000, 1_500_000, 2_000_000, 3_000_000, -500_000])
+    expected = np.stack([arc(t / 1e6) for t in query])
+    expected[:, 2] = (expected[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    np.testing.assert_allclose(interpolate_poses(query, key_times, keys), expected, atol=1e-9)
+    np.testing.assert_allclose(interpolate_poses(query, key_times[:1], keys[:1]), np.tile(keys[0], (6, 1)))
+    with pytest.raises(ValueError, match="strictly increasing"):
+        interpolate_poses(query, key_times[::-1], keys)
+
+
+def likelihoods(shape, theta_d=0.7, theta_fa=1e-3, informative=True):
+    return Likelihoods(theta_d=np.broadcast_to(theta_d, shape), theta_d_std=np.zeros(shape),
+                       theta_fa=np.broadcast_to(theta_fa, shape), theta_fa_std=np.zeros(shape),
+                       informative=np.broadcast_to(informative, shape))
+
+
+def detections(mask, pfa=1e-3):
+    mask = np.asarray(mask, dtype=bool)
+    zeros = np.zeros(mask.shape)
+    return Detections(mask=mask, threshold=zeros, noise_estimate=zeros, n_reference=np.zeros(1, int),
+                      tested=np.ones(1, bool), pfa=pfa)
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.tuples(st.floats(-20, 20), st.floats(-20, 20)), angle, st.integers(0, 89), st.integers(5, 299))
+def test_a_point_target_lands_in_its_cell_from_any_pose(target, yaw, a, k):
+    """Place the sensor so that the map point ``target`` is the centre of bin (a, k)."""
+    cell_m = 0.25
+    offset = (np.asarray(target) / cell_m) % 1.0
+    assume(np.all(np.minimum(offset, 1.0 - offset) > 1e-3))   # not on a cell boundary
+    n_az, n_bins, resolution = 90, 300, 0.1
+    azimuths = 2 * np.pi * np.arange(n_az) / n_az
+    r = (k + 0.5) * resolution
+    heading = yaw + azimuths[a]
+    pose = Pose2D(target[0] - r * math.cos(heading), target[1] - r * math.sin(heading), yaw)
+    mask = np.zeros((n_az, n_bins), dtype=bool)
+    mask[a, k] = True
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=resolution, azimuths_rad=azimuths, pose=pose)
+    grid = GridSpec(resolution_m=cell_m, size_m=(120.0, 120.0))
+    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    n_y, n_x = grid.shape
+    iy, ix = math.floor((target[1] - grid.origin_m[1]) / cell_m), math.floor((target[0] - grid.origin_m[0]) / cell_m)
+    detected = m.cells[m.detected]
+    assert iy * n_x + ix in detected.tolist()
+    assert m.n_bins[m.cells == iy * n_x + ix].item() >= 1
+    # other detected cells hold no bin centre of their own and lie next to the target's bin
+    others = detected[detected != iy * n_x + ix]
+    assert np.all(m.n_bins[np.isin(m.cells, others)] == 1)
+    oy, ox = np.divmod(others, n_x)
+    arc = r * 2 * np.pi / n_az
+    assert np.all(np.hypot(ox - ix, oy - iy) * cell_m <= arc + 2 * cell_m)
+    assert np.unique(m.cells).size == m.cells.size
+
+
+def brute_force_cells(scan, mask, theta_d, theta_fa, grid):
+    """Per cell, by a loop over bins: the bins whose centre falls inside, and the aggregate."""
+    n_y, n_x = grid.shape
+    found = {}
+    for a in range(scan.n_azimuths):
+        pose = scan.poses_per_azimuth()[a]
+        for k in range(scan.n_bins):
+            r = (k + 0.5) * scan.resolution_m
+            h = pose[2] + scan.azimuths_rad[a]
+            ix = math.floor((pose[0] + r * math.cos(h) - grid.origin_m[0]) / grid.resolution_m)
+            iy = math.floor((pose[1] + r * math.sin(h) - grid.origin_m[1]) / grid.resolution_m)
+            if 0 <= ix < n_x and 0 <= iy < n_y:
+                found.setdefault(iy * n_x + ix, []).append((a, k))
+    out = {}
+    for cell, bins in found.items():
+        td = np.array([theta_d[b] for b in bins])
+        tf = np.array([theta_fa[b] for b in bins])
+        star = int(np.argmax(td))
+        others = np.prod(np.delete(1 - tf, star))
+        out[cell] = (any(mask[b] for b in bins), 1 - (1 - td[star]) * others, 1 - np.prod(1 - tf), len(bins))
+    return out
+
+
+def test_aggregation_matches_a_loop_over_bins():
+    rng = np.random.default_rng(1)
+    n_az, n_bins = 24, 60
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=0.1, pose=Pose2D(0.3, -0.2, 0.4))
+    mask = rng.random((n_az, n_bins)) < 0.05
+    theta_d = rng.uniform(0.2, 0.9, (n_az, n_bins))
+    theta_fa = rng.uniform(1e-4, 1e-2, (n_az, n_bins))
+    grid = GridSpec(resolution_m=0.5, size_m=(16.0, 16.0))
+    lik = Likelihoods(theta_d, np.zeros((n_az, n_bins)), theta_fa, np.zeros((n_az, n_bins)), np.ones(1, bool))
+    m = project_to_grid(scan, detections(mask), lik, grid)
+    expected = brute_force_cells(scan, mask, theta_d, theta_fa, grid)
+    aggregated = m.n_bins > 1
+    assert aggregated.sum() > 20
+    got = {int(c): i for i, c in enumerate(m.cells)}
+    for cell, (det, td, tf, n) in expected.items():
+        i = got[cell]
+        assert (m.detected[i], m.n_bins[i]) == (det, n)
+        assert m.theta_d[i] == pytest.approx(td, rel=1e-12)
+        assert m.theta_fa[i] == pytest.approx(tf, rel=1e-9)
+    assert np.unique(m.cells).size == m.cells.size
+
+
+def test_detections_are_never_lost_when_bins_are_finer_than_cells():
+    rng = np.random.default_rng(2)
+    n_az, n_bins = 360, 2000
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=0.02, pose=Pose2D(0.1, 0.05, 0.2))
+    mask = rng.random((n_az, n_bins)) < 1e-3
+    grid = GridSpec(resolution_m=0.5, size_m=(100.0, 100.0))
+    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    expected = {c for c, v in brute_force_cells(scan, mask, np.full(mask.shape, 0.7), np.full(mask.shape, 1e-3),
+                                                grid).items() if v[0]}
+    assert set(m.cells[m.detected].tolist()) == expected
+    # near the sensor many bins share a cell, yet each cell is measured once
+    assert m.n_bins.max() > 100 and np.unique(m.cells).size == m.cells.size
+
+
+def test_cells_finer_than_bins_take_the_nearest_bin():
+    n_az, n_bins, resolution = 36, 40, 1.0   # 10 degree beams: 7 m apart at 40 m
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=resolution)
+    grid = GridSpec(resolution_m=0.5, size_m=(100.0, 100.0))
+    rng = np.random.default_rng(3)
+    mask = rng.random((n_az, n_bins)) < 0.1
+    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    x, y = grid.cell_centres()
+    xx, yy = np.meshgrid(x, y)
+    in_range = (np.hypot(xx, yy) < n_bins * resolution - 0.5).ravel()
+    observed = np.zeros(grid.n_cells, dtype=bool)
+    observed[m.cells] = True
+    assert observed[in_range].all()
+    assert not observed[(np.hypot(xx, yy) > n_bins * resolution + 0.5).ravel()].any()
+    # a cell with no bin centre: its nearest bin by angle and range decides
+    n_y, n_x = grid.shape
+    for cx, cy in [(30.3, 2.9), (-25.2, 18.1), (5.1, -37.7)]:
+        ix, iy = int((cx + 50) // 0.5), int((cy + 50) // 0.5)
+        cell = iy * n_x + ix
+        i = int(np.flatnonzero(m.cells == cell)[0])
+        centre = (grid.origin_m[0] + (ix + 0.5) * 0.5, grid.origin_m[1] + (iy + 0.5) * 0.5)
+        a = int(np.rint(math.atan2(centre[1], centre[0]) % (2 * math.pi) / (2 * math.pi / n_az))) % n_az
+        k = int(math.hypot(*centre) // resolution)
+        assert m.n_bins[i] == 1 and m.detected[i] == mask[a, k]
+
+
+def test_a_sector_scan_claims_no_cell_outside_its_sector():
+    azimuths = np.deg2rad(np.arange(0.0, 90.0, 5.0))
+    scan = make_scan(np.ones((azimuths.size, 30)), resolution_m=1.0, azimuths_rad=azimuths)
+    grid = GridSpec(resolution_m=0.5, size_m=(80.0, 80.0))
+    m = project_to_grid(scan, detections(np.zeros((azimuths.size, 30))), likelihoods((azimuths.size, 30)), grid)
+    x, y = grid.cell_centres()
+    xx, yy = np.meshgrid(x, y)
+    bearing = np.degrees(np.arctan2(yy, xx)).ravel()[m.cells]
+    assert bearing.min() > -2.5 - 1.0 and bearing.max() < 87.5 + 2.5 + 1.0
+
+
+def test_uninformative_bins_are_left_out():
+    scan = make_scan(np.ones((8, 20)), resolution_m=1.0)
+    informative = np.ones(20, bool)
+    informative[:5] = False
+    m = project_to_grid(scan, detections(np.ones((8, 20))), likelihoods((8, 20), informative=informative),
+                        GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)))
+    x, y = GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)).cell_centres()
+    radius = np.hypot(*np.meshgrid(x, y)).ravel()[m.cells]
+    assert radius.min() > 4.0
+
+
+def test_each_azimuth_uses_its_own_pose():
+    n_az, n_bins = 4, 10
+    azimuths = np.zeros(n_az)            # all beams along the sensor's x axis
+    per_azimuth = np.array([[0.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 4.0, 0.0], [0.0, 6.0, 0.0]])
+    mask = np.zeros((n_az, n_bins), bool)
+    mask[:, 4] = True                    # a target 4.5 m ahead of every azimuth's own position
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=1.0, azimuths_rad=azimuths, azimuth_poses=per_azimuth)
+    grid = GridSpec(resolution_m=1.0, size_m=(20.0, 20.0), origin_m=(-10.0, -10.0))
+    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    n_x = grid.shape[1]
+    assert sorted(m.cells[m.detected].tolist()) == [(10 + y) * n_x + 14 for y in (0, 2, 4, 6)]
+
+
+def test_azimuth_lookup_agrees_with_a_brute_force_search():
+    rng = np.random.default_rng(4)
+    bearings = rng.uniform(-10, 10, 500)
+    for azimuths in (-2 * np.pi * (np.arange(400) + 0.5) / 400, np.sort(rng.uniform(0, 2 * np.pi, 50))):
+        index, within = AzimuthLookup(azimuths)(bearings)
+        distance = np.abs((bearings[:, None] - azimuths[None, :] + np.pi) % (2 * np.pi) - np.pi)
+        np.testing.assert_allclose(distance[np.arange(500), index], distance.min(axis=1), atol=1e-12)
+        # within: no farther than half the gap from the nearest azimuth to its nearer neighbour
+        gaps = np.abs((azimuths[:, None] - azimuths[None, :] + np.pi) % (2 * np.pi) - np.pi)
+        np.fill_diagonal(gaps, np.inf)
+        half = gaps.min(axis=1)[index] / 2
+        np.testing.assert_array_equal(within, distance.min(axis=1) <= half * (1 + 1e-9))

@@ -1,0 +1,168 @@
+"""The Oxford log format and the ``oxford`` source, on logs written by the tests."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import radarmap
+from radarmap import BuildContext, ConfigError, DataError, GridSpec
+from radarmap.formats import oxford
+from radarmap.geometry import compose, inverse
+
+
+def test_polar_png_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    stamps = 1547131046353776 + np.arange(5) * 625
+    encoder = np.array([13, 27, 41, 55, 5599])
+    counts = rng.integers(0, 256, (5, 40), dtype=np.uint8)
+    oxford.encode_polar_png(tmp_path / "s.png", stamps, encoder, counts)
+    with Image.open(tmp_path / "s.png") as image:
+        assert image.mode == "L" and image.size == (51, 5)
+    decoded = oxford.decode_polar_png(tmp_path / "s.png")
+    np.testing.assert_array_equal(decoded.timestamps_us, stamps)
+    np.testing.assert_array_equal(decoded.encoder, encoder)
+    np.testing.assert_array_equal(decoded.counts, counts)
+    assert decoded.valid.all()
+
+
+def test_bad_pngs_are_clear_errors(tmp_path):
+    good = tmp_path / "good.png"
+    oxford.encode_polar_png(good, np.arange(4), np.arange(4), np.zeros((4, 30), np.uint8))
+    data = good.read_bytes()
+    (tmp_path / "truncated.png").write_bytes(data[: len(data) // 2])
+    (tmp_path / "garbage.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    Image.new("RGB", (20, 4)).save(tmp_path / "rgb.png")
+    Image.new("L", (8, 4)).save(tmp_path / "narrow.png")
+    oxford.encode_polar_png(tmp_path / "backwards.png", np.array([5, 4, 3, 2]), np.arange(4), np.zeros((4, 30), np.uint8))
+    oxford.encode_polar_png(tmp_path / "encoder.png", np.arange(4), np.array([0, 1, 6000, 3]), np.zeros((4, 30), np.uint8))
+    cases = {
+        "truncated.png": "cannot decode PNG .*corrupt or truncated",
+        "garbage.png": "cannot decode PNG",
+        "rgb.png": "has image mode 'RGB', expected 8-bit grayscale",
+        "narrow.png": r"has shape \(4, 8\), expected rows of 11 metadata bytes",
+        "backwards.png": "azimuth timestamps decrease at row 1",
+        "encoder.png": "encoder count 6000 at row 2 is not below the encoder size 5600",
+        "missing.png": "no such file",
+    }
+    for name, pattern in cases.items():
+        with pytest.raises(DataError, match=pattern) as info:
+            oxford.decode_polar_png(tmp_path / name)
+        assert str(info.value).startswith(str(tmp_path / name))
+
+
+def test_power_and_angle_conversions():
+    counts = np.arange(256, dtype=np.uint8)
+    power = oxford.counts_to_power(counts, 0.5)
+    assert power[0] == 1.0 and power[20] == pytest.approx(10.0)      # 20 counts of 0.5 dB = 10 dB
+    np.testing.assert_array_equal(oxford.power_to_counts(power, 0.5), counts)
+    assert oxford.power_to_counts(np.array([0.0, 1e-9, 1e40]), 0.5).tolist() == [0, 0, 255]
+    encoder = np.array([0, 13, 1400, 2800, 5599])
+    azimuth = oxford.encoder_to_azimuth(encoder)
+    assert azimuth[2] == pytest.approx(-math.pi / 2)   # a quarter turn clockwise seen from above
+    np.testing.assert_array_equal(oxford.azimuth_to_encoder(azimuth), encoder)
+
+
+def test_pose_reflection_preserves_composition():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    flip = oxford.oxford_to_radarmap
+    np.testing.assert_allclose(flip(compose(a, b)), compose(flip(a), flip(b)), atol=1e-12)
+    np.testing.assert_allclose(flip(flip(a)), a)
+
+
+def write_odometry(path, rows):
+    header = ",".join(oxford.ODOMETRY_COLUMNS)
+    lines = [header] + [f"{s},{d},{x},{y},0,0,0,{yaw},{sr},{dr}" for s, d, x, y, yaw, sr, dr in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_odometry_errors_name_file_line_and_column(tmp_path):
+    path = tmp_path / "odo.csv"
+    path.write_text("source_timestamp,x\n1,2\n")
+    with pytest.raises(DataError, match=r"odo\.csv: header lacks column\(s\) destination_timestamp, y, z"):
+        oxford.read_odometry(path)
+    write_odometry(path, [(10, 5, "1.0", "abc", "0", 3, 1)])
+    with pytest.raises(DataError, match=r"odo\.csv:2: column 'y' is 'abc', expected a number"):
+        oxford.read_odometry(path)
+    with pytest.raises(DataError, match="no such odometry file"):
+        oxford.read_odometry(tmp_path / "none.csv")
+
+
+def test_keyframes_chain_rows_in_radarmaps_axes_and_report_gaps(tmp_path):
+    path = tmp_path / "odo.csv"
+    # scans 100, 200, 300 (file stamps); poses at mid-scan 150, 250, 350; one row before and after
+    write_odometry(path, [(150, 50, 1.0, 0.0, 0.0, 100, 0), (250, 150, 2.0, -0.5, -0.1, 200, 100),
+                          (350, 250, 2.0, 0.0, 0.2, 300, 200), (450, 350, 1.0, 0.0, 0.0, 400, 300)])
+    times, poses, first = oxford.scan_keyframes(oxford.read_odometry(path), [100, 200, 300], "odo.csv")
+    assert times.tolist() == [50, 150, 250, 350, 450] and first == 1
+    step1 = oxford.oxford_to_radarmap([2.0, -0.5, -0.1])
+    step2 = oxford.oxford_to_radarmap([2.0, 0.0, 0.2])
+    np.testing.assert_allclose(poses[1], [0, 0, 0])
+    np.testing.assert_allclose(poses[2], step1)
+    np.testing.assert_allclose(poses[3], compose(step1, step2))
+    np.testing.assert_allclose(poses[0], inverse([1.0, 0.0, 0.0]))
+    assert poses[2][1] == pytest.approx(0.5)      # Oxford's y right becomes y left
+    with pytest.raises(DataError, match=r"odo\.csv: no row links scan 300 to scan 333"):
+        oxford.scan_keyframes(oxford.read_odometry(path), [200, 300, 333], "odo.csv")
+
+
+@pytest.fixture
+def simulated_log(tmp_path):
+    """Eight scans of the simulated car park, written in the Oxford format."""
+    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(5))
+    source = radarmap.create("source", {"type": "simulator", "scene": "carpark", "n_scans": 8, "n_azimuths": 80,
+                                        "n_bins": 200, "resolution_m": 0.4}, context=context)
+    assert oxford.write_log(source, tmp_path, db_per_count=0.5) == 8
+    return source, tmp_path
+
+
+def test_simulated_log_reads_back_as_the_simulated_scans(simulated_log):
+    source, path = simulated_log
+    reader = radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4})
+    written, read = list(source), list(reader)
+    assert reader.n_scans_yielded == 8 and len(read) == 8
+    for a, b in zip(written, read):
+        assert b.timestamp_us == a.timestamp_us and b.power.shape == a.power.shape
+        np.testing.assert_array_equal(b.azimuth_timestamps_us, a.azimuth_timestamps_us)
+        np.testing.assert_array_equal(b.power, oxford.counts_to_power(oxford.power_to_counts(a.power, 0.5), 0.5))
+        np.testing.assert_allclose(np.cos(b.azimuths_rad - a.azimuths_rad), 1.0, atol=1e-12)
+        # the path is straight here (x from 5 to 15 m): interpolated poses are exact to the µs stamps
+        np.testing.assert_allclose(b.poses_per_azimuth(), a.poses_per_azimuth(), atol=1e-4)
+    assert (path / "radar.timestamps").read_text().splitlines()[0] == f"{written[0].timestamp_us} 1"
+
+
+def test_max_scans_and_identity_poses(simulated_log):
+    _, path = simulated_log
+    reader = radarmap.create("source", {"type": "oxford", "path": str(path), "max_scans": 3, "poses": "identity"})
+    scans = list(reader)
+    assert len(scans) == 3 and reader.n_scans_yielded == 3 and reader.expected_scans == 3
+    assert all(np.all(s.poses_per_azimuth() == 0) for s in scans)
+
+
+def test_bad_logs(simulated_log):
+    _, path = simulated_log
+    pngs = sorted((path / "radar").glob("*.png"))
+    # a scan of another width
+    stamps = np.arange(80) + int(pngs[3].stem)
+    oxford.encode_polar_png(pngs[3], stamps, np.arange(80), np.zeros((80, 150), np.uint8))
+    with pytest.raises(DataError, match=rf"{pngs[3].name}: has 150 range bins, expected 200"):
+        list(radarmap.create("source", {"type": "oxford", "path": str(path)}))
+    # odometry that stops short of the log
+    rows = (path / "gt" / "radar_odometry.csv").read_text().splitlines()
+    (path / "gt" / "radar_odometry.csv").write_text("\n".join(rows[:4]) + "\n")
+    with pytest.raises(DataError, match=r"radar_odometry\.csv: no row links scan \d+ to scan \d+"):
+        list(radarmap.create("source", {"type": "oxford", "path": str(path)}))
+    (path / "radar" / "notes.png").write_bytes(b"")
+    with pytest.raises(DataError, match=r"notes\.png: file name is not a UNIX timestamp"):
+        radarmap.create("source", {"type": "oxford", "path": str(path)})
+
+
+def test_missing_odometry_is_a_config_error(simulated_log):
+    _, path = simulated_log
+    (path / "gt" / "radar_odometry.csv").unlink()
+    with pytest.raises(ConfigError, match=r"source.poses: odometry, but .*radar_odometry\.csv does not exist"):
+        radarmap.create("source", {"type": "oxford", "path": str(path)})

@@ -1,0 +1,150 @@
+"""The pipeline: built from objects or from a config, observer hooks, errors, progress."""
+
+from __future__ import annotations
+
+import io
+import types
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+import radarmap
+from radarmap import BuildContext, DataError, GridSpec, PluginError, ScanSource, SourceParams, hookimpl
+from radarmap.config import RawConfig
+from radarmap.pipeline import Pipeline, build_pipeline
+from radarmap.plugin_manager import PluginHost
+from radarmap_plugins.observers.progress import ProgressLine, format_progress
+
+CONFIG = {
+    "source": {"type": "simulator", "scene": "carpark", "n_scans": 3, "n_azimuths": 60, "n_bins": 100},
+    "noise_model": "exponential",
+    "detector": {"type": "fixed", "pfa": 1e-3},
+    "likelihood": "fixed_pd",
+    "filter": "binary_bayes",
+    "grid": {"resolution_m": 0.5, "size_m": [40.0, 40.0]},
+}
+
+
+def test_a_pipeline_built_from_objects_without_yaml_or_plugins():
+    grid = GridSpec(resolution_m=0.5, size_m=(40.0, 40.0))
+    context = BuildContext(grid=grid, rng=np.random.default_rng(0))
+    parts = {kind: radarmap.create(kind, CONFIG[kind], context=context)
+             for kind in ("source", "noise_model", "detector", "likelihood", "filter")}
+    pipeline = Pipeline(grid=grid, **parts)
+    steps = list(pipeline.steps())
+    assert [s.scan.index for s in steps] == [0, 1, 2]
+    assert set(steps[0].timings_s) == {"source", "noise_model", "detector", "likelihood", "projection", "filter"}
+    summary = pipeline.run()
+    assert summary.scans_processed == 3 and summary.scans_yielded == 3 and summary.error is None
+    assert summary.cell_updates > 0 and summary.detections > 0
+    assert pipeline.filter.map().observations.max() == 6      # steps() then run(): six scans in all
+
+
+def test_observers_see_the_run_in_order():
+    calls = []
+    observer = types.ModuleType("recorder")
+    observer.radarmap_run_started = hookimpl(lambda pipeline, config: calls.append(("start", config["seed"])))
+    observer.radarmap_scan_done = hookimpl(lambda step: calls.append(("scan", step.scan.index)))
+    observer.radarmap_run_finished = hookimpl(lambda summary: calls.append(("end", summary.scans_processed)))
+    host = PluginHost(load_entrypoints=False, plugins=[observer])
+    build_pipeline(RawConfig(dict(CONFIG, seed=4), None, "t"), host=host).pipeline.run()
+    assert calls == [("start", 4), ("scan", 0), ("scan", 1), ("scan", 2), ("end", 3)]
+
+
+def test_an_observer_that_raises_is_named():
+    observer = types.ModuleType("faulty_viewer")
+
+    def fail(step):
+        raise KeyError("window")
+
+    observer.radarmap_scan_done = hookimpl(fail)
+    host = PluginHost(load_entrypoints=False, plugins=[observer])
+    pipeline = build_pipeline(RawConfig(CONFIG, None, "t"), host=host).pipeline
+    with pytest.raises(PluginError, match=r"plugin 'faulty_viewer' .*observer radarmap_scan_done raised KeyError"):
+        pipeline.run()
+    assert pipeline.summary.error is not None
+
+
+class NaNSource(ScanSource):
+    name = "nan_source"
+
+    @dataclass(frozen=True)
+    class Params(SourceParams):
+        pass
+
+    def _scans(self):
+        power = np.ones((4, 10))
+        yield radarmap.Scan(power, np.zeros(4), 1.0, 0, radarmap.Pose2D(), index=0, label="log.bin scan 0")
+        power[1, 3] = np.nan
+        yield radarmap.Scan(power, np.zeros(4), 1.0, 1, radarmap.Pose2D(), index=1, label="log.bin scan 1")
+
+
+class BuggyDetector:
+    name = "buggy"
+
+    @dataclass(frozen=True)
+    class Params:
+        pass
+
+    pfa = 1e-3
+
+    def __init__(self, params, *, context):
+        pass
+
+    def detect(self, power):
+        return power[10_000]
+
+    def pd(self, snr, n_reference=0):
+        return snr
+
+
+def host_with(**hooks):
+    module = types.ModuleType("extra")
+    for name, classes in hooks.items():
+        setattr(module, name, hookimpl(lambda classes=classes: classes))
+    return PluginHost(load_entrypoints=False, plugins=[module])
+
+
+def test_bad_data_from_a_source_names_the_scan():
+    host = host_with(radarmap_sources=[NaNSource])
+    pipeline = build_pipeline(RawConfig(dict(CONFIG, source="nan_source"), None, "t"), host=host).pipeline
+    with pytest.raises(DataError, match=r"^log\.bin scan 1: power is nan at azimuth 1, bin 3"):
+        pipeline.run()
+    assert pipeline.summary.scans_processed == 1
+
+
+def test_a_component_bug_names_the_stage_component_and_scan():
+    host = host_with(radarmap_detectors=[BuggyDetector])
+    pipeline = build_pipeline(RawConfig(dict(CONFIG, detector="buggy"), None, "t"), host=host).pipeline
+    with pytest.raises(PluginError, match=r"detector 'buggy' failed on simulated carpark scan 0: IndexError"):
+        pipeline.run()
+
+
+def test_random_streams_are_per_slot():
+    """Adding an exporter or changing the filter leaves the source's random numbers alone."""
+    def first_scan(config):
+        return next(iter(build_pipeline(RawConfig(config, None, "t")).pipeline.source)).power
+
+    base = first_scan(CONFIG)
+    assert np.array_equal(base, first_scan(dict(CONFIG, output={"exporters": ["npz"]})))
+    assert np.array_equal(base, first_scan(dict(CONFIG, filter={"type": "binary_bayes", "clamp_min": None})))
+    assert not np.array_equal(base, first_scan(dict(CONFIG, seed=1)))
+
+
+def test_progress_line():
+    assert format_progress(12, 198, 1.5) == "scan 12/198  8.0 scans/s  0:23 left"
+    assert format_progress(3, None, 1.0) == "scan 3  3.0 scans/s"
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    stream = Terminal()
+    line = ProgressLine(10, stream)
+    line.start -= 10.0                # as if the run had been going for 10 s
+    for _ in range(10):
+        line.update()
+    line.close()
+    text = stream.getvalue()
+    assert text.startswith("\rscan 1/10") and text.endswith("\n") and "scan 10/10" in text

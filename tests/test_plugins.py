@@ -1,0 +1,236 @@
+"""The plugin host: registration, entry points, and the errors plugin authors see."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+import sys
+import textwrap
+import types
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import radarmap
+from radarmap import PluginError, hookimpl, hookspecs
+from radarmap.plugin_manager import BUILTIN_PLUGINS, PluginHost, hook_names
+from radarmap.registry import KINDS, Registry
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def plugin_module(name: str, **hooks) -> types.ModuleType:
+    """A throwaway plugin module holding the given hook implementations."""
+    module = types.ModuleType(name)
+    for hook, function in hooks.items():
+        setattr(module, hook, hookimpl(function))
+    return module
+
+
+class GoodDetector:
+    name = "fixed"
+
+    @dataclass(frozen=True)
+    class Params:
+        pfa: float = 1e-3
+
+    def __init__(self, params, *, context):
+        self.params = params
+
+    def detect(self, power):
+        raise NotImplementedError
+
+    def pd(self, snr, n_reference=0):
+        return snr
+
+
+def test_builtins_register_through_the_hook_path(host):
+    assert [p.name for p in host.plugins()] == list(BUILTIN_PLUGINS)
+    names = {kind: Registry(kind, host).names() for kind in KINDS}
+    assert names["source"] == ["oxford", "simulator"]
+    assert names["detector"] == ["fixed"]
+    assert names["exporter"] == ["nav2", "npz", "png"]
+    entry = Registry("filter", host).get("binary_bayes", "filter.type")
+    assert entry.plugin.name == "radarmap_plugins.filters"
+    assert entry.plugin.distribution == "radarmap"
+
+
+def test_every_hook_is_documented():
+    for name in hook_names():
+        doc = inspect.getdoc(getattr(hookspecs, name))
+        assert doc and len(doc) > 60, f"hook {name} lacks a docstring"
+
+
+def test_readme_names_every_hook_with_its_signature():
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    for name in hook_names():
+        params = ", ".join(inspect.signature(getattr(hookspecs, name)).parameters)
+        assert f"{name}({params})" in readme, f"README does not document {name}({params})"
+
+
+def test_duplicate_name_names_both_providers():
+    duplicate = plugin_module("dup_plugin", radarmap_detectors=lambda: [GoodDetector])
+    host = PluginHost(load_entrypoints=False, plugins=[duplicate])
+    with pytest.raises(PluginError) as info:
+        Registry("detector", host)
+    message = str(info.value)
+    assert "detector 'fixed' is provided twice" in message
+    assert "radarmap_plugins.detectors" in message and "dup_plugin" in message
+    assert "FixedThresholdDetector" in message and "GoodDetector" in message
+
+
+def test_unknown_hook_is_an_error_naming_the_plugin():
+    typo = plugin_module("typo_plugin", radarmap_detector=lambda: [GoodDetector])
+    with pytest.raises(PluginError, match=r"plugin 'typo_plugin'.*implements a hook radarmap does not define"):
+        PluginHost(load_entrypoints=False, plugins=[typo])
+
+
+def test_hook_implementation_with_an_unknown_argument():
+    bad = plugin_module("args_plugin", radarmap_detectors=lambda registry: [GoodDetector])
+    with pytest.raises(PluginError, match=r"plugin 'args_plugin'.*invalid hook implementation.*registry"):
+        PluginHost(load_entrypoints=False, plugins=[bad])
+
+
+@pytest.mark.parametrize("mutation, message", [
+    ("instance", "expected a class \\(not an instance\\)"),
+    ("no_name", "needs a class attribute `name`"),
+    ("bad_name", "needs a class attribute `name`, a lowercase identifier"),
+    ("no_params", "needs a nested dataclass `Params`"),
+    ("mutable_params", "`Params` must be a frozen dataclass"),
+    ("type_field", "may not have a field named 'type'"),
+    ("no_method", "lacks the method\\(s\\) detect"),
+])
+def test_malformed_component_classes(mutation, message):
+    attributes = dict(vars(GoodDetector))
+    attributes.pop("__dict__", None)
+    attributes.pop("__weakref__", None)
+    if mutation == "no_name":
+        attributes.pop("name")
+    if mutation == "bad_name":
+        attributes["name"] = "My-Detector"
+    if mutation == "no_params":
+        attributes.pop("Params")
+    if mutation == "mutable_params":
+        attributes["Params"] = dataclass(type("Params", (), {"__annotations__": {"pfa": float}, "pfa": 1e-3}))
+    if mutation == "type_field":
+        attributes["Params"] = dataclass(frozen=True)(type("Params", (), {"__annotations__": {"type": str},
+                                                                          "type": "x"}))
+    if mutation == "no_method":
+        attributes.pop("detect")
+    cls = type("Broken", (), attributes)
+    returned = cls(cls.Params(), context=None) if mutation == "instance" else cls
+    host = PluginHost(load_entrypoints=False, plugins=[plugin_module("broken", radarmap_detectors=lambda: [returned])])
+    with pytest.raises(PluginError, match=message) as info:
+        Registry("detector", host)
+    assert "plugin 'broken'" in str(info.value)
+
+
+def test_source_params_must_take_max_scans():
+    class Source:
+        name = "static"
+
+        @dataclass(frozen=True)
+        class Params:
+            path: str = ""
+
+        def __iter__(self):
+            return iter(())
+
+    host = PluginHost(load_entrypoints=False, plugins=[plugin_module("src", radarmap_sources=lambda: [Source])])
+    with pytest.raises(PluginError, match="must inherit from radarmap.SourceParams"):
+        Registry("source", host)
+
+
+def test_a_hook_that_raises_is_attributed():
+    def explode():
+        raise RuntimeError("boom")
+
+    host = PluginHost(load_entrypoints=False, plugins=[plugin_module("exploding", radarmap_filters=explode)])
+    with pytest.raises(PluginError, match=r"plugin 'exploding'.*radarmap_filters raised RuntimeError: boom"):
+        Registry("filter", host)
+
+
+def _install_fake_distribution(tmp_path: Path, monkeypatch, module_source: str, name: str = "fake-dist",
+                               version: str = "1.2.3") -> None:
+    """A distribution on sys.path with an entry point in group radarmap, without pip."""
+    module = f"fake_radarmap_plugin_{tmp_path.name.replace('-', '_')}"
+    info = tmp_path / f"{name.replace('-', '_')}-{version}.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
+    (info / "entry_points.txt").write_text(f"[radarmap]\nfake = {module}\n")
+    (tmp_path / f"{module}.py").write_text(textwrap.dedent(module_source))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+
+
+GO_PLUGIN = """
+    from dataclasses import dataclass
+    from radarmap import hookimpl
+
+    class Extra:
+        name = "extra_detector"
+
+        @dataclass(frozen=True)
+        class Params:
+            pfa: float = 1e-3
+
+        def __init__(self, params, *, context):
+            self.params = params
+
+        def detect(self, power):
+            raise NotImplementedError
+
+        def pd(self, snr, n_reference=0):
+            return snr
+
+    @hookimpl
+    def radarmap_detectors():
+        return [Extra]
+"""
+
+
+def test_entry_point_plugin_is_loaded_with_its_distribution(tmp_path, monkeypatch):
+    _install_fake_distribution(tmp_path, monkeypatch, GO_PLUGIN)
+    host = PluginHost(load_entrypoints=True)
+    entry = Registry("detector", host).get("extra_detector", "detector.type")
+    assert (entry.plugin.name, entry.plugin.distribution, entry.plugin.version) == ("fake", "fake-dist", "1.2.3")
+
+
+def test_environment_disables_and_narrows_entry_points(tmp_path, monkeypatch):
+    _install_fake_distribution(tmp_path, monkeypatch, GO_PLUGIN)
+    # the test session sets RADARMAP_DISABLE_PLUGIN_AUTOLOAD, so the default skips entry points
+    assert "extra_detector" not in Registry("detector", PluginHost()).names()
+    monkeypatch.delenv("RADARMAP_DISABLE_PLUGIN_AUTOLOAD")
+    monkeypatch.setenv("RADARMAP_LOAD_PLUGINS", "some-other-dist")
+    assert "extra_detector" not in Registry("detector", PluginHost()).names()
+    monkeypatch.setenv("RADARMAP_LOAD_PLUGINS", "fake-dist")
+    assert "extra_detector" in Registry("detector", PluginHost()).names()
+
+
+def test_entry_point_that_fails_to_import(tmp_path, monkeypatch):
+    _install_fake_distribution(tmp_path, monkeypatch, "import not_a_module_anywhere\n", name="broken-dist",
+                               version="0.0.1")
+    with pytest.raises(PluginError) as info:
+        PluginHost(load_entrypoints=True)
+    message = str(info.value)
+    assert "plugin 'fake' (broken-dist 0.0.1) failed to import" in message
+    assert "ModuleNotFoundError" in message and "not_a_module_anywhere" in message
+
+
+def test_readme_plugin_example_registers_and_runs(monkeypatch):
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    section = readme[readme.index("## Writing a plugin"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    module = types.ModuleType("radarmap_mydetector")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    exec(compile(code, "README example", "exec"), module.__dict__)
+    host = PluginHost(load_entrypoints=False, plugins=[module])
+    detector = radarmap.create("detector", {"type": "mean_threshold", "factor": 15.0}, host=host)
+    power = np.ones((2, 50))
+    power[0, 10] = 1000.0
+    detections = detector.detect(power)
+    assert detections.mask.sum() == 1 and detections.mask[0, 10]
+    assert 0.0 < float(detector.pd(10.0)) < 1.0

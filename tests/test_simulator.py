@@ -1,0 +1,184 @@
+"""The simulator's sensor model against closed forms, brute force and Monte Carlo."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import radarmap
+from radarmap import BuildContext, GridSpec
+from radarmap_plugins.sources import radar_model
+from radarmap_plugins.sources.radar_model import OPAQUE, ObjectArrays
+from radarmap_plugins.sources.scenes import Path2D, rasterize, rounded_rectangle
+
+
+def objects(*specs) -> ObjectArrays:
+    """Objects from (kind, x, y, size, snr_db, attenuation) tuples; size is a radius or (hx, hy, yaw)."""
+    box = [s[0] == "box" for s in specs]
+    return ObjectArrays(
+        is_box=np.array(box),
+        centre_m=np.array([(s[1], s[2]) for s in specs], float),
+        radius_m=np.array([0.0 if b else s[3] for s, b in zip(specs, box)]),
+        half_size_m=np.array([s[3][:2] if b else (0.0, 0.0) for s, b in zip(specs, box)], float),
+        yaw_rad=np.array([s[3][2] if b else 0.0 for s, b in zip(specs, box)]),
+        snr=10 ** (np.array([s[4] for s in specs]) / 10),
+        attenuation_db_per_m=np.array([s[5] for s in specs], float),
+        multipath=np.array([True] * len(specs)),
+    )
+
+
+def test_ray_intervals_match_dense_sampling():
+    rng = np.random.default_rng(0)
+    scene = objects(("circle", 5.0, 1.0, 1.5, 10, OPAQUE), ("box", -3.0, 4.0, (2.0, 0.5, 0.6), 10, OPAQUE),
+                    ("circle", 0.0, 0.0, 0.8, 10, 1.0))
+    origins = rng.uniform(-6, 6, (200, 2))
+    angles = rng.uniform(-math.pi, math.pi, 200)
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    t_in, t_out = radar_model.ray_intervals(origins, directions, scene)
+    t = np.arange(0.0, 20.0, 1e-3)
+    points = origins[:, None, :] + t[None, :, None] * directions[:, None, :]
+    for j in range(3):
+        rel = points - scene.centre_m[j]
+        if scene.is_box[j]:
+            c, s = math.cos(scene.yaw_rad[j]), math.sin(scene.yaw_rad[j])
+            u, v = c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]
+            inside = (np.abs(u) <= scene.half_size_m[j, 0]) & (np.abs(v) <= scene.half_size_m[j, 1])
+        else:
+            inside = np.hypot(rel[..., 0], rel[..., 1]) <= scene.radius_m[j]
+        hit = inside.any(axis=1)
+        assert np.array_equal(hit, np.isfinite(t_in[:, j]))
+        first = np.argmax(inside, axis=1)
+        last = inside.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1)
+        np.testing.assert_allclose(t_in[hit, j], t[first[hit]], atol=2e-3)
+        np.testing.assert_allclose(t_out[hit, j], t[last[hit]], atol=2e-3)
+
+
+def profile(scene, n_bins=200, resolution=0.1):
+    origin, direction = np.zeros((1, 2)), np.array([[1.0, 0.0]])
+    t_in, t_out = radar_model.ray_intervals(origin, direction, scene)
+    return radar_model.ray_snr_profiles(t_in, t_out, scene, n_bins, resolution)
+
+
+def test_opaque_objects_return_from_their_surface_and_hide_what_is_behind():
+    snr, ghost_range, ghost_snr = profile(objects(("box", 5.0, 0.0, (0.5, 1.0, 0.0), 20, OPAQUE),
+                                                  ("box", 12.0, 0.0, (0.5, 1.0, 0.0), 20, OPAQUE)))
+    assert np.flatnonzero(snr[0]).tolist() == [45]          # the face at 4.5 m, bin 45
+    assert snr[0, 45] == pytest.approx(100.0)
+    assert ghost_range[0] == pytest.approx(4.5) and ghost_snr[0] == pytest.approx(100.0)
+
+
+def test_foliage_returns_from_its_volume_and_attenuates_what_is_behind():
+    loss, depth = 3.0, 2.0       # dB per metre, metres of foliage
+    snr, _, _ = profile(objects(("box", 3.0, 0.0, (depth / 2, 1.0, 0.0), 10, loss),
+                                ("box", 10.0, 0.0, (0.5, 1.0, 0.0), 20, OPAQUE)))
+    inside = snr[0, 20:40]
+    centres = (np.arange(20, 40) + 0.5) * 0.1
+    np.testing.assert_allclose(inside, 10.0 * 10 ** (-loss * (centres - 2.0) / 10), rtol=1e-9)
+    assert snr[0, 95] == pytest.approx(100.0 * 10 ** (-loss * depth / 10))
+    assert snr[0, 40:95].sum() == 0 and snr[0, 96:].sum() == 0
+
+
+def test_multipath_ghost_at_twice_the_range():
+    snr = np.zeros((2, 100))
+    ghosted = radar_model.add_multipath(snr, np.array([10.0, 30.0]), np.array([50.0, 50.0]), 10.0, 0.5)
+    assert np.flatnonzero(ghosted[0]).tolist() == [40] and ghosted[0, 40] == pytest.approx(5.0)
+    assert ghosted[1].sum() == 0              # 60 m is beyond the 50 m of the scan
+
+
+def test_beam_weights_sum_to_one_and_follow_the_pattern():
+    offsets, weights = radar_model.beam_offsets(math.radians(2.0), 5)
+    assert weights.sum() == pytest.approx(1.0)
+    # the two-way pattern is half its peak at half the 3 dB width
+    assert weights[0] / weights[2] == pytest.approx(0.25)
+    assert offsets[0] == pytest.approx(-math.radians(1.0))
+
+
+def test_drawn_power_is_exponential_with_mean_noise_times_one_plus_snr():
+    rng = np.random.default_rng(7)
+    snr = np.zeros((1, 40))
+    snr[0, 10], snr[0, 25] = 100.0, 10.0
+    expected = radar_model.expected_snr(snr, 1.0)
+    kernel = radar_model.spread_kernel(1.0)
+    assert expected[0, 11] == pytest.approx(100.0 * kernel[len(kernel) // 2 + 1] ** 2)
+    n = 20_000
+    power = np.concatenate([radar_model.draw_power(np.repeat(snr, 100, axis=0), 3.0, 1.0, rng)
+                            for _ in range(n // 100)])
+    mean = 3.0 * (1 + expected[0])
+    # exponential: the sample mean has standard error mean / sqrt(n)
+    assert np.all(np.abs(power.mean(axis=0) - mean) <= 4 * mean / math.sqrt(n))
+    # and the tail is exponential: P(x > 3 mean) = exp(-3) in every bin
+    tail = (power > 3 * mean).mean(axis=0)
+    p = math.exp(-3)
+    assert np.all(np.abs(tail - p) <= 4 * math.sqrt(p * (1 - p) / n))
+
+
+def make_source(**params):
+    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(params.pop("seed", 0)))
+    return radarmap.create("source", {"type": "simulator", **params}, context=context)
+
+
+def test_single_bearing_scene_is_the_papers_experiment():
+    source = make_source(scene="single_bearing")
+    p = source.params
+    assert (p.n_azimuths, p.n_bins, p.resolution_m, p.n_scans) == (1, 800, 0.25, 5)
+    snr = source.mean_snr(np.zeros((1, 3)))[0]
+    # the post (47 m, bin 188) blocks the beam's central sub-ray only; the wall (135 m, bin 540)
+    # returns through the others; the post's ghost is at 94 m (bin 376), 6 dB down
+    centre = radar_model.beam_offsets(math.radians(p.beamwidth_deg), p.beam_rays)[1][p.beam_rays // 2]
+    assert snr[188] == pytest.approx(10 ** 2.1 * centre, rel=1e-9)
+    assert snr[540] == pytest.approx(10 ** 2.6 * (1 - centre), rel=1e-9)
+    assert snr[376] == pytest.approx(snr[188] * 10 ** -0.6, rel=1e-9)
+    assert set(np.flatnonzero(snr > 1.0).tolist()) - set(range(30)) == {188, 376, 540}
+    assert snr[0] > 10
+    scans = list(source)
+    assert len(scans) == 5 and scans[0].power.shape == (1, 800) and scans[0].azimuth_poses is None
+
+
+def test_scans_are_reproducible_and_seeded():
+    a = [s.power for s in make_source(n_scans=2, seed=1)]
+    source = make_source(n_scans=2, seed=1)
+    b, c = [s.power for s in source], [s.power for s in source]
+    d = [s.power for s in make_source(n_scans=2, seed=2)]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b)) and all(np.array_equal(x, y) for x, y in zip(b, c))
+    assert not np.array_equal(a[0], d[0])
+
+
+def test_carpark_motion_and_map_frame():
+    source = make_source(n_scans=3)
+    scans = list(source)
+    first = scans[0].poses_per_azimuth()
+    np.testing.assert_allclose(first[0], 0.0, atol=1e-12)          # map frame = first azimuth's sensor frame
+    # 5 m/s for a quarter-second revolution: 1.25 m per scan, evenly spread over the azimuths
+    np.testing.assert_allclose(first[-1, 0], 1.25 * 399 / 400, atol=1e-9)
+    assert np.all(np.diff(scans[0].azimuth_timestamps_us) == 625)
+    np.testing.assert_allclose(scans[2].pose.x_m, 2.5, atol=1e-9)
+
+
+def test_path_poses_are_continuous_around_the_loop():
+    path: Path2D = rounded_rectangle(0.0, 0.0, 95.0, 33.0, 5.0)
+    assert path.length_m == pytest.approx(2 * 85 + 2 * 23 + 2 * math.pi * 5)
+    s = np.linspace(0, path.length_m, 20001)
+    poses = path.poses(s)
+    step = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+    np.testing.assert_allclose(step, s[1] - s[0], rtol=1e-6)
+    turn = np.abs((np.diff(poses[:, 2]) + math.pi) % (2 * math.pi) - math.pi)
+    assert turn.max() <= (s[1] - s[0]) / 5.0 * (1 + 1e-6)          # curvature at most 1 / radius
+
+
+def test_ground_truth_rasterisation():
+    scene = objects(("box", 2.0, 1.0, (1.0, 0.5, 0.3), 20, OPAQUE), ("circle", -2.0, -1.0, 0.1, 20, OPAQUE),
+                    ("circle", -2.0, 2.0, 1.0, 5, 2.0))
+    grid = GridSpec(resolution_m=0.1, size_m=(8.0, 6.0))
+    occupied, scorable = rasterize(scene, grid, supersample=8)
+    # the cells of a 2 m x 1 m box cover at least its area and at most its area plus a cell rim
+    box_cells = occupied[:, 45:].sum() * 0.01
+    perimeter = 2 * (2.0 + 1.0)
+    assert 2.0 <= box_cells <= 2.0 + perimeter * 0.1 * 1.5
+    assert occupied[18:22, 18:22].sum() >= 4                       # the lamp post of radius 0.1 m
+    assert not scorable[occupied].all() and not scorable[40, 60]   # the box's inside cannot be seen
+    assert scorable[50, 20]                                        # foliage is penetrable: all scorable
+    source = make_source()
+    truth = source.ground_truth(GridSpec(resolution_m=0.25, size_m=(145.0, 85.0), origin_m=(-25.0, -30.0)))
+    assert 0.02 < truth.occupied.mean() < 0.1 and truth.scorable.mean() > 0.97
