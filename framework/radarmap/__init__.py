@@ -1,8 +1,9 @@
 """radarmap: radar occupancy-grid mapping with measurement likelihood filtering.
 
 The public API for users and plugin authors. Plugins (the built-ins included) import only
-what is exported here and from the documented modules ``radarmap.geometry``,
-``radarmap.metrics`` and ``radarmap.formats``.
+what is exported here and from the documented modules ``radarmap.geometry`` (poses and the
+polar-to-grid projection), ``radarmap.metrics``, ``radarmap.mapio`` (map and truth files),
+``radarmap.files`` (atomic writes) and ``radarmap.formats`` (log formats).
 """
 
 from __future__ import annotations

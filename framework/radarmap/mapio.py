@@ -37,6 +37,14 @@ def _load(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _write_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
+
+    return atomic_write(path, write)
+
+
 def write_map_npz(path: str | Path, occupancy_map: OccupancyMap) -> Path:
     """Write ``mean``, ``variance``, ``observations``, ``resolution_m``, ``origin_m``, the
     ``variance_meaning`` and every extra layer (as ``layer_<name>``)."""
@@ -49,12 +57,7 @@ def write_map_npz(path: str | Path, occupancy_map: OccupancyMap) -> Path:
         "variance_meaning": np.str_(occupancy_map.variance_meaning),
         **{f"layer_{name}": layer for name, layer in occupancy_map.layers.items()},
     }
-
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-
-    return atomic_write(path, write)
+    return _write_npz(path, arrays)
 
 
 def read_map_npz(path: str | Path) -> OccupancyMap:
@@ -81,12 +84,7 @@ def write_truth_npz(path: str | Path, truth: GroundTruth) -> Path:
         "resolution_m": np.float64(truth.spec.resolution_m),
         "origin_m": np.asarray(truth.spec.origin_m, dtype=np.float64),
     }
-
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-
-    return atomic_write(path, write)
+    return _write_npz(path, arrays)
 
 
 def read_truth_npz(path: str | Path) -> GroundTruth:
