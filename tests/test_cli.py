@@ -58,7 +58,7 @@ def test_config_errors_are_one_line_without_traceback(tmp_path, capsys):
 def test_debug_shows_the_traceback(capsys):
     code, _, err = run(["--debug", "check", "--set", "detector.type=cfar", "default"], capsys)
     assert code == 1 and "Traceback (most recent call last)" in err
-    assert err.rstrip().endswith("radarmap: config error: detector.type: unknown detector 'cfar'; available: fixed")
+    assert err.rstrip().endswith("radarmap: config error: detector.type: unknown detector 'cfar' (did you mean 'ca'?); available: ca, fixed, go, os, so")
 
 
 def test_check_prints_the_effective_config(capsys):

@@ -58,7 +58,7 @@ def test_fixed_detector_swerling1_pd_matches_the_closed_form():
 def test_exponential_noise_model_whitens_by_identity_and_samples_its_distribution():
     model = radarmap.create("noise_model", "exponential")
     power = np.random.default_rng(0).exponential(1.0, (3, 5))
-    assert model.whiten(power) is power
+    assert model.whiten(power, np.arange(5.0)) is power
     sample = model.sample((200_000,), np.random.default_rng(12), mean_power=2.5)
     assert stats.kstest(sample, stats.expon(scale=2.5).cdf).pvalue > 1e-3
     assert model.fixed_pfa(np.array([0.0, 2.5]), 2.5) == pytest.approx([1.0, math.exp(-1)])
@@ -72,7 +72,7 @@ def test_fixed_pd_likelihoods():
     assert float(lik.theta_d) == 0.6 and float(lik.theta_fa) == 1e-4
     assert float(lik.theta_d_std) == 0 and float(lik.theta_fa_std) == 0
     low = radarmap.create("likelihood", {"type": "fixed_pd", "pd": 1e-5})
-    with pytest.raises(ConfigError, match=r"likelihood.pd: 1e-05 is not above the detector's design pfa 0.0001"):
+    with pytest.raises(ConfigError, match=r"likelihood.pd: 1e-05 is not above the detector's pfa 0.0001"):
         low.estimate(np.ones((2, 3)), detections, detector)
 
 

@@ -95,7 +95,7 @@ class BuggyDetector:
     def detect(self, power):
         return power[10_000]
 
-    def pd(self, snr, n_reference=0):
+    def pd(self, snr, detections=None):
         return snr
 
 

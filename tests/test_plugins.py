@@ -43,7 +43,7 @@ class GoodDetector:
     def detect(self, power):
         raise NotImplementedError
 
-    def pd(self, snr, n_reference=0):
+    def pd(self, snr, detections=None):
         return snr
 
 
@@ -51,7 +51,8 @@ def test_builtins_register_through_the_hook_path(host):
     assert [p.name for p in host.plugins()] == list(BUILTIN_PLUGINS)
     names = {kind: Registry(kind, host).names() for kind in KINDS}
     assert names["source"] == ["oxford", "simulator"]
-    assert names["detector"] == ["fixed"]
+    assert names["detector"] == ["ca", "fixed", "go", "os", "so"]
+    assert names["noise_model"] == ["exponential", "rayleigh", "weibull"]
     assert names["exporter"] == ["nav2", "npz", "png"]
     entry = Registry("filter", host).get("binary_bayes", "filter.type")
     assert entry.plugin.name == "radarmap_plugins.filters"
@@ -183,7 +184,7 @@ GO_PLUGIN = """
         def detect(self, power):
             raise NotImplementedError
 
-        def pd(self, snr, n_reference=0):
+        def pd(self, snr, detections=None):
             return snr
 
     @hookimpl

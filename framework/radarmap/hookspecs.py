@@ -44,9 +44,11 @@ def radarmap_sources() -> Iterable[type]:
 def radarmap_noise_models() -> Iterable[type]:
     """Return noise model classes, selectable as ``noise_model.type``.
 
-    A noise model implements ``whiten(power) -> ndarray``: the transform of measured power (or
-    envelope) of shape ``(n_azimuths, n_bins)`` to the unit-scale exponential power domain in
-    which every detector's false-alarm formulas hold.
+    A noise model implements ``whiten(power, ranges_m) -> ndarray``: the transform of the
+    scan's values (power, or the envelope, as the model says) of shape ``(n_azimuths, n_bins)``
+    to the exponential power domain in which every detector's false-alarm formulas hold;
+    ``ranges_m`` (shape ``(n_bins,)``) are the bin centres, for models fitted on a range window.
+    It may provide ``report() -> dict`` (e.g. fitted parameters), which goes into ``run.json``.
 
     :returns: the noise model classes this plugin provides; ``[]`` for none.
     """
@@ -58,8 +60,10 @@ def radarmap_detectors() -> Iterable[type]:
 
     A detector implements ``detect(power) -> Detections`` on whitened power of shape
     ``(n_azimuths, n_bins)``, has the attribute ``pfa`` (its design false-alarm probability), and
-    ``pd(snr, n_reference)``: its probability of detection of a Swerling I target of mean
-    linear SNR ``snr`` with ``n_reference`` reference cells.
+    ``pd(snr, detections=None)``: its probability of detection of a Swerling I target of mean
+    linear SNR ``snr`` at every bin of the scan ``detections`` came from (edge bins have their
+    own windows), or for a full window when ``detections`` is None. Detectors that estimate the
+    noise also give ``noise_relative_variance(detections=None)``, ``Var(mu_hat) / mu^2``.
 
     :returns: the detector classes this plugin provides; ``[]`` for none.
     """

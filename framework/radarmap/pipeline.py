@@ -97,7 +97,7 @@ class Pipeline:
             if scan is None:
                 break
             # whiten: measured power to unit-scale exponential power
-            power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power)
+            power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power, scan.ranges_m)
             # detect: the decision per bin, with its threshold and noise estimate
             detections = self._stage("detector", timings, scan, self.detector.detect, power)
             # estimate the measurement likelihoods theta_d and theta_fa of every bin

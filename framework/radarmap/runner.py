@@ -118,6 +118,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
             "variance_meaning": occupancy_map.variance_meaning,
         },
         "metrics": metrics,
+        "reports": {slot: component.report() for slot in ("source", "noise_model", "detector", "likelihood", "filter")
+                    if callable(getattr(component := getattr(pipeline, slot), "report", None))},
     }
     out = assembly.output_dir
     outputs: list[Path] = []

@@ -189,10 +189,14 @@ class Detections:
         Number of reference cells behind each noise estimate (0 for a fixed threshold).
     tested : ndarray of bool, broadcastable to (n_azimuths, n_bins)
         Bins the detector could test; the others carry no information.
-    pfa : float
-        Design probability of false alarm of every tested bin.
+    pfa : float or ndarray broadcastable to (n_azimuths, n_bins)
+        Probability of false alarm of every tested bin (the design value, or per bin where
+        a custom threshold factor makes it differ).
     n_floored : int
         Number of bins whose noise estimate was raised to the detector's noise floor.
+    n_leading : ndarray of int or None
+        Reference cells before the cell under test (the rest of ``n_reference`` lie after it),
+        for detectors that treat the two halves apart.
     """
 
     mask: np.ndarray
@@ -200,8 +204,9 @@ class Detections:
     noise_estimate: np.ndarray
     n_reference: np.ndarray
     tested: np.ndarray
-    pfa: float
+    pfa: float | np.ndarray
     n_floored: int = 0
+    n_leading: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         shape = np.shape(self.mask)
@@ -216,8 +221,9 @@ class Detections:
             except ValueError:
                 raise ValueError(f"Detections.{name} with shape {np.shape(getattr(self, name))} "
                                  f"does not broadcast to {shape}") from None
-        if not 0.0 < self.pfa < 1.0:
-            raise ValueError(f"Detections.pfa must be in (0, 1), got {self.pfa!r}")
+        pfa = np.asarray(self.pfa)
+        if pfa.size == 0 or not (np.all(pfa > 0.0) and np.all(pfa < 1.0)):
+            raise ValueError(f"Detections.pfa must lie in (0, 1), got {self.pfa!r}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -87,11 +87,11 @@ class FixedThresholdDetector:
             pfa=self.pfa,
         )
 
-    def pd(self, snr: np.ndarray, n_reference: np.ndarray | int = 0) -> np.ndarray:
-        """Swerling I probability of detection at mean SNR ``snr`` (linear)."""
+    def pd(self, snr: np.ndarray, detections: Detections | None = None) -> np.ndarray:
+        """Swerling I probability of detection at mean SNR ``snr`` (linear), the same at every bin."""
         return fixed_pd(snr, self.pfa)
 
-    def noise_relative_variance(self, n_reference: np.ndarray | int = 0) -> float:
+    def noise_relative_variance(self, detections: Detections | None = None) -> float:
         """``Var(mu_hat) / mu^2``: 0 for a known noise power, ``1 / (n ln(2)^2)`` for the median."""
         if self.params.noise_power is not None or not self._n_estimate:
             return 0.0

@@ -39,13 +39,14 @@ class FixedPdLikelihood:
 
     def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
         """Likelihoods of every bin of a scan of shape (n_azimuths, n_bins)."""
-        if self.params.pd <= detections.pfa:
-            raise ConfigError(f"likelihood.pd: {self.params.pd:g} is not above the detector's design pfa "
-                              f"{detections.pfa:g}, so a detection would not be evidence of occupancy")
+        pfa = np.asarray(detections.pfa, dtype=float)
+        if self.params.pd <= pfa.max():
+            raise ConfigError(f"likelihood.pd: {self.params.pd:g} is not above the detector's pfa "
+                              f"{pfa.max():g}, so a detection would not be evidence of occupancy")
         return Likelihoods(
             theta_d=np.float64(self.params.pd),
             theta_d_std=np.float64(0.0),
-            theta_fa=np.float64(detections.pfa),
+            theta_fa=pfa,
             theta_fa_std=np.float64(0.0),
             informative=detections.tested,
         )

@@ -1,10 +1,12 @@
-"""Built-in noise models."""
+"""Built-in noise models: exponential power, Rayleigh envelope, Weibull clutter."""
 
 from radarmap import hookimpl
 
 from .exponential import ExponentialNoise
+from .rayleigh import RayleighNoise
+from .weibull import WeibullNoise
 
 
 @hookimpl
 def radarmap_noise_models():
-    return [ExponentialNoise]
+    return [ExponentialNoise, RayleighNoise, WeibullNoise]

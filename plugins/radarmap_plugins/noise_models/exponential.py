@@ -10,22 +10,11 @@ from scipy import stats
 
 from radarmap import BuildContext
 
-
-def exponential_fixed_pfa(threshold: np.ndarray, mean_power: float) -> np.ndarray:
-    """False-alarm probability of a fixed threshold on exponential power, ``exp(-tau / mu)``.
-
-    Parameters
-    ----------
-    threshold : ndarray
-        Threshold(s) ``tau`` on linear power.
-    mean_power : float
-        Mean noise power ``mu``.
-    """
-    return stats.expon.sf(threshold, scale=mean_power)
+from .fit import goodness_of_fit
 
 
 class ExponentialNoise:
-    """Noise power distributed ``p(x) = exp(-x / mu) / mu``.
+    """Noise power distributed ``p(x) = exp(-x / mu) / mu``; the scan holds power.
 
     Power is already in the exponential domain, so whitening is the identity (CFAR detectors
     are invariant to the unknown scale ``mu``).
@@ -35,19 +24,27 @@ class ExponentialNoise:
 
     @dataclass(frozen=True)
     class Params:
-        """No parameters: the scale is estimated by the detectors."""
+        """No parameters: the scale is what the detectors estimate."""
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
-    def whiten(self, power: np.ndarray) -> np.ndarray:
+    def whiten(self, power: np.ndarray, ranges_m: np.ndarray | None = None) -> np.ndarray:
         """Return ``power`` unchanged, shape (n_azimuths, n_bins)."""
         return power
 
+    def distribution(self, values: np.ndarray) -> stats.rv_continuous:
+        """The maximum-likelihood fit to ``values``: ``expon(scale=mean)``."""
+        return stats.expon(scale=float(np.mean(values)))
+
     def sample(self, shape: tuple[int, ...], rng: np.random.Generator, mean_power: float = 1.0) -> np.ndarray:
         """Draw noise power of mean ``mean_power``."""
-        return stats.expon.rvs(scale=mean_power, size=shape, random_state=rng)
+        return stats.expon(scale=mean_power).rvs(size=shape, random_state=rng)
 
     def fixed_pfa(self, threshold: np.ndarray, mean_power: float) -> np.ndarray:
-        """False-alarm probability of a fixed threshold, see :func:`exponential_fixed_pfa`."""
-        return exponential_fixed_pfa(threshold, mean_power)
+        """False-alarm probability of a fixed threshold on power, ``exp(-tau / mu)``."""
+        return stats.expon(scale=mean_power).sf(threshold)
+
+    def goodness_of_fit(self, values: np.ndarray) -> dict[str, float]:
+        """Kolmogorov-Smirnov statistic of ``values`` against the fitted model."""
+        return goodness_of_fit(values, self.distribution(values))

@@ -1,0 +1,180 @@
+"""False-alarm and detection probabilities of CFAR detectors in exponential noise (method.md 3).
+
+Noise power is exponential; a Swerling I target of mean SNR ``S`` makes the cell under test
+exponential with mean ``mu (1 + S)``, so every detection probability is the false-alarm
+probability with the threshold factor divided by ``1 + S``.
+
+Conventions: CA multiplies the *mean* of its ``n`` reference cells; OS the ``k``-th smallest
+(1-based) of ``n``; SO and GO the smaller / larger of the two half-window **means**, of
+``n1`` leading and ``n2`` lagging cells (method.md tabulates GO/SO factors on half-sums,
+which are these divided by ``n`` for equal halves ``n1 = n2 = n``). Unequal halves arise at the
+ends of a scan, where windows are truncated.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize
+from scipy.special import gammaln, logsumexp
+
+T_MAX = 1e12
+
+
+def ca_pfa(alpha: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """CA-CFAR false-alarm probability ``(1 + alpha / n) ** -n``."""
+    alpha, n = np.asarray(alpha, dtype=float), np.asarray(n, dtype=float)
+    return np.exp(-n * np.log1p(alpha / n))
+
+
+def ca_factor(pfa: float, n: np.ndarray) -> np.ndarray:
+    """CA-CFAR factor on the reference mean: ``alpha = n (pfa ** (-1/n) - 1)``; inf for n = 0."""
+    n = np.asarray(n, dtype=float)
+    with np.errstate(divide="ignore"):
+        return np.where(n > 0, n * np.expm1(-math.log(pfa) / np.where(n > 0, n, 1.0)), np.inf)
+
+
+def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """log of the OS-CFAR false-alarm probability (Rohling 1983),
+    ``sum_{i=0}^{k-1} log((n - i) / (n - i + T))``, broadcasting over all arguments."""
+    factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
+    total = np.zeros(factor.shape)
+    for i in range(int(k.max(initial=0))):
+        term = np.log(n - i) - np.log(n - i + factor)
+        total += np.where(i < k, term, 0.0)
+    return total
+
+
+def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """log E[exp(-t U) 1{U < V}] for U, V the means of n1 and n2 unit exponentials:
+    ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + t/n1 + a)^-(n1+i)`` with ``a = n2 / n1``."""
+    t, n1, n2 = np.broadcast_arrays(np.asarray(t, float), np.asarray(n1, float), np.asarray(n2, float))
+    a = n2 / n1
+    base = np.log1p(t / n1 + a)
+    terms = []
+    for i in range(int(n2.max(initial=0))):
+        log_term = gammaln(n1 + i) - gammaln(i + 1) - gammaln(n1) + i * np.log(a) - (n1 + i) * base
+        terms.append(np.where(i < n2, log_term, -np.inf))
+    return logsumexp(np.stack(terms), axis=0) if terms else np.full(t.shape, -np.inf)
+
+
+def so_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """SO-CFAR false-alarm probability, threshold ``factor * min(mean_lead, mean_lag)``.
+
+    For ``n1 = n2 = n`` and ``factor = n T`` it equals method.md's
+    ``2 sum_{j<n} C(n-1+j, j) (2+T)^-(n+j)``. With one half empty the detector uses the other
+    half alone, a CA-CFAR of that half.
+    """
+    factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
+    single = np.where(n1 > 0, n1, n2)
+    both = (n1 > 0) & (n2 > 0)
+    safe1, safe2 = np.where(both, n1, 1.0), np.where(both, n2, 1.0)
+    pair = np.exp(_log_so_term(factor, safe1, safe2)) + np.exp(_log_so_term(factor, safe2, safe1))
+    return np.where(both, pair, ca_pfa(factor, single))
+
+
+def go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """GO-CFAR false-alarm probability, threshold ``factor * max(mean_lead, mean_lag)``:
+    ``(1 + T/n1)^-n1 + (1 + T/n2)^-n2 - Pfa_SO`` (one half empty: that of the other half)."""
+    factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
+    both = (n1 > 0) & (n2 > 0)
+    safe1, safe2 = np.where(both, n1, 1.0), np.where(both, n2, 1.0)
+    pair = ca_pfa(factor, safe1) + ca_pfa(factor, safe2) - so_pfa(factor, safe1, safe2)
+    return np.where(both, pair, ca_pfa(factor, np.where(n1 > 0, n1, n2)))
+
+
+def solve_factor(log_pfa_of_factor, pfa: float) -> float:
+    """The factor ``T > 0`` at which a monotone decreasing false-alarm curve equals ``pfa``.
+
+    Solved on ``log Pfa`` with a bracketing root finder (``scipy.optimize.brentq``); the bracket
+    is widened geometrically until it holds the root.
+    """
+    target = math.log(pfa)
+    low, high = 1e-12, 1.0
+    while log_pfa_of_factor(high) > target:
+        high *= 4.0
+        if high > T_MAX:
+            raise ValueError(f"no threshold factor below {T_MAX:g} reaches pfa {pfa:g}")
+    return optimize.brentq(lambda t: log_pfa_of_factor(t) - target, low, high, xtol=1e-14, rtol=1e-13,
+                           maxiter=500)
+
+
+def os_factor(pfa: float, n: int, k: int) -> float:
+    """OS-CFAR factor for the ``k``-th smallest of ``n`` reference cells."""
+    return solve_factor(lambda t: float(os_log_pfa(t, n, k)), pfa)
+
+
+def so_factor(pfa: float, n1: int, n2: int) -> float:
+    """SO-CFAR factor on the smaller half-window mean."""
+    return solve_factor(lambda t: math.log(float(so_pfa(t, n1, n2))), pfa)
+
+
+def go_factor(pfa: float, n1: int, n2: int) -> float:
+    """GO-CFAR factor on the larger half-window mean."""
+    def log_pfa(t: float) -> float:
+        value = float(go_pfa(t, n1, n2))
+        # far in the tail the difference cancels; use its leading term there
+        return math.log(value) if value > 1e-300 else float(np.log(ca_pfa(t, min(n1, n2) or max(n1, n2))))
+    return solve_factor(log_pfa, pfa)
+
+
+def swerling1_pd(pfa_function, factor: np.ndarray, snr: np.ndarray, *args: np.ndarray) -> np.ndarray:
+    """Swerling I probability of detection: the false-alarm curve at ``factor / (1 + snr)``."""
+    return pfa_function(np.asarray(factor, float) / (1.0 + np.asarray(snr, float)), *args)
+
+
+def kanter_required_snr(pd: float, pfa: float, n: int) -> float:
+    """Mean SNR a CA-CFAR of ``n`` cells needs for ``pd`` on a Swerling I target (Kanter 1978)."""
+    return ((pd / pfa) ** (1.0 / n) - 1.0) / (1.0 - pd ** (1.0 / n))
+
+
+# -- the relative variance of each detector's noise estimate, Var(mu_hat) / mu^2 ---------------
+
+
+def ca_noise_relative_variance(n: np.ndarray) -> np.ndarray:
+    """The mean of ``n`` exponentials: ``1 / n``."""
+    return 1.0 / np.asarray(n, dtype=float)
+
+
+def os_noise_relative_variance(n: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """The ``k``-th of ``n`` exponential order statistics (Renyi): the ratio of
+    ``sum_{i<k} 1/(n-i)^2`` to ``(sum_{i<k} 1/(n-i))^2`` (method.md 4)."""
+    n, k = np.broadcast_arrays(np.asarray(n, float), np.asarray(k, int))
+    first, second = np.zeros(n.shape), np.zeros(n.shape)
+    for i in range(int(k.max(initial=0))):
+        use = i < k
+        first += np.where(use, 1.0 / np.where(use, n - i, 1.0), 0.0)
+        second += np.where(use, 1.0 / np.where(use, n - i, 1.0) ** 2, 0.0)
+    return second / first**2
+
+
+def min_of_means_moment(m: int, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """E[min(U, V)^m] for U, V the means of n1 and n2 > 0 unit exponentials."""
+    n1, n2 = np.broadcast_arrays(np.asarray(n1, float), np.asarray(n2, float))
+    def part(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        # E[U^m 1{U < V}] = sum_{i<q} p^p q^i (m+p-1+i)! / ((p-1)! i! (p+q)^(m+p+i))
+        terms = []
+        for i in range(int(q.max(initial=0))):
+            log_term = (p * np.log(p) + i * np.log(q) + gammaln(m + p + i) - gammaln(p) - gammaln(i + 1)
+                        - (m + p + i) * np.log(p + q))
+            terms.append(np.where(i < q, log_term, -np.inf))
+        return np.exp(logsumexp(np.stack(terms), axis=0))
+    return part(n1, n2) + part(n2, n1)
+
+
+def so_go_noise_relative_variance(n1: np.ndarray, n2: np.ndarray, greatest: bool) -> np.ndarray:
+    """Relative variance of ``min`` (SO) or ``max`` (GO) of the two half-window means.
+
+    From the exact moments of the minimum of two independent gamma means; the maximum's follow
+    from ``E[max^m] = E[U^m] + E[V^m] - E[min^m]`` with ``E[U] = 1``, ``E[U^2] = 1 + 1/n``.
+    With one half empty, it is the other half's ``1 / n``.
+    """
+    n1, n2 = np.broadcast_arrays(np.asarray(n1, float), np.asarray(n2, float))
+    both = (n1 > 0) & (n2 > 0)
+    safe1, safe2 = np.where(both, n1, 1.0), np.where(both, n2, 1.0)
+    m1, m2 = min_of_means_moment(1, safe1, safe2), min_of_means_moment(2, safe1, safe2)
+    if greatest:
+        m1, m2 = 2.0 - m1, (1.0 + 1.0 / safe1) + (1.0 + 1.0 / safe2) - m2
+    pair = m2 / m1**2 - 1.0
+    return np.where(both, pair, 1.0 / np.where(n1 > 0, n1, np.maximum(n2, 1.0)))

@@ -1,0 +1,168 @@
+"""Reference windows along range: their sizes at every bin, their sums and order statistics.
+
+For the cell under test ``k`` the leading cells are ``k - n_guard - n_train .. k - n_guard - 1``
+and the lagging cells ``k + n_guard + 1 .. k + n_guard + n_train``; near the ends of the scan the
+windows are truncated to the cells that exist (method.md 3.3), never padded or wrapped.
+
+The kernels are compiled with numba: a window sum is re-summed at every bin (exact, unlike a
+running cumulative sum, which loses the small values behind a strong return), and the ordered
+statistic keeps the window sorted as it slides. ``*_reference`` are plain numpy versions the
+tests compare against.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+
+def window_sizes(n_bins: int, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
+    """Number of leading and lagging reference cells of every bin, each shape (n_bins,)."""
+    k = np.arange(n_bins)
+    leading = np.clip(k - n_guard, 0, n_train)
+    lagging = np.clip(n_bins - 1 - k - n_guard, 0, n_train)
+    return leading, lagging
+
+
+@numba.njit(cache=True, nogil=True, fastmath=True)
+def _half_sums(power, n_train, n_guard, leading, lagging):
+    n_az, n_bins = power.shape
+    for a in range(n_az):
+        row = power[a]
+        for k in range(n_bins):
+            total = 0.0
+            for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
+                total += row[j]
+            leading[a, k] = total
+            total = 0.0
+            for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
+                total += row[j]
+            lagging[a, k] = total
+
+
+def half_window_sums(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums of the leading and the lagging reference cells of every bin.
+
+    Parameters
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+        Whitened power.
+
+    Returns
+    -------
+    leading, lagging : ndarray, shape (n_azimuths, n_bins)
+    """
+    power = np.ascontiguousarray(power, dtype=np.float64)
+    leading, lagging = np.empty_like(power), np.empty_like(power)
+    _half_sums(power, n_train, n_guard, leading, lagging)
+    return leading, lagging
+
+
+def half_window_sums_reference(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`half_window_sums` by cumulative sums, for tests (exact on moderate dynamic range)."""
+    n_bins = power.shape[1]
+    c = np.concatenate([np.zeros((power.shape[0], 1)), np.cumsum(power, axis=1)], axis=1)
+    k = np.arange(n_bins)
+    lead = c[:, np.maximum(k - n_guard, 0)] - c[:, np.maximum(k - n_guard - n_train, 0)]
+    lag = c[:, np.minimum(k + n_guard + n_train + 1, n_bins)] - c[:, np.minimum(k + n_guard + 1, n_bins)]
+    return lead, lag
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lower_bound(window, m, value):
+    lo, hi = 0, m
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if window[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _insert(window, m, value):
+    i = m
+    while i > 0 and window[i - 1] > value:
+        window[i] = window[i - 1]
+        i -= 1
+    window[i] = value
+    return m + 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _remove(window, m, value):
+    for j in range(_lower_bound(window, m, value), m - 1):
+        window[j] = window[j + 1]
+    return m - 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _replace(window, m, old, new):
+    i = _lower_bound(window, m, old)
+    if new > old:
+        while i + 1 < m and window[i + 1] < new:
+            window[i] = window[i + 1]
+            i += 1
+    else:
+        while i > 0 and window[i - 1] > new:
+            window[i] = window[i - 1]
+            i -= 1
+    window[i] = new
+
+
+@numba.njit(cache=True, nogil=True)
+def _ordered(power, n_train, n_guard, rank_index, out):
+    n_az, n_bins = power.shape
+    window = np.empty(2 * n_train + 1)
+    for a in range(n_az):
+        row = power[a]
+        m = 0
+        for j in range(n_guard + 1, min(n_guard + n_train, n_bins - 1) + 1):
+            m = _insert(window, m, row[j])
+        out[a, 0] = window[rank_index[0]] if m > 0 else 0.0
+        for k in range(1, n_bins):
+            enter_lead, leave_lead = k - n_guard - 1, k - n_guard - n_train - 1
+            leave_lag, enter_lag = k + n_guard, k + n_guard + n_train
+            if enter_lead >= 0:
+                if leave_lead >= 0:
+                    _replace(window, m, row[leave_lead], row[enter_lead])
+                else:
+                    m = _insert(window, m, row[enter_lead])
+            if leave_lag <= n_bins - 1:
+                if enter_lag <= n_bins - 1:
+                    _replace(window, m, row[leave_lag], row[enter_lag])
+                else:
+                    m = _remove(window, m, row[leave_lag])
+            out[a, k] = window[rank_index[k]] if m > 0 else 0.0
+
+
+def ordered_statistic(power: np.ndarray, n_train: int, n_guard: int, rank_index: np.ndarray) -> np.ndarray:
+    """The ``rank_index[k] + 1``-th smallest reference cell of every bin ``k``.
+
+    Parameters
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+    rank_index : ndarray of int, shape (n_bins,)
+        0-based rank per bin, below that bin's number of reference cells.
+
+    Returns
+    -------
+    ndarray, shape (n_azimuths, n_bins)
+    """
+    power = np.ascontiguousarray(power, dtype=np.float64)
+    out = np.empty_like(power)
+    _ordered(power, n_train, n_guard, np.ascontiguousarray(rank_index, dtype=np.int64), out)
+    return out
+
+
+def ordered_statistic_reference(power: np.ndarray, n_train: int, n_guard: int, rank_index: np.ndarray) -> np.ndarray:
+    """:func:`ordered_statistic` by sorting every window (NaN-padded at the ends), for tests."""
+    n_az, n_bins = power.shape
+    pad = n_guard + n_train
+    padded = np.pad(power.astype(float), ((0, 0), (pad, pad)), constant_values=np.nan)
+    windows = sliding_window_view(padded, 2 * pad + 1, axis=1)
+    reference = np.concatenate([windows[..., :n_train], windows[..., n_train + 2 * n_guard + 1:]], axis=-1)
+    ordered = np.sort(reference, axis=-1)          # NaN (missing cells) sort last
+    return np.take_along_axis(ordered, np.broadcast_to(rank_index, (n_az, n_bins))[..., None], axis=-1)[..., 0]
