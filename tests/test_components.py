@@ -38,7 +38,9 @@ def test_fixed_detector_empirical_pfa_known_and_estimated_noise():
         detections = detector.detect(noise)
         assert within_binomial(int(detections.mask.sum()), noise.size, pfa)
         assert detections.mask.shape == noise.shape and detections.tested.all()
-    assert median_noise_power(noise) == pytest.approx(mu, rel=4 / math.sqrt(noise.size) / math.log(2))
+    estimate, n = median_noise_power(noise)
+    assert n == math.ceil(noise.size / 7)
+    assert estimate == pytest.approx(mu, rel=4 / math.sqrt(n) / math.log(2))
 
 
 def test_fixed_detector_swerling1_pd_matches_the_closed_form():

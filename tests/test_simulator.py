@@ -182,3 +182,17 @@ def test_ground_truth_rasterisation():
     source = make_source()
     truth = source.ground_truth(GridSpec(resolution_m=0.25, size_m=(145.0, 85.0), origin_m=(-25.0, -30.0)))
     assert 0.02 < truth.occupied.mean() < 0.1 and truth.scorable.mean() > 0.97
+
+
+def test_weibull_clutter_and_envelope_output():
+    source = make_source(scene="single_bearing", n_azimuths=2000, n_scans=1, clutter="weibull", clutter_shape=0.6,
+                         leakage_snr_db=None, beam_rays=1)
+    scan = next(iter(source))
+    noise_only = scan.power[:, 600:780]          # beyond the 135 m wall: no return reaches there
+    fitted = radarmap.create("noise_model", {"type": "weibull", "shape": None}).goodness_of_fit(noise_only)
+    assert fitted["shape"] == pytest.approx(0.6, abs=4 * 0.78 * 0.6 / math.sqrt(20_000))
+    # mean power as configured: 10 dB; the sample mean's standard error from the sample itself
+    assert noise_only.mean() == pytest.approx(10.0, abs=4 * noise_only.std() / math.sqrt(noise_only.size))
+    envelope = next(iter(make_source(scene="single_bearing", n_scans=1, output="envelope")))
+    power = next(iter(make_source(scene="single_bearing", n_scans=1)))
+    np.testing.assert_allclose(envelope.power ** 2, power.power, rtol=1e-12)

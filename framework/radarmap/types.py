@@ -88,7 +88,8 @@ class Scan:
     Attributes
     ----------
     power : ndarray, shape (n_azimuths, n_bins)
-        Linear (square-law) power, finite and non-negative.
+        Linear (square-law) power, finite and non-negative; or the envelope (its square root)
+        from a source configured to deliver it, for an envelope noise model.
     azimuths_rad : ndarray, shape (n_azimuths,)
         Beam angle of each row in the sensor frame, counter-clockwise from the sensor's x axis.
     resolution_m : float

@@ -41,8 +41,9 @@ def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
     factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
     total = np.zeros(factor.shape)
     for i in range(int(k.max(initial=0))):
-        term = np.log(n - i) - np.log(n - i + factor)
-        total += np.where(i < k, term, 0.0)
+        use = i < k
+        remaining = np.where(use, n - i, 1.0)
+        total += np.where(use, np.log(remaining) - np.log(remaining + factor), 0.0)
     return total
 
 

@@ -29,20 +29,32 @@ def fixed_pd(snr: np.ndarray, pfa: float) -> np.ndarray:
     return np.power(pfa, 1.0 / (1.0 + np.asarray(snr, dtype=float)))
 
 
-def median_noise_power(power: np.ndarray) -> float:
+#: The median is taken over every MEDIAN_STRIDE-th bin of a scan (a sample large enough that
+#: its error is negligible, at a seventh of the cost).
+MEDIAN_STRIDE = 7
+
+
+def median_noise_power(power: np.ndarray, stride: int = MEDIAN_STRIDE) -> tuple[float, int]:
     """Estimate the mean of exponential noise from the median of a scan: ``median / ln 2``.
 
     The median ignores the few bins that hold targets. Its relative variance is
     ``1 / (n ln(2)^2)`` for ``n`` noise samples.
+
+    Returns
+    -------
+    mean_power : float
+    n : int
+        The number of values the median was taken over.
     """
-    return float(np.median(power)) / math.log(2.0)
+    sample = power.ravel()[::stride]
+    return float(np.median(sample)) / math.log(2.0), sample.size
 
 
 class FixedThresholdDetector:
     """Declare a target where power exceeds ``-mu ln(pfa)``.
 
     The noise mean ``mu`` is the known ``noise_power`` or, when that is not given, estimated
-    once per scan from the median power of the whole scan.
+    once per scan from the median power of the scan (every seventh bin of it).
     """
 
     name: ClassVar[str] = "fixed"
@@ -75,8 +87,8 @@ class FixedThresholdDetector:
         """Apply the threshold to whitened power, shape (n_azimuths, n_bins)."""
         mu = self.params.noise_power
         if mu is None:
-            mu = max(median_noise_power(power), np.finfo(float).tiny)
-            self._n_estimate = power.size
+            mu, self._n_estimate = median_noise_power(power)
+            mu = max(mu, np.finfo(float).tiny)
         tau = fixed_threshold(self.pfa, mu)
         return Detections(
             mask=power > tau,

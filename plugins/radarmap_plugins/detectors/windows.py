@@ -4,10 +4,10 @@ For the cell under test ``k`` the leading cells are ``k - n_guard - n_train .. k
 and the lagging cells ``k + n_guard + 1 .. k + n_guard + n_train``; near the ends of the scan the
 windows are truncated to the cells that exist (method.md 3.3), never padded or wrapped.
 
-The kernels are compiled with numba: a window sum is re-summed at every bin (exact, unlike a
-running cumulative sum, which loses the small values behind a strong return), and the ordered
-statistic keeps the window sorted as it slides. ``*_reference`` are plain numpy versions the
-tests compare against.
+The kernels are compiled with numba: window sums run along the row and are re-summed every
+``RESUM`` bins (a cumulative sum over the whole row would lose the small values behind a strong
+return), and the ordered statistic keeps the two half windows sorted as they slide.
+``*_reference`` are plain numpy versions the tests compare against.
 """
 
 from __future__ import annotations
@@ -25,20 +25,40 @@ def window_sizes(n_bins: int, n_train: int, n_guard: int) -> tuple[np.ndarray, n
     return leading, lagging
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+#: Running window sums are re-summed from scratch this often (bins), which bounds the error a
+#: running sum accumulates: it never exceeds a few ulps of the largest value that passed
+#: through the window within the last RESUM bins.
+RESUM = 32
+
+
+@numba.njit(cache=True, nogil=True)
 def _half_sums(power, n_train, n_guard, leading, lagging):
     n_az, n_bins = power.shape
     for a in range(n_az):
         row = power[a]
+        lead = 0.0
+        lag = 0.0
         for k in range(n_bins):
-            total = 0.0
-            for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
-                total += row[j]
-            leading[a, k] = total
-            total = 0.0
-            for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
-                total += row[j]
-            lagging[a, k] = total
+            if k % RESUM == 0:
+                lead = 0.0
+                for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
+                    lead += row[j]
+                lag = 0.0
+                for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
+                    lag += row[j]
+            else:
+                # from bin k - 1 to k each window gains one cell and loses one, where they exist
+                if k - n_guard - 1 >= 0:
+                    lead += row[k - n_guard - 1]
+                if k - n_guard - n_train - 1 >= 0:
+                    lead -= row[k - n_guard - n_train - 1]
+                if k + n_guard <= n_bins - 1:
+                    lag -= row[k + n_guard]
+                if k + n_guard + n_train <= n_bins - 1:
+                    lag += row[k + n_guard + n_train]
+            # a running sum of non-negative values may round below zero; the true sum cannot
+            leading[a, k] = max(lead, 0.0)
+            lagging[a, k] = max(lag, 0.0)
 
 
 def half_window_sums(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,23 +91,19 @@ def half_window_sums_reference(power: np.ndarray, n_train: int, n_guard: int) ->
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _lower_bound(window, m, value):
-    lo, hi = 0, m
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if window[mid] < value:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+    # the number of values below ``value``: a branch-free count beats bisection on 20 values
+    count = 0
+    for j in range(m):
+        count += window[j] < value
+    return count
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _insert(window, m, value):
-    i = m
-    while i > 0 and window[i - 1] > value:
-        window[i] = window[i - 1]
-        i -= 1
-    window[i] = value
+    p = _lower_bound(window, m, value)
+    for j in range(m, p, -1):
+        window[j] = window[j - 1]
+    window[p] = value
     return m + 1
 
 
@@ -101,41 +117,61 @@ def _remove(window, m, value):
 @numba.njit(cache=True, nogil=True, inline="always")
 def _replace(window, m, old, new):
     i = _lower_bound(window, m, old)
-    if new > old:
-        while i + 1 < m and window[i + 1] < new:
-            window[i] = window[i + 1]
-            i += 1
+    p = _lower_bound(window, m, new)
+    if p > i:
+        for j in range(i, p - 1):
+            window[j] = window[j + 1]
+        window[p - 1] = new
     else:
-        while i > 0 and window[i - 1] > new:
-            window[i] = window[i - 1]
-            i -= 1
-    window[i] = new
+        for j in range(i, p, -1):
+            window[j] = window[j - 1]
+        window[p] = new
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _select(a, na, b, nb, r):
+    # the (r + 1)-th smallest of the union of the sorted a[:na] and b[:nb]
+    k = r + 1
+    lo, hi = max(0, k - nb), min(k, na)
+    while lo < hi:
+        i = (lo + hi) >> 1
+        if a[i] < b[k - i - 1]:
+            lo = i + 1
+        else:
+            hi = i
+    va = a[lo - 1] if lo > 0 else -np.inf
+    vb = b[k - lo - 1] if k - lo > 0 else -np.inf
+    return va if va > vb else vb
 
 
 @numba.njit(cache=True, nogil=True)
 def _ordered(power, n_train, n_guard, rank_index, out):
+    # the leading and lagging windows are kept sorted apart (each slides by one cell per bin,
+    # so each update moves half as many values as one window of both would); the ranked value
+    # is then selected from the two by bisection
     n_az, n_bins = power.shape
-    window = np.empty(2 * n_train + 1)
+    lead = np.empty(n_train + 1)
+    lag = np.empty(n_train + 1)
     for a in range(n_az):
         row = power[a]
-        m = 0
+        na, nb = 0, 0
         for j in range(n_guard + 1, min(n_guard + n_train, n_bins - 1) + 1):
-            m = _insert(window, m, row[j])
-        out[a, 0] = window[rank_index[0]] if m > 0 else 0.0
+            nb = _insert(lag, nb, row[j])
+        out[a, 0] = _select(lead, na, lag, nb, rank_index[0])
         for k in range(1, n_bins):
             enter_lead, leave_lead = k - n_guard - 1, k - n_guard - n_train - 1
             leave_lag, enter_lag = k + n_guard, k + n_guard + n_train
             if enter_lead >= 0:
                 if leave_lead >= 0:
-                    _replace(window, m, row[leave_lead], row[enter_lead])
+                    _replace(lead, na, row[leave_lead], row[enter_lead])
                 else:
-                    m = _insert(window, m, row[enter_lead])
+                    na = _insert(lead, na, row[enter_lead])
             if leave_lag <= n_bins - 1:
                 if enter_lag <= n_bins - 1:
-                    _replace(window, m, row[leave_lag], row[enter_lag])
+                    _replace(lag, nb, row[leave_lag], row[enter_lag])
                 else:
-                    m = _remove(window, m, row[leave_lag])
-            out[a, k] = window[rank_index[k]] if m > 0 else 0.0
+                    nb = _remove(lag, nb, row[leave_lag])
+            out[a, k] = _select(lead, na, lag, nb, rank_index[k])
 
 
 def ordered_statistic(power: np.ndarray, n_train: int, n_guard: int, rank_index: np.ndarray) -> np.ndarray:

@@ -235,35 +235,48 @@ def expected_snr(mean_snr: np.ndarray, spread_bins: float) -> np.ndarray:
     return ndimage.convolve1d(mean_snr, spread_kernel(spread_bins) ** 2, axis=-1, mode="constant")
 
 
-def draw_power(mean_snr: np.ndarray, noise_power: float, spread_bins: float,
-               rng: np.random.Generator) -> np.ndarray:
-    """Noisy power-range spectra.
-
-    Each bin's scatterers are a complex Gaussian of power ``mean_snr`` (Swerling I), spread in
-    range by :func:`spread_kernel`; complex Gaussian noise of unit power is added and the result
-    square-law detected and scaled by ``noise_power``. Bin ``k`` then has exponential power of
-    mean ``noise_power * (1 + expected_snr(mean_snr)[k])``.
+def draw_target_power(mean_snr: np.ndarray, spread_bins: float, rng: np.random.Generator,
+                      noise: bool = False) -> np.ndarray:
+    """Square-law power of the scatterers (Swerling I per bin), spread in range; with ``noise``,
+    of the scatterers plus unit-power complex Gaussian noise, added before detection.
 
     Parameters
     ----------
     mean_snr : ndarray, shape (n_azimuths, n_bins)
         Linear SNR of the scatterers in each bin.
-    noise_power : float
-        Mean noise power (linear).
     spread_bins : float
         Width of the range point-spread, in bins.
     rng : numpy.random.Generator
+    noise : bool
 
     Returns
     -------
     ndarray, shape (n_azimuths, n_bins)
-        Linear power.
+        Power in units of the noise power.
     """
     shape = mean_snr.shape
     scale = np.sqrt(mean_snr / 2.0)
     kernel = spread_kernel(spread_bins)
     real = ndimage.convolve1d(scale * rng.standard_normal(shape), kernel, axis=-1, mode="constant")
     imag = ndimage.convolve1d(scale * rng.standard_normal(shape), kernel, axis=-1, mode="constant")
-    real += np.sqrt(0.5) * rng.standard_normal(shape)
-    imag += np.sqrt(0.5) * rng.standard_normal(shape)
-    return noise_power * (real * real + imag * imag)
+    if noise:
+        real += np.sqrt(0.5) * rng.standard_normal(shape)
+        imag += np.sqrt(0.5) * rng.standard_normal(shape)
+    return real * real + imag * imag
+
+
+def draw_power(mean_snr: np.ndarray, noise_power: float, spread_bins: float,
+               rng: np.random.Generator) -> np.ndarray:
+    """Noisy power-range spectra in complex Gaussian noise.
+
+    Each bin's scatterers are a complex Gaussian of power ``mean_snr`` (Swerling I), spread in
+    range by :func:`spread_kernel`; complex Gaussian noise of unit power is added and the result
+    square-law detected and scaled by ``noise_power``. Bin ``k`` then has exponential power of
+    mean ``noise_power * (1 + expected_snr(mean_snr)[k])``.
+
+    Returns
+    -------
+    ndarray, shape (n_azimuths, n_bins)
+        Linear power.
+    """
+    return noise_power * draw_target_power(mean_snr, spread_bins, rng, noise=True)

@@ -9,6 +9,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
+import radarmap
 from radarmap import (
     BuildContext,
     GridSpec,
@@ -69,6 +70,13 @@ class SimulatorSource(ScanSource):
             weaker; None: no ghosts.
         leakage_snr_db : float or None
             Near-range leakage SNR at 0 m; None: none.
+        clutter : "gaussian" or "weibull"
+            Noise: complex Gaussian (exponential power), or Weibull-distributed power of shape
+            ``clutter_shape`` drawn by the ``weibull`` noise model and added to the targets'
+            power (spiky sea or ground clutter for shapes below 1).
+        clutter_shape : float
+        output : "power" or "envelope"
+            What the scans hold: linear power, or its square root (for envelope noise models).
         quantize_db_per_count : float or None
             Round power to 8-bit counts of this many dB, as a Navtech sensor does.
         start_time_us : int
@@ -88,6 +96,9 @@ class SimulatorSource(ScanSource):
         range_spread_bins: float = 1.0
         multipath_loss_db: float | None | SceneDefault = SCENE_DEFAULT
         leakage_snr_db: float | None | SceneDefault = SCENE_DEFAULT
+        clutter: Literal["gaussian", "weibull"] = "gaussian"
+        clutter_shape: float = 1.0
+        output: Literal["power", "envelope"] = "power"
         quantize_db_per_count: float | None = None
         start_time_us: int = 1_600_000_000_000_000
 
@@ -106,6 +117,7 @@ class SimulatorSource(ScanSource):
             check_range("beamwidth_deg", self.beamwidth_deg, low=0.0, high=90.0, low_open=True)
             check_range("beam_rays", self.beam_rays, low=1, high=64)
             check_range("range_spread_bins", self.range_spread_bins, low=0.0, high=50.0)
+            check_range("clutter_shape", self.clutter_shape, low=0.1, high=20.0)
             if self.quantize_db_per_count is not None:
                 check_range("quantize_db_per_count", self.quantize_db_per_count, low=0.0, low_open=True)
             if self.n_azimuths * self.n_bins > 50_000_000:
@@ -122,6 +134,10 @@ class SimulatorSource(ScanSource):
         # map frame = the sensor frame at the first scan's first azimuth
         self.T_map_world = inverse(self._world_poses(np.array([self.azimuth_times_s(0)[0]]))[0])
         self._objects = self.scene.arrays()
+        self._clutter = None
+        if params.clutter == "weibull":
+            self._clutter = radarmap.create("noise_model", {"type": "weibull", "shape": params.clutter_shape},
+                                            context=context)
 
     def _available_scans(self) -> int:
         return self.params.n_scans
@@ -182,9 +198,18 @@ class SimulatorSource(ScanSource):
         for index in range(p.n_scans):
             times_s = self.azimuth_times_s(index)
             world = self._world_poses(times_s)
-            power = radar_model.draw_power(self.mean_snr(world), noise_power, p.range_spread_bins, rng)
+            snr = self.mean_snr(world)
+            if self._clutter is None:
+                power = radar_model.draw_power(snr, noise_power, p.range_spread_bins, rng)
+            else:
+                # Weibull power of mean noise_power: scale b = mean / Gamma(1 + 1/c)
+                scale = noise_power / math.gamma(1.0 + 1.0 / p.clutter_shape)
+                power = (self._clutter.sample(snr.shape, rng, scale=scale)
+                         + noise_power * radar_model.draw_target_power(snr, p.range_spread_bins, rng))
             if p.quantize_db_per_count is not None:
                 power = counts_to_power(power_to_counts(power, p.quantize_db_per_count), p.quantize_db_per_count)
+            if p.output == "envelope":
+                power = np.sqrt(power)
             poses = compose(self.T_map_world, world)
             stamps = p.start_time_us + np.rint(times_s * 1e6).astype(np.int64)
             yield Scan(

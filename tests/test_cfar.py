@@ -1,0 +1,323 @@
+"""CFAR detectors and noise models: published values, closed forms, Monte Carlo, brute force.
+
+Monte Carlo tolerances are four standard errors: binomial ``sqrt(n p (1 - p))`` for rates, the
+sample's own standard error for means. Seeds are fixed, so every check is reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.special import comb
+
+import radarmap
+from radarmap import ConfigError
+from radarmap_plugins.detectors import cfar_theory as theory
+from radarmap_plugins.detectors.windows import (
+    half_window_sums,
+    half_window_sums_reference,
+    ordered_statistic,
+    ordered_statistic_reference,
+    window_sizes,
+)
+from radarmap_plugins.sources.radar_model import draw_power
+
+DETECTORS = ["fixed", "ca", "os", "go", "so"]
+CFAR = ["ca", "os", "go", "so"]
+
+
+def binomial_ok(count: int, n: int, p: float, sigmas: float = 4.0) -> bool:
+    return abs(count - n * p) <= sigmas * math.sqrt(n * p * (1 - p))
+
+
+def detector(name: str, **params):
+    if name == "fixed":
+        params = {k: v for k, v in params.items() if k in ("pfa", "noise_power")}
+    elif name != "os":
+        params.pop("rank", None)
+    params.pop("noise_power", None) if name != "fixed" else None
+    return radarmap.create("detector", {"type": name, **params})
+
+
+# -- published and regression values (method.md 3.1) ------------------------------------------
+
+TABLE = [  # N, k, Pfa, alpha_CA, T_OS, T_GO and T_SO on half-sums
+    (16, 12, 1e-3, 8.6388, 7.4214, 0.93591, 1.57496),
+    (20, 15, 1e-3, 8.2508, 6.8554, 0.72397, 1.12761),
+    (24, 18, 1e-4, 11.2272, 9.3408, 0.83375, 1.27783),
+    (24, 18, 1e-6, 18.6787, 16.2933, 1.40033, 2.34970),
+    (32, 24, 1e-3, 7.7100, 6.0863, 0.43250, 0.59809),
+    (32, 24, 1e-6, 17.2776, 14.3985, 0.98276, 1.47541),
+]
+
+
+@pytest.mark.parametrize("n, k, pfa, alpha, t_os, t_go, t_so", TABLE)
+def test_threshold_factors_match_the_regression_table(n, k, pfa, alpha, t_os, t_go, t_so):
+    half = n // 2
+    assert float(theory.ca_factor(pfa, n)) == pytest.approx(alpha, abs=5e-5)
+    assert theory.os_factor(pfa, n, k) == pytest.approx(t_os, abs=5e-5)
+    # our GO/SO factors multiply half-window means: divide by n to compare with half-sums
+    assert theory.go_factor(pfa, half, half) / half == pytest.approx(t_go, abs=5e-6)
+    assert theory.so_factor(pfa, half, half) / half == pytest.approx(t_so, abs=5e-6)
+
+
+def test_richards_published_os_value():
+    # Richards, Fundamentals of Radar Signal Processing, 6.5.3: N = 20, k = 15, T = 6.857 gives 1e-3
+    assert math.exp(float(theory.os_log_pfa(6.857, 20, 15))) == pytest.approx(1e-3, rel=2e-3)
+    assert theory.os_factor(1e-3, 20, 15) == pytest.approx(6.8554, abs=5e-5)
+
+
+def test_swerling1_detection_probabilities_and_kanter():
+    snr = 100.0    # 20 dB, N = 24, k = 18, Pfa = 1e-6 (method.md 3.1)
+    assert float(theory.swerling1_pd(theory.ca_pfa, theory.ca_factor(1e-6, 24), snr, 24)) == pytest.approx(0.8317, abs=5e-5)
+    t = theory.os_factor(1e-6, 24, 18)
+    assert math.exp(float(theory.os_log_pfa(t / (1 + snr), 24, 18))) == pytest.approx(0.8086, abs=5e-5)
+    s = theory.kanter_required_snr(0.9, 1e-6, 16)
+    assert s == pytest.approx(206.6, abs=0.05)
+    assert float(theory.swerling1_pd(theory.ca_pfa, theory.ca_factor(1e-6, 16), s, 16)) == pytest.approx(0.9, abs=1e-9)
+
+
+def test_so_with_equal_halves_is_methods_half_sum_formula():
+    for n, t_sum in [(8, 0.6), (12, 1.3), (16, 0.2)]:
+        method = 2 * sum(comb(n - 1 + j, j) * (2 + t_sum) ** -(n + j) for j in range(n))
+        assert float(theory.so_pfa(n * t_sum, n, n)) == pytest.approx(method, rel=1e-10)
+        assert float(theory.go_pfa(n * t_sum, n, n)) == pytest.approx(2 * (1 + t_sum) ** -n - method, rel=1e-10)
+
+
+@pytest.mark.parametrize("n1, n2", [(7, 12), (12, 3), (1, 9)])
+def test_so_and_go_with_unequal_halves_by_monte_carlo(n1, n2):
+    rng = np.random.default_rng(n1 * 100 + n2)
+    trials = 400_000
+    lead = rng.exponential(1.0, (trials, n1)).mean(axis=1)
+    lag = rng.exponential(1.0, (trials, n2)).mean(axis=1)
+    cut = rng.exponential(1.0, trials)
+    for pick, curve in [(np.minimum, theory.so_pfa), (np.maximum, theory.go_pfa)]:
+        factor = 3.0
+        p = float(curve(factor, n1, n2))
+        assert binomial_ok(int((cut > factor * pick(lead, lag)).sum()), trials, p)
+
+
+# -- windows: the numba kernels against plain references and brute force ---------------------
+
+
+def brute_force(power, n_train, n_guard, rank_index):
+    """Per bin, by loops: the reference cells that exist, their mean and their ordered value."""
+    n_az, n_bins = power.shape
+    mean, ordered = np.zeros(power.shape), np.zeros(power.shape)
+    for k in range(n_bins):
+        cells = [j for j in range(k - n_guard - n_train, k - n_guard) if j >= 0]
+        cells += [j for j in range(k + n_guard + 1, k + n_guard + n_train + 1) if j < n_bins]
+        window = power[:, cells]
+        mean[:, k] = window.mean(axis=1)
+        ordered[:, k] = np.sort(window, axis=1)[:, rank_index[k]]
+    return mean, ordered
+
+
+@pytest.mark.parametrize("quantised", [False, True])
+def test_window_statistics_equal_brute_force_including_edges(quantised):
+    rng = np.random.default_rng(3)
+    power = rng.exponential(2.0, (30, 70))
+    if quantised:                      # ties, as in 8-bit radar data
+        power = np.floor(power * 2) / 2
+    n_train, n_guard = 8, 2
+    leading, lagging = window_sizes(70, n_train, n_guard)
+    assert leading[:3].tolist() == [0, 0, 0] and leading[10:].min() == 8 and lagging[-3:].tolist() == [0, 0, 0]
+    rank_index = np.clip(np.rint(12 * (leading + lagging) / 16).astype(int), 1, leading + lagging) - 1
+    mean, ordered = brute_force(power, n_train, n_guard, rank_index)
+    lead_sum, lag_sum = half_window_sums(power, n_train, n_guard)
+    np.testing.assert_allclose((lead_sum + lag_sum) / (leading + lagging), mean, rtol=1e-12)
+    np.testing.assert_allclose(np.add(*half_window_sums_reference(power, n_train, n_guard)), lead_sum + lag_sum,
+                               rtol=1e-12)
+    np.testing.assert_array_equal(ordered_statistic(power, n_train, n_guard, rank_index), ordered)
+    np.testing.assert_array_equal(ordered_statistic_reference(power, n_train, n_guard, rank_index), ordered)
+    # the detectors' thresholds are their factors times these statistics
+    for name, statistic in [("ca", mean), ("os", ordered)]:
+        d = detector(name, pfa=1e-3, n_train=n_train, n_guard=n_guard, noise_floor=None, rank=12)
+        g = d.geometry(70)
+        np.testing.assert_allclose(d.detect(power).threshold, g.factor * statistic, rtol=1e-12)
+
+
+def test_window_sums_keep_small_values_next_to_huge_ones():
+    power = np.ones((1, 200))
+    power[0, 50] = 1e13               # the largest value an 8-bit, 0.5 dB sensor can report
+    lead, lag = half_window_sums(power, 10, 1)
+    assert lead[0, 150] == 10.0 and lag[0, 10] == 10.0
+
+
+# -- false-alarm rates under every noise model, interior and edge bins --------------------------
+
+
+NOISE = {
+    "exponential": ({"type": "exponential"}, lambda m, shape, rng: m.sample(shape, rng, mean_power=3.0)),
+    "rayleigh": ({"type": "rayleigh"}, lambda m, shape, rng: m.sample(shape, rng, mean_power=3.0)),
+    "weibull": ({"type": "weibull", "shape": 0.7}, lambda m, shape, rng: m.sample(shape, rng, scale=2.0)),
+}
+BIN_GROUPS = {"first bin": [0], "partial window": [4], "interior": list(range(12, 48)), "last bin": [59]}
+
+
+@pytest.mark.parametrize("model_name", list(NOISE))
+def test_empirical_pfa_of_every_detector_after_whitening(model_name):
+    section, draw = NOISE[model_name]
+    model = radarmap.create("noise_model", section)
+    rng = np.random.default_rng(sum(map(ord, model_name)))
+    values = draw(model, (40_000, 60), rng)
+    power = model.whiten(values, (np.arange(60) + 0.5) * 0.5)
+    pfa = 1e-2
+    for name in DETECTORS:
+        detections = detector(name, pfa=pfa, n_train=8, n_guard=1, noise_floor=None).detect(power)
+        for group, bins in BIN_GROUPS.items():
+            count = int(detections.mask[:, bins].sum())
+            n = detections.mask.shape[0] * len(bins)
+            assert binomial_ok(count, n, pfa), f"{name} on {model_name}, {group}: {count / n:.4g} vs {pfa}"
+
+
+def test_weibull_without_whitening_misses_the_design_pfa_and_whitening_restores_it():
+    rng = np.random.default_rng(21)
+    model = radarmap.create("noise_model", {"type": "weibull", "shape": 0.6})
+    clutter = model.sample((40_000, 60), rng, scale=1.0)
+    ca = detector("ca", pfa=1e-3, n_train=8, n_guard=1, noise_floor=None)
+    n = clutter[:, 12:48].size
+    raw = int(ca.detect(clutter).mask[:, 12:48].sum())
+    whitened = int(ca.detect(model.whiten(clutter, np.arange(60.0))).mask[:, 12:48].sum())
+    assert raw / n > 10 * 1e-3            # spiky clutter breaks the exponential factor
+    assert binomial_ok(whitened, n, 1e-3)
+
+
+def test_weibull_shape_fitted_per_scan_is_reported_and_whitens():
+    rng = np.random.default_rng(22)
+    model = radarmap.create("noise_model", {"type": "weibull", "shape": None, "fit_min_range_m": 5.0})
+    true = radarmap.create("noise_model", {"type": "weibull", "shape": 1.6})
+    clutter = true.sample((40_000, 60), rng, scale=4.0)
+    power = model.whiten(clutter, (np.arange(60) + 0.5) * 0.5)
+    fitted = model.report()["shape_fitted_mean"]
+    # the ML shape estimate of n Weibull values has standard error 0.78 c / sqrt(n) (20 000 used)
+    assert fitted == pytest.approx(1.6, abs=4 * 0.78 * 1.6 / math.sqrt(20_000))
+    n = power[:, 12:48].size
+    assert binomial_ok(int(detector("os", pfa=1e-2, n_train=8, n_guard=1).detect(power).mask[:, 12:48].sum()), n, 1e-2)
+
+
+def test_fixed_threshold_pfa_of_each_noise_model():
+    rng = np.random.default_rng(23)
+    n = 400_000
+    for section, draw in NOISE.values():
+        model = radarmap.create("noise_model", section)
+        values = draw(model, (n,), rng)
+        threshold = np.quantile(values, 0.99)
+        scale = 2.0 if section["type"] == "weibull" else 3.0
+        p = float(model.fixed_pfa(threshold, scale))
+        assert binomial_ok(int((values > threshold).sum()), n, p)
+
+
+# -- detection probability on Swerling I targets ------------------------------------------------
+
+
+@pytest.mark.parametrize("name", DETECTORS)
+def test_empirical_pd_matches_the_detectors_curve(name):
+    rng = np.random.default_rng(31)
+    n_az, n_bins = 30_000, 100
+    snr = np.zeros((n_az, n_bins))
+    targets = [30, 70]                   # further apart than the window of 2 x (8 + 1) + 1 bins
+    snr[:, targets] = 10 ** (10 / 10)
+    power = draw_power(snr, 1.0, 0.0, rng)
+    d = detector(name, pfa=1e-3, n_train=8, n_guard=1, noise_floor=None, noise_power=1.0)
+    detections = d.detect(power)
+    pd = np.asarray(d.pd(snr, detections))[:, targets] if name != "fixed" else np.full((1, 2), d.pd(10.0))
+    expected = float(pd.mean())
+    assert 0.3 < expected < 0.95
+    assert binomial_ok(int(detections.mask[:, targets].sum()), n_az * 2, expected)
+
+
+# -- the noise estimate: unbiased, with the relative variance the likelihoods use ------------
+
+
+@pytest.mark.parametrize("name", CFAR)
+def test_noise_estimate_is_unbiased_and_its_relative_variance_is_right(name):
+    rng = np.random.default_rng(41)
+    power = rng.exponential(5.0, (100_000, 40))
+    d = detector(name, pfa=1e-3, n_train=8, n_guard=1, noise_floor=None)
+    detections = d.detect(power)
+    predicted = np.broadcast_to(d.noise_relative_variance(detections), (40,))
+    for k in (0, 5, 20):                # an edge bin, a partial window, the interior
+        estimate = detections.noise_estimate[:, k] / 5.0
+        se = estimate.std() / math.sqrt(estimate.size)
+        assert abs(estimate.mean() - 1.0) < 4 * se
+        # relative variance: the variance of the squared deviations gives its standard error
+        deviation = (estimate - estimate.mean()) ** 2
+        tolerance = 4 * deviation.std() / math.sqrt(deviation.size)
+        assert abs(deviation.mean() - predicted[k]) < tolerance, f"{name} bin {k}"
+
+
+# -- real-data behaviour: clipped runs and the noise floor -------------------------------------
+
+
+def test_noise_floor_stops_clipped_runs_from_detecting_everything():
+    rng = np.random.default_rng(51)
+    power = rng.exponential(1.0, (2000, 200))
+    power[power < 0.7] = 0.0          # a sensor that clips its noise floor: half the bins are 0
+    power[:, 80:120] = np.where(rng.random((2000, 40)) < 0.9, 0.0, 0.01)   # long clipped runs
+    unfloored = detector("os", pfa=1e-4, n_train=8, n_guard=1, noise_floor=None).detect(power)
+    floored_detector = detector("os", pfa=1e-4, n_train=8, n_guard=1)
+    floored = floored_detector.detect(power)
+    run = slice(90, 110)
+    # without a floor the OS estimate is 0 in a clipped run and almost every non-zero bin is detected
+    nonzero = int((power[:, run] > 0).sum())
+    assert nonzero > 3000 and unfloored.mask[:, run].sum() > 0.95 * nonzero
+    assert floored.mask[:, run].sum() == 0
+    assert floored.n_floored > 2000 * 20 and floored_detector.report()["bins_floored"] == floored.n_floored
+
+
+# -- parameters ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"type": "os", "rank": 41}, "detector.rank: must be in [1, 40], got 41"),
+    ({"type": "os", "rank": 0, "n_train": 4}, "detector.rank: must be in [1, 8], got 0"),
+    ({"type": "ca", "pfa": 1.0}, "detector.pfa: must be in (0, 1), got 1.0"),
+    ({"type": "go", "pfa": 0.0}, "detector.pfa: must be in (0, 1), got 0.0"),
+    ({"type": "so", "n_train": 0}, "detector.n_train: must be in [1, 10000], got 0"),
+    ({"type": "ca", "min_reference": 50}, "detector.min_reference: must be in [1, 40], got 50"),
+    ({"type": "ca", "noise_floor": "high"}, "detector.noise_floor: expected a number or 'auto' or null, got 'high'"),
+])
+def test_bad_parameters_are_config_errors(section, message):
+    with pytest.raises(ConfigError) as info:
+        radarmap.create("detector", section)
+    assert str(info.value) == message
+
+
+def test_a_window_longer_than_the_scan_is_a_config_error():
+    with pytest.raises(ConfigError, match=r"^detector.n_train: the window of 2 x \(n_train \+ n_guard\) \+ 1 = 45 "
+                                          r"bins is longer than the scan \(30 bins\)$"):
+        detector("ca", n_train=20, n_guard=2).detect(np.ones((2, 30)))
+
+
+def test_min_reference_leaves_short_windows_untested():
+    d = detector("ca", pfa=1e-3, n_train=8, n_guard=1, min_reference=12)
+    detections = d.detect(np.random.default_rng(0).exponential(1.0, (10, 60)) + 100.0 * (np.arange(60) < 3))
+    assert detections.tested.tolist() == [bool(v) for v in (detections.n_reference >= 12)]
+    assert not detections.mask[:, ~detections.tested].any() and (~detections.tested).sum() == 10
+
+
+def test_custom_threshold_factor_reports_the_pfa_of_every_bin():
+    d = detector("ca", n_train=8, n_guard=1, threshold_factor=5.0, noise_floor=None)
+    rng = np.random.default_rng(61)
+    detections = d.detect(rng.exponential(1.0, (100_000, 40)))
+    pfa = np.broadcast_to(detections.pfa, (40,))
+    assert pfa[20] == pytest.approx((1 + 5.0 / 16) ** -16) and pfa[0] == pytest.approx((1 + 5.0 / 8) ** -8)
+    for k in (0, 20):
+        assert binomial_ok(int(detections.mask[:, k].sum()), 100_000, float(pfa[k]))
+
+
+def test_goodness_of_fit_prefers_the_true_model():
+    rng = np.random.default_rng(71)
+    models = {name: radarmap.create("noise_model", {"type": name, **({"shape": None} if name == "weibull" else {})})
+              for name in NOISE}
+    power = rng.exponential(2.0, 50_000)
+    fits = {name: m.goodness_of_fit(power if name != "rayleigh" else np.sqrt(power)) for name, m in models.items()}
+    # exponential power is Rayleigh envelope: the same KS distance; Weibull fits c close to 1
+    assert fits["exponential"]["ks"] == pytest.approx(fits["rayleigh"]["ks"], abs=1e-9)
+    assert fits["exponential"]["ks"] < 1.63 / math.sqrt(50_000)      # the 1 % critical value
+    assert fits["weibull"]["shape"] == pytest.approx(1.0, abs=4 * 0.78 / math.sqrt(20_000))
+    spiky = models["weibull"].sample((50_000,), rng, scale=1.0) ** 3   # Weibull of shape 2/3
+    assert models["weibull"].goodness_of_fit(spiky)["ks"] < models["exponential"].goodness_of_fit(spiky)["ks"] / 5
