@@ -60,13 +60,18 @@ def readings(path: Path) -> dict[str, list[radarmap.Scan]]:
     }
 
 
-def main(path: Path = DEFAULT, min_gap: int = 3) -> dict[str, float]:
+def pair_distances(path: Path = DEFAULT, min_gap: int = 3) -> dict[str, np.ndarray]:
+    """Per reading, the alignment distance of every pair of scans at least ``min_gap`` apart."""
     results = {}
     for name, scans in readings(path).items():
         points = [strong_points(s) for s in scans]
         pairs = [(i, j) for i in range(len(scans)) for j in range(i + min_gap, len(scans))]
-        results[name] = float(np.mean([alignment_distance(points[i], points[j]) for i, j in pairs]))
+        results[name] = np.array([alignment_distance(points[i], points[j]) for i, j in pairs])
     return results
+
+
+def main(path: Path = DEFAULT) -> dict[str, float]:
+    return {name: float(d.mean()) for name, d in pair_distances(path).items()}
 
 
 if __name__ == "__main__":

@@ -61,6 +61,12 @@ def test_debug_shows_the_traceback(capsys):
     assert err.rstrip().endswith("radarmap: config error: detector.type: unknown detector 'cfar' (did you mean 'ca'?); available: ca, fixed, go, os, so")
 
 
+def test_check_catches_components_that_cannot_work_together(capsys):
+    code, _, err = run(["check", "default", "--set", "likelihood.pd=1e-5", "--set", "detector.pfa=1e-4"], capsys)
+    assert code == 1 and err == ("radarmap: config error: likelihood.pd: 1e-05 is not above the detector's pfa "
+                                 "0.0001, so a detection would not be evidence of occupancy\n")
+
+
 def test_check_prints_the_effective_config(capsys):
     code, out, _ = run(["check", "single_bearing"], capsys)
     assert code == 0 and out.splitlines()[0].endswith("single_bearing.yaml: ok")
@@ -133,3 +139,40 @@ def test_default_run_maps_the_car_park(tmp_path, capsys):
     assert record["metrics"]["roc_auc"] > 0.9
     mean = read_map_npz(tmp_path / "map.npz").mean
     assert np.isfinite(mean).all()
+
+
+def test_outputs_get_ordinary_file_permissions(tmp_path, capsys):
+    assert run(["run", *SMALL, "--set", "source.n_scans=2", "--out", str(tmp_path), "--quiet"], capsys)[0] == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in tmp_path.iterdir():
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path.name
+
+
+def test_a_conflicting_output_leaves_the_folder_as_it_was(tmp_path, capsys):
+    (tmp_path / "map.yaml").mkdir()
+    (tmp_path / "map.npz").write_bytes(b"an earlier run's map")
+    code, _, err = run(["run", *SMALL, "--set", "source.n_scans=2", "--out", str(tmp_path), "--quiet"], capsys)
+    assert code == 1 and err.startswith(f"radarmap: data error: {tmp_path / 'map.yaml'}: exists and is a folder")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.npz", "map.yaml"]
+    assert (tmp_path / "map.npz").read_bytes() == b"an earlier run's map"
+
+
+def test_an_output_folder_that_cannot_be_made_fails_before_reading_data(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    code, out, err = run(["run", "--out", str(blocker / "out")], capsys)
+    assert code == 1 and out == "" and err == f"radarmap: data error: output.dir: {blocker} is a file, so {blocker / 'out'} cannot be an output folder\n"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--db-per-count", "0"], "--db-per-count: must be in (0, 2], got 0.0"),
+    (["--seed", "-5"], "--seed: must be a non-negative integer, got -5"),
+    (["--truth-resolution", "0.0001"], "--truth-resolution: size_m: a grid of"),
+    (["--set", "n_scans"], "--set 'n_scans': expected KEY=VALUE, e.g. n_scans=20"),
+    (["--set", "n_scan=3"], "source.n_scan: unknown parameter (did you mean 'n_scans'?)"),
+])
+def test_simulate_checks_its_arguments_before_simulating(tmp_path, capsys, argv, message):
+    code, out, err = run(["simulate", "--out", str(tmp_path / "log"), *argv], capsys)
+    assert code == 1 and out == "" and message in err and err.count("\n") == 1
+    assert not (tmp_path / "log").exists()

@@ -198,3 +198,10 @@ def test_config_file_that_is_not_a_mapping(tmp_path):
     """))
     with pytest.raises(ConfigError, match=r"list\.yaml: expected a mapping of seed, source, .* got list"):
         load_config(path)
+
+
+def test_yaml_merge_keys_and_non_finite_numbers(host):
+    data = parse_yaml("base: &b {type: fixed, pfa: 1.0e-3}\ndetector: {<<: *b, pfa: 1.0e-4}", "t")
+    assert data["detector"] == {"type": "fixed", "pfa": 1e-4}
+    assert message(with_("detector", pfa="nan"), host) == "detector.pfa: expected a number, got 'nan'"
+    assert message(with_("detector", pfa=float("inf")), host) == "detector.pfa: expected a finite number, got inf"

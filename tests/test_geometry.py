@@ -11,15 +11,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from radarmap import Detections, GridSpec, Likelihoods, Pose2D
-from radarmap.geometry import (
-    AzimuthLookup,
-    compose,
-    interpolate_poses,
-    inverse,
-    project_to_grid,
-    se2_exp,
-    se2_log,
-)
+from radarmap.geometry import AzimuthLookup, compose, interpolate_poses, inverse, se2_exp, se2_log
+from radarmap.projection import project_to_grid
 
 finite = st.floats(-50, 50, allow_nan=False)
 angle = st.floats(-math.pi + 1e-6, math.pi - 1e-6, allow_nan=False)
@@ -87,7 +80,7 @@ def detections(mask, pfa=1e-3):
 
 @settings(deadline=None, max_examples=60)
 @given(st.tuples(st.floats(-20, 20), st.floats(-20, 20)), angle, st.integers(0, 89), st.integers(5, 299))
-def test_a_point_target_lands_in_its_cell_from_any_pose(target, yaw, a, k):
+def test_a_point_target_at_a_bin_centre_lands_in_its_cell_from_any_pose(target, yaw, a, k):
     """Place the sensor so that the map point ``target`` is the centre of bin (a, k)."""
     cell_m = 0.25
     offset = (np.asarray(target) / cell_m) % 1.0
@@ -106,14 +99,51 @@ def test_a_point_target_lands_in_its_cell_from_any_pose(target, yaw, a, k):
     iy, ix = math.floor((target[1] - grid.origin_m[1]) / cell_m), math.floor((target[0] - grid.origin_m[0]) / cell_m)
     detected = m.cells[m.detected]
     assert iy * n_x + ix in detected.tolist()
-    assert m.n_bins[m.cells == iy * n_x + ix].item() >= 1
-    # other detected cells hold no bin centre of their own and lie next to the target's bin
-    others = detected[detected != iy * n_x + ix]
-    assert np.all(m.n_bins[np.isin(m.cells, others)] == 1)
-    oy, ox = np.divmod(others, n_x)
-    arc = r * 2 * np.pi / n_az
-    assert np.all(np.hypot(ox - ix, oy - iy) * cell_m <= arc + 2 * cell_m)
+    # the other detected cells hold no bin centre: the target's beam crosses them near its range
+    oy, ox = np.divmod(detected[detected != iy * n_x + ix], n_x)
+    assert np.all(np.hypot(ox - ix, oy - iy) * cell_m <= r * 2 * np.pi / n_az + 2 * cell_m)
     assert np.unique(m.cells).size == m.cells.size
+
+
+def nearest_bin(point, pose, azimuths, resolution):
+    """The (azimuth, bin) whose beam and range interval hold ``point``."""
+    dx, dy = point[0] - pose.x_m, point[1] - pose.y_m
+    bearing = math.atan2(dy, dx) - pose.yaw_rad
+    a = int(np.argmin(np.abs((bearing - azimuths + np.pi) % (2 * np.pi) - np.pi)))
+    return a, int(math.hypot(dx, dy) // resolution)
+
+
+@settings(deadline=None, max_examples=25)
+@given(st.floats(2.0, 160.0), angle, angle, st.tuples(st.floats(-3, 3), st.floats(-3, 3)))
+def test_a_point_target_anywhere_is_detected_in_its_cell_or_next_to_it(r, bearing, yaw, position):
+    """Oxford geometry: 0.9 degree beams, 4.32 cm bins, 0.5 m cells. The target's own cell
+    detects it, unless that cell holds bin centres but not the target's; then the cell holding
+    the target bin's centre, next to it, does."""
+    n_az, n_bins, resolution, cell_m = 400, 3768, 0.0432, 0.5
+    azimuths = -2 * np.pi * (np.arange(n_az) + 0.5) / n_az
+    pose = Pose2D(position[0], position[1], yaw)
+    target = (pose.x_m + r * math.cos(bearing), pose.y_m + r * math.sin(bearing))
+    a, k = nearest_bin(target, pose, azimuths, resolution)
+    mask = np.zeros((n_az, n_bins), dtype=bool)
+    mask[a, k] = True
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=resolution, azimuths_rad=azimuths, pose=pose)
+    grid = GridSpec(resolution_m=cell_m, size_m=(340.0, 340.0))
+    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    n_x = grid.shape[1]
+
+    def cell_of(x, y):
+        return math.floor((y - grid.origin_m[1]) / cell_m) * n_x + math.floor((x - grid.origin_m[0]) / cell_m)
+
+    own = cell_of(*target)
+    detected = set(m.cells[m.detected].tolist())
+    centre_r, centre_h = (k + 0.5) * resolution, yaw + azimuths[a]
+    holder = cell_of(pose.x_m + centre_r * math.cos(centre_h), pose.y_m + centre_r * math.sin(centre_h))
+    assert own in detected or holder in detected
+    if own not in detected:
+        assert m.n_bins[m.cells == own].item() >= 1 and holder != own     # the own cell has bins of its own
+        oy, ox = divmod(holder, n_x)
+        ty, tx = divmod(own, n_x)
+        assert max(abs(ox - tx), abs(oy - ty)) == 1
 
 
 def brute_force_cells(scan, mask, theta_d, theta_fa, grid):
@@ -168,37 +198,54 @@ def test_detections_are_never_lost_when_bins_are_finer_than_cells():
     mask = rng.random((n_az, n_bins)) < 1e-3
     grid = GridSpec(resolution_m=0.5, size_m=(100.0, 100.0))
     m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
-    expected = {c for c, v in brute_force_cells(scan, mask, np.full(mask.shape, 0.7), np.full(mask.shape, 1e-3),
-                                                grid).items() if v[0]}
-    assert set(m.cells[m.detected].tolist()) == expected
+    centres = brute_force_cells(scan, mask, np.full(mask.shape, 0.7), np.full(mask.shape, 1e-3), grid)
+    detected = set(m.cells[m.detected].tolist())
+    # every cell holding a detected bin's centre detects; cells holding no bin centre may too,
+    # from the beams crossing them, but no cell holding only undetected bins does
+    assert {c for c, v in centres.items() if v[0]} <= detected
+    assert not {c for c, v in centres.items() if not v[0]} & detected
     # near the sensor many bins share a cell, yet each cell is measured once
     assert m.n_bins.max() > 100 and np.unique(m.cells).size == m.cells.size
 
 
-def test_cells_finer_than_bins_take_the_nearest_bin():
-    n_az, n_bins, resolution = 36, 40, 1.0   # 10 degree beams: 7 m apart at 40 m
-    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=resolution)
+def test_cells_without_bin_centres_aggregate_the_beams_that_cross_them():
+    n_az, n_bins, resolution = 36, 200, 0.2   # 10 degree beams: 7 m apart at 40 m; 0.2 m bins
+    origin = (0.013, 0.021)                  # keeps the beams off the cell boundaries
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=resolution, pose=Pose2D(*origin))
     grid = GridSpec(resolution_m=0.5, size_m=(100.0, 100.0))
     rng = np.random.default_rng(3)
-    mask = rng.random((n_az, n_bins)) < 0.1
+    mask = rng.random((n_az, n_bins)) < 0.02
     m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
     x, y = grid.cell_centres()
-    xx, yy = np.meshgrid(x, y)
-    in_range = (np.hypot(xx, yy) < n_bins * resolution - 0.5).ravel()
+    xx, yy = np.meshgrid(x - origin[0], y - origin[1])
+    radius = np.hypot(xx, yy).ravel()
     observed = np.zeros(grid.n_cells, dtype=bool)
     observed[m.cells] = True
-    assert observed[in_range].all()
-    assert not observed[(np.hypot(xx, yy) > n_bins * resolution + 0.5).ravel()].any()
-    # a cell with no bin centre: its nearest bin by angle and range decides
-    n_y, n_x = grid.shape
-    for cx, cy in [(30.3, 2.9), (-25.2, 18.1), (5.1, -37.7)]:
-        ix, iy = int((cx + 50) // 0.5), int((cy + 50) // 0.5)
-        cell = iy * n_x + ix
-        i = int(np.flatnonzero(m.cells == cell)[0])
-        centre = (grid.origin_m[0] + (ix + 0.5) * 0.5, grid.origin_m[1] + (iy + 0.5) * 0.5)
-        a = int(np.rint(math.atan2(centre[1], centre[0]) % (2 * math.pi) / (2 * math.pi / n_az))) % n_az
-        k = int(math.hypot(*centre) // resolution)
-        assert m.n_bins[i] == 1 and m.detected[i] == mask[a, k]
+    assert observed[radius < n_bins * resolution - 0.5].all()
+    assert not observed[radius > n_bins * resolution + 0.5].any()
+    # brute force for cells holding no bin centre: the nearest beam, and its neighbour when the
+    # cell reaches past half-way, over the bins of the cell's range extent (centre +- half diagonal)
+    centres = brute_force_cells(scan, mask, np.full(mask.shape, 0.7), np.full(mask.shape, 1e-3), grid)
+    half = 0.5 * math.sqrt(0.5)
+    step = 2 * math.pi / n_az
+    checked = 0
+    for i in rng.permutation(m.cells.size)[:400]:
+        cell = int(m.cells[i])
+        if cell in centres:
+            continue
+        cy = grid.cell_centres()[1][cell // grid.shape[1]] - origin[1]
+        cx = grid.cell_centres()[0][cell % grid.shape[1]] - origin[0]
+        d, bearing = math.hypot(cx, cy), math.atan2(cy, cx) % (2 * math.pi)
+        a = int(round(bearing / step)) % n_az
+        offset = (bearing - a * step + math.pi) % (2 * math.pi) - math.pi
+        beams = [a] + ([(a + (1 if offset >= 0 else -1)) % n_az] if abs(offset) + math.asin(min(half / d, 1)) > step / 2 else [])
+        k0, k1 = int(max(d - half, 0) // resolution), min(int((d + half) // resolution), n_bins - 1)
+        expected = [(b, k) for b in beams for k in range(k0, k1 + 1)]
+        assert m.n_bins[i] == len(expected)
+        assert m.detected[i] == any(mask[b, k] for b, k in expected)
+        assert m.theta_fa[i] == pytest.approx(1 - (1 - 1e-3) ** len(expected), rel=1e-9)
+        checked += 1
+    assert checked > 100
 
 
 def test_a_sector_scan_claims_no_cell_outside_its_sector():

@@ -39,6 +39,7 @@ def test_bad_pngs_are_clear_errors(tmp_path):
     Image.new("L", (8, 4)).save(tmp_path / "narrow.png")
     oxford.encode_polar_png(tmp_path / "backwards.png", np.array([5, 4, 3, 2]), np.arange(4), np.zeros((4, 30), np.uint8))
     oxford.encode_polar_png(tmp_path / "encoder.png", np.arange(4), np.array([0, 1, 6000, 3]), np.zeros((4, 30), np.uint8))
+    oxford.encode_polar_png(tmp_path / "repeat.png", np.arange(4), np.array([7, 21, 21, 35]), np.zeros((4, 30), np.uint8))
     cases = {
         "truncated.png": "cannot decode PNG .*corrupt or truncated",
         "garbage.png": "cannot decode PNG",
@@ -46,6 +47,7 @@ def test_bad_pngs_are_clear_errors(tmp_path):
         "narrow.png": r"has shape \(4, 8\), expected rows of 11 metadata bytes",
         "backwards.png": "azimuth timestamps decrease at row 1",
         "encoder.png": "encoder count 6000 at row 2 is not below the encoder size 5600",
+        "repeat.png": "encoder count 21 appears at rows 1 and 2",
         "missing.png": "no such file",
     }
     for name, pattern in cases.items():
@@ -166,3 +168,49 @@ def test_missing_odometry_is_a_config_error(simulated_log):
     (path / "gt" / "radar_odometry.csv").unlink()
     with pytest.raises(ConfigError, match=r"source.poses: odometry, but .*radar_odometry\.csv does not exist"):
         radarmap.create("source", {"type": "oxford", "path": str(path)})
+
+
+def test_conflicting_odometry_rows_and_uncovered_or_misnamed_scans(simulated_log):
+    _, path = simulated_log
+    odometry = path / "gt" / "radar_odometry.csv"
+    rows = odometry.read_text().splitlines()
+    fields = rows[3].split(",")
+    fields[2] = str(float(fields[2]) + 1.0)
+    odometry.write_text("\n".join(rows + [",".join(fields)]) + "\n")
+    with pytest.raises(DataError, match=r"radar_odometry\.csv: rows 4 and 9 both give the pose of scan \d+, with "
+                                        "different values"):
+        list(radarmap.create("source", {"type": "oxford", "path": str(path)}))
+    odometry.write_text("\n".join(rows + [rows[3]]) + "\n")     # an identical repeat is harmless
+    assert len(list(radarmap.create("source", {"type": "oxford", "path": str(path)}))) == 8
+
+    pngs = sorted((path / "radar").glob("*.png"))
+    image = oxford.decode_polar_png(pngs[5])
+    oxford.encode_polar_png(pngs[5], image.timestamps_us + 3_600_000_000, image.encoder, image.counts)
+    with pytest.raises(DataError, match=rf"{pngs[5].name}: its first azimuth is stamped \d+, \+3600\.000 s from the "
+                                        "file name"):
+        list(radarmap.create("source", {"type": "oxford", "path": str(path)}))
+    oxford.encode_polar_png(pngs[5], image.timestamps_us, image.encoder, image.counts)
+    # pose times an hour off the scans' own: poses would be extrapolated far away; refuse
+    table = oxford.read_odometry(odometry)
+    shifted = oxford.Odometry(table.source_us + 3_600_000_000, table.destination_us + 3_600_000_000,
+                              table.source_radar_us, table.destination_radar_us, table.xyyaw)
+    oxford.write_odometry(odometry, shifted)
+    with pytest.raises(DataError, match=rf"{pngs[0].name}: its azimuths \(\d+ to \d+ µs\) lie outside the odometry's "
+                                        r"poses \(\d+ to \d+ µs\) by more than one scan"):
+        list(radarmap.create("source", {"type": "oxford", "path": str(path)}))
+
+
+def test_poses_round_trip_on_a_turn(tmp_path):
+    """Scans 69 to 72 lie on the first corner's arc (85 m to 92.9 m of the loop, 1 rad/s): the
+    mid-scan keys and constant-velocity interpolation reproduce the arc. Where the simulated
+    path's curvature jumps (entering and leaving the arc) the interpolation cannot follow
+    within a scan; those scans are not compared."""
+    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(5))
+    source = radarmap.create("source", {"type": "simulator", "n_scans": 74, "n_azimuths": 60, "n_bins": 50,
+                                        "resolution_m": 0.4}, context=context)
+    oxford.write_log(source, tmp_path)
+    reader = radarmap.create("source", {"type": "oxford", "path": str(tmp_path), "resolution_m": 0.4})
+    for a, b in zip(source, reader):
+        if 69 <= a.index <= 72:
+            error = a.poses_per_azimuth() - b.poses_per_azimuth()
+            assert np.abs(error[:, :2]).max() < 1e-4 and np.abs(error[:, 2]).max() < 1e-5

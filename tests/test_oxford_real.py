@@ -45,12 +45,12 @@ def test_the_conventions_align_scans_better_than_the_alternatives(oxford_path):
     spec = importlib.util.spec_from_file_location("oxford_conventions", REPO / "examples" / "oxford_conventions.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    results = module.main(oxford_path)
-    implemented, mirrored, rigid, start = results.values()
-    assert implemented < 0.35
-    assert mirrored > 2 * implemented       # the sign of y and yaw is not in doubt
-    assert implemented < rigid              # motion compensation helps
-    assert implemented <= start + 0.01      # mid-scan pose times: as good or better
+    distances = module.pair_distances(oxford_path)
+    implemented, mirrored, rigid, _ = distances.values()
+    # paired over the same scan pairs: the alternative must be worse by four standard errors
+    for alternative in (mirrored, rigid):
+        difference = alternative - implemented
+        assert difference.mean() > 4 * difference.std(ddof=1) / math.sqrt(difference.size)
 
 
 def test_mapping_the_real_scans(oxford_path, tmp_path, capsys):

@@ -196,3 +196,11 @@ def test_weibull_clutter_and_envelope_output():
     envelope = next(iter(make_source(scene="single_bearing", n_scans=1, output="envelope")))
     power = next(iter(make_source(scene="single_bearing", n_scans=1)))
     np.testing.assert_allclose(envelope.power ** 2, power.power, rtol=1e-12)
+
+
+def test_a_wall_filling_the_beam_ghosts_at_the_configured_loss():
+    source = make_source(scene="single_bearing", leakage_snr_db=None, multipath_loss_db=10.0)
+    source._objects = objects(("box", 30.25, 0.0, (0.25, 20.0, 0.0), 30, OPAQUE))   # every sub-ray hits it
+    snr = source.mean_snr(np.zeros((1, 3)))[0]
+    assert snr[120] == pytest.approx(1000.0) and snr[240] == pytest.approx(100.0)  # 30 m, and 60 m 10 dB down
+    assert np.count_nonzero(snr) == 2

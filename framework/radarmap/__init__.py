@@ -1,8 +1,9 @@
 """radarmap: radar occupancy-grid mapping with measurement likelihood filtering.
 
 The public API for users and plugin authors. Plugins (the built-ins included) import only
-what is exported here and from the documented modules ``radarmap.geometry`` (poses and the
-polar-to-grid projection), ``radarmap.metrics``, ``radarmap.mapio`` (map and truth files),
+what is exported here and from the documented modules ``radarmap.se2`` and
+``radarmap.geometry`` (poses, bin positions), ``radarmap.projection`` (the polar-to-grid
+projection), ``radarmap.metrics``, ``radarmap.mapio`` (map and truth files),
 ``radarmap.files`` (atomic writes) and ``radarmap.formats`` (log formats).
 """
 

@@ -7,6 +7,7 @@ errors); ``--debug`` shows the traceback instead.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import traceback
@@ -16,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .config import apply_overrides, load_config, locate_config, override_value, packaged_configs
+from .config import COMPONENT_SLOTS, apply_overrides, load_config, locate_config, packaged_configs, split_override
 from .errors import ConfigError, DataError, PluginError, RadarmapError
-from .files import staging_directory
+from .files import check_writable_folder, staging_directory
 from .formats.oxford import write_log
 from .mapio import write_truth_npz
 from .pipeline import build_pipeline
@@ -74,9 +75,8 @@ def _say(args: argparse.Namespace, text: str) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     path = locate_config(args.config)
     config = apply_overrides(load_config(path), args.overrides)
-    if args.quiet:
-        os.environ["RADARMAP_PROGRESS"] = "0"
     assembly = build_pipeline(config, output_dir=args.out)
+    check_writable_folder(assembly.output_dir, "output.dir")
     pipeline = assembly.pipeline
     grid = pipeline.grid
     names = " -> ".join(f"{assembly.effective_config[slot]['type']}"
@@ -84,7 +84,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     _say(args, f"radarmap {own_distribution()[1]}: {path}")
     _say(args, f"source    {pipeline.source.describe()}")
     _say(args, f"pipeline  {names}; grid {grid.shape[1]} x {grid.shape[0]} cells of {grid.resolution_m} m")
-    report = execute(assembly, config_file=str(path))
+    with _progress(not args.quiet):
+        report = execute(assembly, config_file=str(path))
     record = report.record
     times = ", ".join(f"{stage} {value:.2f} s" for stage, value in record["timings_s"].items())
     _say(args, f"processed {record['scans']['processed']} scans in {record['wall_time_s']:.1f} s "
@@ -99,6 +100,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         _say(args, "metrics   " + ", ".join(f"{k} {_fmt(v)}" for k, v in metrics.items()))
     _say(args, "wrote     " + ", ".join(str(p) for p in report.outputs))
     return 0
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool):
+    """Switch the progress display off for one run (it reads RADARMAP_PROGRESS)."""
+    before = os.environ.get("RADARMAP_PROGRESS")
+    if not enabled:
+        os.environ["RADARMAP_PROGRESS"] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("RADARMAP_PROGRESS", None)
+        else:
+            os.environ["RADARMAP_PROGRESS"] = before
 
 
 def _fmt(value: object) -> str:
@@ -137,23 +153,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ConfigError(f"--out: {out} exists and is not an empty folder")
-    if not args.truth_resolution > 0:
-        raise ConfigError(f"--truth-resolution: must be positive, got {args.truth_resolution}")
+    check_writable_folder(out, "--out")
+    if not 0.0 < args.db_per_count <= 2.0:
+        raise ConfigError(f"--db-per-count: must be in (0, 2], got {args.db_per_count}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: must be a non-negative integer, got {args.seed}")
     section: dict[str, object] = {"type": "simulator", "scene": args.scene}
     for item in args.overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. n_scans=20")
-        section[key.strip()] = override_value(value, key.strip())
-    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(np.random.SeedSequence(args.seed).spawn(1)[0]))
+        key, value = split_override(item, example="n_scans=20")
+        section[key] = value
+    # the same random stream as `radarmap run` gives the source of a config with this seed
+    source_seed = np.random.SeedSequence(args.seed).spawn(len(COMPONENT_SLOTS) + 1)[0]
+    context = BuildContext(grid=GridSpec(), rng=np.random.default_rng(source_seed))
     source = Registry("source", PluginHost()).create(section, "source", context)
     if not hasattr(source, "truth_grid"):
         raise ConfigError(f"--scene: source {source.name!r} has no scene to write ground truth from")
+    try:
+        truth_grid = source.truth_grid(args.truth_resolution)
+    except ValueError as exc:
+        raise ConfigError(f"--truth-resolution: {exc}") from exc
     print(f"simulating {source.describe()}", flush=True)
     with staging_directory(out) as stage:
         n = write_log(source, stage, db_per_count=args.db_per_count)
-        truth = source.ground_truth(source.truth_grid(args.truth_resolution))
-        write_truth_npz(stage / "truth.npz", truth)
+        write_truth_npz(stage / "truth.npz", source.ground_truth(truth_grid))
         (stage / "log.yaml").write_text(_log_config(args, source), encoding="utf-8")
     print(f"wrote {n} scans to {out}/radar, {out}/gt/radar_odometry.csv, {out}/truth.npz; "
           f"map it with: radarmap run {out / 'log.yaml'}")
@@ -189,6 +211,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (`radarmap check ... | head`): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except Exception as exc:  # a bug: say so in one line unless asked for the traceback
         if args.debug:
             traceback.print_exc()

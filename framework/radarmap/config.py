@@ -36,6 +36,8 @@ class ConfigLoader(yaml.SafeLoader):
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue                    # merged keys (<<: *anchor) may be overridden
             key = self.construct_object(key_node, deep=True)
             if key in seen:
                 mark = key_node.start_mark
@@ -133,6 +135,15 @@ def load_config(path: str | Path) -> RawConfig:
     return RawConfig(data, path.resolve().parent, str(path))
 
 
+def split_override(item: str, example: str = "detector.pfa=1e-4") -> tuple[str, Any]:
+    """Split ``KEY=VALUE`` into the key and the value read as YAML."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. {example}")
+    return key, override_value(text, key)
+
+
 def override_value(text: str, key: str) -> Any:
     """Read the VALUE of ``--set KEY=VALUE`` as YAML; strings are marked as given on the command line."""
     value = parse_yaml(text, f"--set {key}")
@@ -146,17 +157,13 @@ def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
     """
     data = copy.deepcopy(config.data)
     for item in overrides:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. detector.pfa=1e-4")
+        key, value = split_override(item)
         parts = key.split(".")
         if any(not p for p in parts):
             raise ConfigError(f"--set {item!r}: empty component in key {key!r}")
         if parts[0] not in TOP_LEVEL_KEYS:
             raise ConfigError(f"{key}: unknown top-level key {parts[0]!r}{suggest(parts[0], list(TOP_LEVEL_KEYS))}; "
                               f"accepted: {', '.join(TOP_LEVEL_KEYS)}")
-        value = override_value(text, key)
         node = data
         for depth, part in enumerate(parts[:-1]):
             child = node.get(part)

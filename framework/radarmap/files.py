@@ -9,6 +9,18 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .errors import DataError
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Files are created with the permissions a plain ``open()`` would give them (mkstemp's are 0600).
+FILE_MODE = 0o666 & ~_umask()
+
 
 def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     """Call ``write(tmp_name)`` to write a temporary file beside ``path``, then rename it to ``path``.
@@ -19,6 +31,7 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
+        os.chmod(tmp, FILE_MODE)
         write(tmp)
         os.replace(tmp, path)
     except BaseException:
@@ -27,18 +40,46 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     return path
 
 
+def check_writable_folder(folder: str | Path, what: str) -> Path:
+    """Fail early, before any work, if ``folder`` cannot become an output folder."""
+    folder = Path(folder)
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise DataError(f"{what}: {existing} is a file, so {folder} cannot be an output folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise DataError(f"{what}: cannot write into {existing}")
+    return folder
+
+
 @contextmanager
 def staging_directory(final_dir: str | Path) -> Iterator[Path]:
     """A temporary folder inside ``final_dir`` whose files move into ``final_dir`` on success.
 
-    If the block raises, the staged files are deleted and nothing in ``final_dir`` changes.
+    If the block raises, the staged files are deleted, nothing in ``final_dir`` changes, and a
+    ``final_dir`` created for the purpose is removed again. Before anything moves, every
+    destination is checked, so a conflict (a folder where a file goes) leaves all as it was.
     """
     final_dir = Path(final_dir)
+    created = not final_dir.exists()
     final_dir.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=".radarmap-staging-", dir=final_dir))
     try:
         yield stage
-        for item in sorted(stage.iterdir()):
+        items = sorted(stage.iterdir())
+        for item in items:
+            target = final_dir / item.name
+            if target.exists() and target.is_dir() != item.is_dir():
+                raise DataError(f"{target}: exists and is a {'folder' if target.is_dir() else 'file'}; "
+                                f"cannot write the {'folder' if item.is_dir() else 'file'} {item.name} there")
+            if target.is_dir() and any(target.iterdir()):
+                raise DataError(f"{target}: is a folder that is not empty; cannot replace it")
+        for item in items:
             os.replace(item, final_dir / item.name)
-    finally:
+    except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
+        if created and final_dir.is_dir() and not any(final_dir.iterdir()):
+            final_dir.rmdir()
+        raise
+    shutil.rmtree(stage, ignore_errors=True)

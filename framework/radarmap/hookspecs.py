@@ -3,7 +3,9 @@
 Registration hooks, one per component kind, are called once when the component registries
 are built, after every plugin is loaded. They return component **classes**, never instances.
 Each class has a lowercase ``name`` (its config ``type``, unique across plugins), a frozen
-dataclass ``Params`` and ``__init__(self, params, *, context)``.
+dataclass ``Params`` and ``__init__(self, params, *, context)``. A component that depends on
+another may define ``validate(pipeline)``, called once the pipeline is assembled and before any
+data is read, raising ``ConfigError`` for a pairing that cannot work.
 
 Observer hooks are called by the pipeline while it runs. They take no part in the
 computation: progress displays, loggers and live viewers are observers. An exception raised by

@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import COMPONENT_SLOTS, OutputParams, RawConfig, check_top_level
 from .errors import ConfigError, PluginError, RadarmapError
-from .geometry import project_to_grid
+from .projection import project_to_grid
 from .plugin_manager import PluginHost
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
@@ -250,6 +250,11 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     effective["grid"] = to_plain(grid)
     effective["output"] = {"dir": str(out), "exporters": exporter_sections}
     pipeline = Pipeline(grid=grid, host=host, config=effective, **parts)
+    # components that depend on one another check the pairing now, before any data is read
+    for slot in COMPONENT_SLOTS:
+        validate = getattr(parts[slot], "validate", None)
+        if callable(validate):
+            validate(pipeline)
     return Assembly(pipeline, exporters, out, effective, entries, host)
 
 

@@ -86,8 +86,8 @@ def convert(value: Any, tp: Any, where: str, base_dir: Path | None) -> Any:
         hint = ""
         if isinstance(value, str):
             try:
-                float(value)
-                hint = " (write numbers without quotes)"
+                if math.isfinite(float(value)):
+                    hint = " (write numbers without quotes)"
             except ValueError:
                 pass
         raise ConfigError(f"{where}: expected a number, got {value!r}{hint}")

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import se2
 from .errors import DataError, ParameterError
 from .params import check_range
 
@@ -50,14 +51,11 @@ class Pose2D:
 
     def compose(self, other: Pose2D) -> Pose2D:
         """Return ``self * other``: ``other`` expressed in this pose's parent frame."""
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        yaw = math.remainder(self.yaw_rad + other.yaw_rad, math.tau)
-        return Pose2D(self.x_m + c * other.x_m - s * other.y_m, self.y_m + s * other.x_m + c * other.y_m, yaw)
+        return Pose2D(*map(float, se2.compose(self.as_array(), other.as_array())))
 
     def inverse(self) -> Pose2D:
         """Return the inverse transform."""
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        return Pose2D(-c * self.x_m - s * self.y_m, s * self.x_m - c * self.y_m, -self.yaw_rad)
+        return Pose2D(*map(float, se2.inverse(self.as_array())))
 
     def transform(self, points_xy: np.ndarray) -> np.ndarray:
         """Map points from this pose's frame to its parent frame.
@@ -269,7 +267,7 @@ class CellMeasurements:
     Attributes
     ----------
     cells : ndarray of intp, shape (n,)
-        Flat, row-major indices ``iy * n_x + ix`` of the observed cells, unique and sorted.
+        Flat, row-major indices ``iy * n_x + ix`` of the observed cells, each once.
     detected : ndarray of bool, shape (n,)
         The cell's decision: a detection in any of its bins.
     theta_d, theta_d_std, theta_fa, theta_fa_std : ndarray, shape (n,)
@@ -298,6 +296,10 @@ class CellMeasurements:
 
     def __len__(self) -> int:
         return len(self.cells)
+
+
+#: The largest grid radarmap builds: 25 M cells (5000 x 5000) hold a few hundred MB per layer.
+MAX_CELLS = 25_000_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -332,7 +334,7 @@ class GridSpec:
             raise ParameterError("origin_m", f"must have two entries (x, y), got {self.origin_m!r}")
         object.__setattr__(self, "size_m", tuple(float(v) for v in self.size_m))
         object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
-        if self.shape[0] * self.shape[1] > 200_000_000:
+        if self.shape[0] * self.shape[1] > MAX_CELLS:
             raise ParameterError("size_m", f"a grid of {self.shape[1]} x {self.shape[0]} cells is too large; "
                                            "raise resolution_m or reduce size_m")
 

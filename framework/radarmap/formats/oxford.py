@@ -22,7 +22,7 @@ from PIL import Image
 
 from ..errors import DataError
 from ..files import atomic_write
-from ..geometry import compose, interpolate_poses, inverse
+from ..se2 import compose, interpolate_poses, inverse
 from ..types import Scan
 
 METADATA_COLUMNS = 11
@@ -95,6 +95,12 @@ def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarIm
         row = int(np.flatnonzero(encoder >= encoder_size)[0])
         raise DataError(f"{path}: encoder count {encoder[row]} at row {row} is not below the encoder "
                         f"size {encoder_size}")
+    values, first, counts = np.unique(encoder, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        value = int(values[counts > 1][0])
+        rows = np.flatnonzero(encoder == value)[:2].tolist()
+        raise DataError(f"{path}: encoder count {value} appears at rows {rows[0]} and {rows[1]}; expected one "
+                        "azimuth per encoder position within a revolution")
     return PolarImage(timestamps, encoder, valid, pixels[:, METADATA_COLUMNS:])
 
 
@@ -242,6 +248,18 @@ def write_timestamps(path: Path, timestamps_us: np.ndarray) -> None:
 
 
 
+def _check_duplicates(odometry: Odometry, where: str) -> None:
+    """Reject two rows for one scan that disagree (identical repeats are harmless)."""
+    stamps, index, counts = np.unique(odometry.source_radar_us, return_index=True, return_counts=True)
+    for stamp in stamps[counts > 1]:
+        rows = np.flatnonzero(odometry.source_radar_us == stamp)
+        same = np.all(odometry.xyyaw[rows] == odometry.xyyaw[rows[0]]) and np.all(
+            odometry.destination_radar_us[rows] == odometry.destination_radar_us[rows[0]])
+        if not same:
+            raise DataError(f"{where}: rows {rows[0] + 2} and {rows[1] + 2} both give the pose of scan {stamp}, "
+                            "with different values")
+
+
 def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
                    where: str) -> tuple[np.ndarray, np.ndarray, int]:
     """Chain odometry rows into the poses of consecutive scans, in radarmap's frame.
@@ -272,6 +290,7 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     DataError
         If two consecutive scans are not linked by a row.
     """
+    _check_duplicates(odometry, where)
     by_source = {int(s): i for i, s in enumerate(odometry.source_radar_us)}
     by_destination = {int(d): i for i, d in enumerate(odometry.destination_radar_us)}
     relative = oxford_to_radarmap(odometry.xyyaw)

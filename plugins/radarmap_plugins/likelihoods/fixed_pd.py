@@ -37,12 +37,19 @@ class FixedPdLikelihood:
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
+    def _check(self, pfa: np.ndarray) -> None:
+        if self.params.pd <= np.max(pfa):
+            raise ConfigError(f"likelihood.pd: {self.params.pd:g} is not above the detector's pfa "
+                              f"{np.max(pfa):g}, so a detection would not be evidence of occupancy")
+
+    def validate(self, pipeline: object) -> None:
+        """Check ``pd`` against the detector's design Pfa when the pipeline is built."""
+        self._check(np.asarray(getattr(pipeline.detector, "pfa", 0.0), dtype=float))
+
     def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
         """Likelihoods of every bin of a scan of shape (n_azimuths, n_bins)."""
         pfa = np.asarray(detections.pfa, dtype=float)
-        if self.params.pd <= pfa.max():
-            raise ConfigError(f"likelihood.pd: {self.params.pd:g} is not above the detector's pfa "
-                              f"{pfa.max():g}, so a detection would not be evidence of occupancy")
+        self._check(pfa)
         return Likelihoods(
             theta_d=np.float64(self.params.pd),
             theta_d_std=np.float64(0.0),

@@ -26,6 +26,10 @@ from radarmap.geometry import compose, interpolate_poses, inverse
 from radarmap.mapio import read_truth_npz, resample_truth
 
 
+#: How far the first azimuth's timestamp may lie from the file name's.
+MAX_STAMP_OFFSET_US = 1_000_000
+
+
 class OxfordSource(ScanSource):
     """Read ``radar/<timestamp>.png`` scans in time order, with poses from ``gt/radar_odometry.csv``.
 
@@ -78,7 +82,7 @@ class OxfordSource(ScanSource):
         radar = params.path / "radar"
         if not params.path.is_dir():
             raise ConfigError(f"source.path: {params.path} is not a folder; expected an Oxford log "
-                              "with radar/ and gt/radar_odometry.csv")
+                              "with radar/ and gt/radar_odometry.csv (give it with --set source.path=DIR)")
         if not radar.is_dir():
             raise ConfigError(f"source.path: {params.path} has no radar/ folder of polar PNG scans")
         self._files = sorted(radar.glob("*.png"), key=lambda f: (len(f.stem), f.stem))
@@ -115,6 +119,8 @@ class OxfordSource(ScanSource):
                 oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path))
         else:
             key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
+        # poses may be extrapolated by up to one scan interval beyond the odometry's ends
+        margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
         anchor = None
         n_bins = None
         for index, (path, stamp) in enumerate(zip(files, stamps)):
@@ -126,8 +132,16 @@ class OxfordSource(ScanSource):
             n_bins = image.counts.shape[1]
             if not image.valid.any():
                 raise DataError(f"{label}: no azimuth has the valid flag (byte 10 = 255)")
+            if abs(int(image.timestamps_us[0]) - stamp) > MAX_STAMP_OFFSET_US:
+                raise DataError(f"{label}: its first azimuth is stamped {image.timestamps_us[0]}, "
+                                f"{(int(image.timestamps_us[0]) - stamp) / 1e6:+.3f} s from the file name; "
+                                "expected the file name to be the first azimuth's UNIX time in microseconds")
             keep = image.valid
             times = image.timestamps_us[keep]
+            if p.poses == "odometry" and (times[0] < key_times[0] - margin or times[-1] > key_times[-1] + margin):
+                raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
+                                f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
+                                "the odometry does not cover this scan")
             if p.motion_compensation:
                 azimuth_poses = interpolate_poses(times, key_times, key_poses)
                 scan_pose = interpolate_poses(np.array([stamp]), key_times, key_poses)[0]

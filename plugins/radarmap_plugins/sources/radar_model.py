@@ -153,7 +153,8 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
     first_bin = np.floor(np.where(visible, t0, 0.0) / resolution_m).astype(np.intp)
 
     surface = visible & opaque
-    np.add.at(snr, rows[surface] * n_bins + first_bin[surface], strength[surface])
+    snr += np.bincount(rows[surface] * n_bins + first_bin[surface], weights=strength[surface],
+                       minlength=snr.size)
 
     volume = visible & ~opaque
     if volume.any():
@@ -166,7 +167,7 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
         inside = ((centre < stop[:, None]) | (m == 0)) & (k < n_bins)
         depth = np.maximum(centre - start[:, None], 0.0)
         values = s[:, None] * 10.0 ** (-loss[:, None] * depth / 10.0)
-        np.add.at(snr, (r[:, None] * n_bins + k)[inside], values[inside])
+        snr += np.bincount((r[:, None] * n_bins + k)[inside], weights=values[inside], minlength=snr.size)
 
     capable = surface & objects.multipath[order]
     ghost_strength = np.where(capable, strength, 0.0)
@@ -192,12 +193,13 @@ def beam_offsets(beamwidth_rad: float, n_rays: int) -> tuple[np.ndarray, np.ndar
 
 def add_multipath(snr: np.ndarray, ghost_range_m: np.ndarray, ghost_snr: np.ndarray, loss_db: float,
                   resolution_m: float) -> np.ndarray:
-    """Add a double-bounce ghost at twice the range of each azimuth's strongest multipath return.
+    """Add a double-bounce ghost at twice the range of each row's strongest multipath return.
 
     Parameters
     ----------
-    snr : ndarray, shape (n_azimuths, n_bins)
+    snr : ndarray, shape (n_rows, n_bins)
     ghost_range_m, ghost_snr : ndarray, shape (n_azimuths,)
+        Per row (an azimuth, or one sub-ray of it), the range and SNR of its ghost's source.
     loss_db : float
         How much weaker the ghost is than its source.
     resolution_m : float

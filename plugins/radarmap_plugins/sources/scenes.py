@@ -221,13 +221,16 @@ def rasterize(objects: ObjectArrays, grid: GridSpec, supersample: int = 4) -> tu
     for i in range(len(objects)):
         cx, cy = objects.centre_m[i]
         if objects.is_box[i]:
-            reach = float(np.hypot(*objects.half_size_m[i]))
+            # half extents of the rotated box's axis-aligned bounding box
+            c, s = abs(np.cos(objects.yaw_rad[i])), abs(np.sin(objects.yaw_rad[i]))
+            hx, hy = objects.half_size_m[i]
+            reach_x, reach_y = c * hx + s * hy, s * hx + c * hy
         else:
-            reach = float(objects.radius_m[i])
-        ix0 = max(int(np.floor((cx - reach - grid.origin_m[0]) / res)), 0)
-        ix1 = min(int(np.ceil((cx + reach - grid.origin_m[0]) / res)) + 1, n_x)
-        iy0 = max(int(np.floor((cy - reach - grid.origin_m[1]) / res)), 0)
-        iy1 = min(int(np.ceil((cy + reach - grid.origin_m[1]) / res)) + 1, n_y)
+            reach_x = reach_y = float(objects.radius_m[i])
+        ix0 = max(int(np.floor((cx - reach_x - grid.origin_m[0]) / res)), 0)
+        ix1 = min(int(np.ceil((cx + reach_x - grid.origin_m[0]) / res)) + 1, n_x)
+        iy0 = max(int(np.floor((cy - reach_y - grid.origin_m[1]) / res)), 0)
+        iy1 = min(int(np.ceil((cy + reach_y - grid.origin_m[1]) / res)) + 1, n_y)
         if ix0 >= ix1 or iy0 >= iy1:
             continue
         xs = grid.origin_m[0] + (np.arange(ix0, ix1)[:, None] + offsets).ravel() * res

@@ -179,13 +179,10 @@ class SimulatorSource(ScanSource):
         t_in, t_out = radar_model.ray_intervals(origins, directions, self._objects)
         snr, ghost_range, ghost_snr = radar_model.ray_snr_profiles(t_in, t_out, self._objects, p.n_bins,
                                                                    p.resolution_m)
-        snr = np.einsum("asb,s->ab", snr.reshape(n_az, n_sub, p.n_bins), weights)
         if p.multipath_loss_db is not None:
-            ghost_snr = ghost_snr.reshape(n_az, n_sub) * weights
-            strongest = np.argmax(ghost_snr, axis=1)
-            rows = np.arange(n_az)
-            snr = radar_model.add_multipath(snr, ghost_range.reshape(n_az, n_sub)[rows, strongest],
-                                            ghost_snr[rows, strongest], p.multipath_loss_db, p.resolution_m)
+            # each sub-ray's strongest wall or car return comes back again from twice its range
+            snr = radar_model.add_multipath(snr, ghost_range, ghost_snr, p.multipath_loss_db, p.resolution_m)
+        snr = np.einsum("asb,s->ab", snr.reshape(n_az, n_sub, p.n_bins), weights)
         if p.leakage_snr_db is not None:
             snr = snr + radar_model.leakage_snr((np.arange(p.n_bins) + 0.5) * p.resolution_m, p.leakage_snr_db)
         return snr

@@ -1,0 +1,262 @@
+"""One scan's polar measurements onto the grid: at most one measurement per cell (method.md 6).
+
+Two kinds of cell are observed by a scan:
+
+- cells holding bin centres (near the sensor, where bins are finer than cells) aggregate the
+  bins whose centre falls inside them;
+- cells inside the scan's footprint that hold no bin centre (at long range, where the beams
+  are farther apart than a cell is wide) aggregate the bins of the beams that cross them, over
+  the cell's range extent: those of the nearest azimuth, and of its neighbour where the cell
+  reaches past the half-way line between the two. A point target anywhere in such a cell lies
+  in one of those bins.
+
+In both cases the cell's decision is a detection if any of its ``n`` bins detected; its
+false-alarm likelihood is ``1 - prod(1 - theta_fa)`` over the bins, and its detection
+likelihood that of the strongest bin (highest ``theta_d``) together with the other bins' false
+alarms, ``1 - (1 - theta_d*) prod_{b != *}(1 - theta_fa_b)``. Standard deviations are
+propagated to first order; the uncertainty of ``theta_fa`` is taken as common to a scan's bins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import AzimuthLookup
+from .se2 import wrap_angle
+from .types import CellMeasurements, Detections, GridSpec, Likelihoods, Scan
+
+FA_MAX = 1.0 - 1e-12
+
+
+def project_to_grid(
+    scan: Scan, detections: Detections, likelihoods: Likelihoods, grid: GridSpec
+) -> CellMeasurements:
+    """Aggregate one scan's measurements into at most one measurement per grid cell.
+
+    Parameters
+    ----------
+    scan : Scan
+        Supplies the geometry: azimuths, ranges and the pose of every azimuth.
+    detections : Detections
+        The decisions ``mask``, shape (n_azimuths, n_bins).
+    likelihoods : Likelihoods
+        Per-bin likelihoods; bins not ``informative`` are left out.
+    grid : GridSpec
+        The map grid.
+
+    Returns
+    -------
+    CellMeasurements
+        Cells holding bin centres first, then the cells crossed by beams.
+    """
+    bins = _BinValues(scan.power.shape, detections, likelihoods)
+    poses = scan.poses_per_azimuth()
+    centres, counts, flat, n_outside = _cells_of_bin_centres(scan, poses, bins, grid)
+    crossed = _cells_crossed_by_beams(scan, poses, counts, bins, grid)
+    parts = [centres] if crossed is None else [centres, crossed]
+    return CellMeasurements(
+        cells=np.concatenate([p.cells for p in parts]),
+        detected=np.concatenate([p.detected for p in parts]),
+        theta_d=np.concatenate([p.theta_d for p in parts]),
+        theta_d_std=np.concatenate([p.theta_d_std for p in parts]),
+        theta_fa=np.concatenate([p.theta_fa for p in parts]),
+        theta_fa_std=np.concatenate([p.theta_fa_std for p in parts]),
+        n_bins=np.concatenate([p.n_bins for p in parts]),
+        n_bins_inside=flat.size,
+        n_bins_outside=n_outside,
+    )
+
+
+class _BinValues:
+    """A scan's per-bin values, broadcast to ``(n_azimuths, n_bins)`` (scalars kept as scalars)."""
+
+    def __init__(self, shape: tuple[int, int], detections: Detections, likelihoods: Likelihoods) -> None:
+        self.shape = shape
+        self.mask = detections.mask
+        self.informative = np.broadcast_to(likelihoods.informative, shape)
+        self.theta_d = _squeeze(likelihoods.theta_d, shape)
+        self.theta_d_std = _squeeze(likelihoods.theta_d_std, shape)
+        self.log_keep = np.log1p(-np.minimum(_squeeze(likelihoods.theta_fa, shape), FA_MAX))
+        theta_fa_std = _squeeze(likelihoods.theta_fa_std, shape)
+        self.fa_sensitivity = theta_fa_std / np.exp(self.log_keep)      # d(1 - theta_fa) terms
+        self.uniform = all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, self.log_keep))
+
+
+def _squeeze(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``values`` broadcast to ``shape``, or a 0-d array when it is one value for all bins."""
+    values = np.asarray(values, dtype=float)
+    return values.reshape(()) if values.size == 1 else np.broadcast_to(values, shape)
+
+
+def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
+    """The values of the bins at flat (row-major) indices; a scalar stays a scalar."""
+    if np.ndim(values) == 0:
+        return values
+    a, k = np.divmod(flat_index, values.shape[1])
+    return values[a, k]
+
+
+def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep) -> CellMeasurements:
+    """Cell likelihoods from the sums over its bins and the values of its strongest bin."""
+    others_keep = np.exp(log_q - log_keep)
+    return CellMeasurements(
+        cells=cells,
+        detected=detected,
+        theta_d=np.broadcast_to(1.0 - (1.0 - theta_d) * others_keep, cells.shape),
+        theta_d_std=np.broadcast_to(theta_d_std * others_keep, cells.shape),
+        theta_fa=-np.expm1(log_q),
+        theta_fa_std=np.exp(log_q) * fa_sensitivity,
+        n_bins=n_bins,
+    )
+
+
+def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, grid: GridSpec):
+    """Aggregate the bins whose centre falls into each cell."""
+    n_y, n_x = grid.shape
+    inv_res = 1.0 / grid.resolution_m
+    heading = poses[:, 2] + scan.azimuths_rad
+    ranges = scan.ranges_m.astype(np.float32)
+    # continuous cell coordinates of every bin centre, shape (n_azimuths, n_bins); float32
+    # keeps a thousandth of a cell at any grid size radarmap accepts
+    gx = np.multiply.outer((np.cos(heading) * inv_res).astype(np.float32), ranges)
+    gx += ((poses[:, 0] - grid.origin_m[0]) * inv_res).astype(np.float32)[:, None]
+    gy = np.multiply.outer((np.sin(heading) * inv_res).astype(np.float32), ranges)
+    gy += ((poses[:, 1] - grid.origin_m[1]) * inv_res).astype(np.float32)[:, None]
+    use = (gx >= 0) & (gx < n_x) & (gy >= 0) & (gy < n_y)
+    n_informative = int(np.count_nonzero(bins.informative))
+    if n_informative < bins.informative.size:
+        use &= bins.informative
+    n_outside = n_informative - int(np.count_nonzero(use))
+    # truncation is floor here: every coordinate kept is non-negative
+    flat = gy[use].astype(np.intp) * n_x + gx[use].astype(np.intp)
+
+    n_cells = grid.n_cells
+    counts = np.bincount(flat, minlength=n_cells)
+    cells = np.flatnonzero(counts)
+    n_bins = counts[cells]
+
+    def cell_sum(values: np.ndarray) -> np.ndarray:
+        if np.ndim(values) == 0:
+            return n_bins * values
+        return np.bincount(flat, weights=values[use], minlength=n_cells)[cells]
+
+
+    detected = np.bincount(flat, weights=bins.mask[use], minlength=n_cells)[cells] > 0
+    log_q, fa_sensitivity = cell_sum(bins.log_keep), cell_sum(bins.fa_sensitivity)
+    if bins.uniform:
+        theta_d, theta_d_std, log_keep = bins.theta_d, bins.theta_d_std, bins.log_keep
+    else:
+        # the strongest bin of each cell: highest theta_d (ties share the value, any one will do)
+        used = np.flatnonzero(use.ravel())
+        score = _value(bins.theta_d, used) * np.ones(used.size)
+        best = np.full(n_cells, -1.0)
+        np.maximum.at(best, flat, score)
+        chosen = np.flatnonzero(score == best[flat])
+        representative = np.empty(n_cells, dtype=np.intp)
+        representative[flat[chosen]] = chosen
+        strongest = used[representative[cells]]
+        theta_d, theta_d_std = _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest)
+        log_keep = _value(bins.log_keep, strongest)
+    aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep)
+    return aggregated, counts, flat, n_outside
+
+
+def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, bins: _BinValues,
+                            grid: GridSpec) -> CellMeasurements | None:
+    """Cells of the footprint that hold no bin centre, from the beams that cross them."""
+    if scan.n_azimuths < 2:
+        return None
+    n_y, n_x = grid.shape
+    res = grid.resolution_m
+    max_range = scan.n_bins * scan.resolution_m
+    lo = (poses[:, :2].min(axis=0) - max_range - np.asarray(grid.origin_m)) / res
+    hi = (poses[:, :2].max(axis=0) + max_range - np.asarray(grid.origin_m)) / res
+    ix0, iy0 = np.maximum(np.floor(lo).astype(int), 0)
+    ix1, iy1 = np.minimum(np.ceil(hi).astype(int), [n_x, n_y])
+    if ix0 >= ix1 or iy0 >= iy1:
+        return None
+    ey, ex = np.nonzero(counts.reshape(n_y, n_x)[iy0:iy1, ix0:ix1] == 0)
+    cx = grid.origin_m[0] + (ex + ix0 + 0.5) * res
+    cy = grid.origin_m[1] + (ey + iy0 + 0.5) * res
+    half_diagonal = res * np.sqrt(0.5)
+    spread = float(np.max(np.hypot(poses[:, 0] - scan.pose.x_m, poses[:, 1] - scan.pose.y_m)))
+    near = np.hypot(cx - scan.pose.x_m, cy - scan.pose.y_m) < max_range + spread + half_diagonal
+    cells = ((ey + iy0) * n_x + (ex + ix0))[near]
+    cx, cy = cx[near], cy[near]
+    if cells.size == 0:
+        return None
+
+    lookup = AzimuthLookup(scan.azimuths_rad)
+    # bearing from the scan pose, then once more from the pose of the azimuth found
+    az = lookup(np.arctan2(cy - scan.pose.y_m, cx - scan.pose.x_m) - scan.pose.yaw_rad)[0]
+    az, within = lookup(np.arctan2(cy - poses[az, 1], cx - poses[az, 0]) - poses[az, 2])
+    distance = np.hypot(cx - poses[az, 0], cy - poses[az, 1])
+    offset = wrap_angle(np.arctan2(cy - poses[az, 1], cx - poses[az, 0]) - poses[az, 2] - scan.azimuths_rad[az])
+    # the neighbouring beam on the side the cell leans to, if the cell reaches past half-way
+    side = np.where(offset >= 0, 1, -1)
+    neighbour, gap = lookup.neighbour(az, side)
+    reaches = np.abs(offset) + np.arcsin(np.minimum(half_diagonal / np.maximum(distance, half_diagonal), 1.0)) \
+        > 0.5 * gap
+    first = np.floor(np.maximum(distance - half_diagonal, 0.0) / scan.resolution_m).astype(np.intp)
+    last = np.minimum(np.floor((distance + half_diagonal) / scan.resolution_m).astype(np.intp), scan.n_bins - 1)
+    ok = within & (first < scan.n_bins)
+    spans = _RangeSpans(bins)
+    *sums, strongest, score = spans.query(az[ok], first[ok], last[ok])
+    also = np.flatnonzero((ok & reaches)[ok])
+    *more, other, other_score = spans.query(neighbour[ok][also], first[ok][also], last[ok][also])
+    for total, extra in zip(sums, more):
+        total[also] += extra
+    better = other_score > score[also]
+    strongest[also[better]] = other[better]
+    n_bins, n_detected, log_q, fa_sensitivity = sums
+    keep = n_bins > 0
+    strongest = strongest[keep]
+    return _aggregate(cells[ok][keep], n_detected[keep] > 0, n_bins[keep].astype(np.intp), log_q[keep],
+                      fa_sensitivity[keep], _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest),
+                      _value(bins.log_keep, strongest))
+
+
+class _RangeSpans:
+    """Sums and the strongest bin over runs of consecutive bins of one azimuth.
+
+    Prefix sums along range give each run's bin count, detections and the sums of
+    ``log(1 - theta_fa)`` and of the false-alarm sensitivities in O(1); a sparse table of
+    running maxima gives its strongest bin (highest ``theta_d``) in O(1) as well.
+    """
+
+    def __init__(self, bins: _BinValues) -> None:
+        self.bins = bins
+        informative = bins.informative.astype(float)
+
+        def prefix(values: np.ndarray) -> np.ndarray:
+            values = np.broadcast_to(values, bins.shape) * informative
+            return np.concatenate([np.zeros((bins.shape[0], 1)), np.cumsum(values, axis=1)], axis=1)
+
+        self.sums = [prefix(1.0), prefix(bins.mask), prefix(bins.log_keep), prefix(bins.fa_sensitivity)]
+        score = np.where(bins.informative, np.broadcast_to(bins.theta_d, bins.shape), -1.0)
+        index = np.broadcast_to(np.arange(bins.shape[1]), bins.shape)
+        self.levels = [(score, index)]
+        width = 1
+        while 2 * width <= bins.shape[1]:
+            score, index = self.levels[-1]
+            left, right = score[:, :-width], score[:, width:]
+            take = right > left
+            self.levels.append((np.where(take, right, left), np.where(take, index[:, width:], index[:, :-width])))
+            width *= 2
+
+    def query(self, az: np.ndarray, first: np.ndarray, last: np.ndarray):
+        """Per run ``bins first..last`` of azimuth ``az``: bins, detections, log sum, sensitivity,
+        the flat index of its strongest bin and that bin's score."""
+        sums = [s[az, last + 1] - s[az, first] for s in self.sums]
+        length = last - first + 1
+        level = np.floor(np.log2(length)).astype(np.intp)
+        best_index = np.empty(az.size, dtype=np.intp)
+        best_score = np.empty(az.size)
+        for j in np.unique(level):
+            sel = level == j
+            score, index = self.levels[j]
+            a, left, right = az[sel], first[sel], last[sel] - (1 << j) + 1
+            take = score[a, right] > score[a, left]
+            best_score[sel] = np.where(take, score[a, right], score[a, left])
+            best_index[sel] = np.where(take, index[a, right], index[a, left])
+        return (*sums, az * self.bins.shape[1] + best_index, best_score)
