@@ -44,8 +44,8 @@ def quiet_azimuths(scans: list[radarmap.Scan]) -> np.ndarray:
     return np.all(10.0 * np.log10(peaks) < STRUCTURE_DB, axis=0)
 
 
-def rates(scans: list[radarmap.Scan], rows: np.ndarray, noise: dict, pfa: float) -> dict[str, float]:
-    """Detection rate in the region, per detector, with the given noise model."""
+def rates(scans: list[radarmap.Scan], rows: np.ndarray, noise: dict, pfa: float) -> tuple[dict[str, float], dict]:
+    """Detection rate in the region, per detector, with the given noise model, and the model's report."""
     model = radarmap.create("noise_model", noise)
     bins = far_bins(scans[0])
     counts = dict.fromkeys(DETECTORS, 0)
@@ -55,7 +55,8 @@ def rates(scans: list[radarmap.Scan], rows: np.ndarray, noise: dict, pfa: float)
             mask = radarmap.create("detector", {"type": name, "pfa": pfa}).detect(power).mask
             counts[name] += int(mask[np.ix_(rows, bins)].sum())
     total = len(scans) * int(rows.sum()) * int(bins.sum())
-    return {name: count / total for name, count in counts.items()}
+    report = model.report() if hasattr(model, "report") else {}
+    return {name: count / total for name, count in counts.items()}, report
 
 
 def main(path: Path = DEFAULT) -> tuple[str, str]:
@@ -66,12 +67,17 @@ def main(path: Path = DEFAULT) -> tuple[str, str]:
     lines = ["| detector | noise model | " + " | ".join(f"rate at design Pfa {p:g}" for p in DESIGN) + " |",
              "|---" * (2 + len(DESIGN)) + "|"]
     weibull = {"type": "weibull", "shape": None, "fit_min_range_m": NEAR_M, "fit_max_range_m": FAR_M}
-    results = {(label, p): rates(scans, rows, noise, p) for label, noise in
-               (("exponential", {"type": "exponential"}), ("weibull, shape fitted per scan", weibull)) for p in DESIGN}
+    models = (("exponential", {"type": "exponential"}), ("weibull", weibull))
+    results = {(label, p): rates(scans, rows, noise, p) for label, noise in models for p in DESIGN}
+    shape = results[("weibull", DESIGN[0])][1]["shape_fitted_mean"]
+    labels = {"exponential": "exponential", "weibull": f"Weibull, shape fitted per scan (mean {shape:.2f})"}
     for name in DETECTORS:
-        for label in ("exponential", "weibull, shape fitted per scan"):
-            cells = [f"{results[(label, p)][name]:.3g} ({results[(label, p)][name] / p:.0f}x)" for p in DESIGN]
-            lines.append(f"| `{name}` | {label} | " + " | ".join(cells) + " |")
+        for label, _ in models:
+            cells = []
+            for p in DESIGN:
+                rate = results[(label, p)][0][name]
+                cells.append(f"{rate:.2g} ({rate / p:.2g} x)" if rate else "0")
+            lines.append(f"| `{name}` | {labels[label]} | " + " | ".join(cells) + " |")
     detection_table = "\n".join(lines)
 
     values = np.concatenate([s.power[np.ix_(rows, far_bins(s))].ravel() for s in scans])

@@ -215,7 +215,10 @@ def test_cells_without_bin_centres_aggregate_the_beams_that_cross_them():
     grid = GridSpec(resolution_m=0.5, size_m=(100.0, 100.0))
     rng = np.random.default_rng(3)
     mask = rng.random((n_az, n_bins)) < 0.02
-    m = project_to_grid(scan, detections(mask), likelihoods(mask.shape), grid)
+    theta_d = rng.uniform(0.2, 0.9, mask.shape)
+    theta_fa = rng.uniform(1e-4, 1e-2, mask.shape)
+    lik = Likelihoods(theta_d, np.zeros(mask.shape), theta_fa, np.zeros(mask.shape), np.ones(1, bool))
+    m = project_to_grid(scan, detections(mask), lik, grid)
     x, y = grid.cell_centres()
     xx, yy = np.meshgrid(x - origin[0], y - origin[1])
     radius = np.hypot(xx, yy).ravel()
@@ -243,7 +246,11 @@ def test_cells_without_bin_centres_aggregate_the_beams_that_cross_them():
         expected = [(b, k) for b in beams for k in range(k0, k1 + 1)]
         assert m.n_bins[i] == len(expected)
         assert m.detected[i] == any(mask[b, k] for b, k in expected)
-        assert m.theta_fa[i] == pytest.approx(1 - (1 - 1e-3) ** len(expected), rel=1e-9)
+        keep = np.array([1 - theta_fa[b, k] for b, k in expected])
+        strongest = int(np.argmax([theta_d[b, k] for b, k in expected]))
+        td = theta_d[expected[strongest]]
+        assert m.theta_fa[i] == pytest.approx(1 - keep.prod(), rel=1e-9)
+        assert m.theta_d[i] == pytest.approx(1 - (1 - td) * np.delete(keep, strongest).prod(), rel=1e-9)
         checked += 1
     assert checked > 100
 

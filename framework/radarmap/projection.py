@@ -200,7 +200,7 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
     first = np.floor(np.maximum(distance - half_diagonal, 0.0) / scan.resolution_m).astype(np.intp)
     last = np.minimum(np.floor((distance + half_diagonal) / scan.resolution_m).astype(np.intp), scan.n_bins - 1)
     ok = within & (first < scan.n_bins)
-    spans = _RangeSpans(bins)
+    spans = _RangeSpans(bins, max_length=int(np.max(last - first, initial=0)) + 1)
     *sums, strongest, score = spans.query(az[ok], first[ok], last[ok])
     also = np.flatnonzero((ok & reaches)[ok])
     *more, other, other_score = spans.query(neighbour[ok][also], first[ok][also], last[ok][also])
@@ -220,43 +220,58 @@ class _RangeSpans:
     """Sums and the strongest bin over runs of consecutive bins of one azimuth.
 
     Prefix sums along range give each run's bin count, detections and the sums of
-    ``log(1 - theta_fa)`` and of the false-alarm sensitivities in O(1); a sparse table of
-    running maxima gives its strongest bin (highest ``theta_d``) in O(1) as well.
+    ``log(1 - theta_fa)`` and of the false-alarm sensitivities in O(1) (values common to all
+    bins need no prefix sum); a sparse table of running maxima, as deep as the longest run
+    needs, gives the run's strongest bin (highest ``theta_d``) in O(1) as well.
     """
 
-    def __init__(self, bins: _BinValues) -> None:
+    def __init__(self, bins: _BinValues, max_length: int) -> None:
         self.bins = bins
-        informative = bins.informative.astype(float)
+        self.n_bins = bins.shape[1]
+        self.all_informative = bool(bins.informative.all())
+        self.count = None if self.all_informative else self._prefix(bins.informative)
+        self.detected = self._prefix(bins.mask & bins.informative)
+        self.log_keep = None if np.ndim(bins.log_keep) == 0 else self._prefix(bins.log_keep * bins.informative)
+        self.fa = None if np.ndim(bins.fa_sensitivity) == 0 else self._prefix(bins.fa_sensitivity * bins.informative)
+        self.levels = []
+        if not bins.uniform or not self.all_informative:
+            score = np.where(bins.informative, np.broadcast_to(bins.theta_d, bins.shape), -1.0)
+            index = np.broadcast_to(np.arange(self.n_bins, dtype=np.int32), bins.shape)
+            self.levels.append((score, index))
+            width = 1
+            while 2 * width <= max_length:
+                score, index = self.levels[-1]
+                take = score[:, width:] > score[:, :-width]
+                self.levels.append((np.where(take, score[:, width:], score[:, :-width]),
+                                    np.where(take, index[:, width:], index[:, :-width])))
+                width *= 2
 
-        def prefix(values: np.ndarray) -> np.ndarray:
-            values = np.broadcast_to(values, bins.shape) * informative
-            return np.concatenate([np.zeros((bins.shape[0], 1)), np.cumsum(values, axis=1)], axis=1)
-
-        self.sums = [prefix(1.0), prefix(bins.mask), prefix(bins.log_keep), prefix(bins.fa_sensitivity)]
-        score = np.where(bins.informative, np.broadcast_to(bins.theta_d, bins.shape), -1.0)
-        index = np.broadcast_to(np.arange(bins.shape[1]), bins.shape)
-        self.levels = [(score, index)]
-        width = 1
-        while 2 * width <= bins.shape[1]:
-            score, index = self.levels[-1]
-            left, right = score[:, :-width], score[:, width:]
-            take = right > left
-            self.levels.append((np.where(take, right, left), np.where(take, index[:, width:], index[:, :-width])))
-            width *= 2
+    @staticmethod
+    def _prefix(values: np.ndarray) -> np.ndarray:
+        total = np.zeros((values.shape[0], values.shape[1] + 1))
+        np.cumsum(values, axis=1, out=total[:, 1:])
+        return total
 
     def query(self, az: np.ndarray, first: np.ndarray, last: np.ndarray):
         """Per run ``bins first..last`` of azimuth ``az``: bins, detections, log sum, sensitivity,
         the flat index of its strongest bin and that bin's score."""
-        sums = [s[az, last + 1] - s[az, first] for s in self.sums]
-        length = last - first + 1
-        level = np.floor(np.log2(length)).astype(np.intp)
-        best_index = np.empty(az.size, dtype=np.intp)
-        best_score = np.empty(az.size)
-        for j in np.unique(level):
-            sel = level == j
-            score, index = self.levels[j]
-            a, left, right = az[sel], first[sel], last[sel] - (1 << j) + 1
-            take = score[a, right] > score[a, left]
-            best_score[sel] = np.where(take, score[a, right], score[a, left])
-            best_index[sel] = np.where(take, index[a, right], index[a, left])
-        return (*sums, az * self.bins.shape[1] + best_index, best_score)
+        def run_sum(prefix: np.ndarray | None, value: np.ndarray, count: np.ndarray) -> np.ndarray:
+            return count * value if prefix is None else prefix[az, last + 1] - prefix[az, first]
+
+        count = (last - first + 1).astype(float) if self.count is None else \
+            self.count[az, last + 1] - self.count[az, first]
+        detected = self.detected[az, last + 1] - self.detected[az, first]
+        log_keep = run_sum(self.log_keep, self.bins.log_keep, count)
+        fa = run_sum(self.fa, self.bins.fa_sensitivity, count)
+        best_index = first.copy()
+        best_score = np.ones(az.size)
+        if self.levels:
+            level = np.floor(np.log2(last - first + 1)).astype(np.intp)
+            for j in np.unique(level):
+                sel = level == j
+                score, index = self.levels[j]
+                a, left, right = az[sel], first[sel], last[sel] - (1 << j) + 1
+                take = score[a, right] > score[a, left]
+                best_score[sel] = np.where(take, score[a, right], score[a, left])
+                best_index[sel] = np.where(take, index[a, right], index[a, left])
+        return count, detected, log_keep, fa, az * self.n_bins + best_index, best_score

@@ -164,15 +164,18 @@ class CFARDetector:
     def detect(self, power: np.ndarray) -> Detections:
         """Detect on whitened power of shape (n_azimuths, n_bins)."""
         g = self.geometry(power.shape[1])
-        statistic = self._statistic(power, g)
-        noise = statistic / g.mean_of_statistic
+        noise = self._statistic(power, g)
+        noise /= g.mean_of_statistic
         floor = self._floor(power)
         n_floored = 0
         if floor is not None:
             low = noise < floor
             n_floored = int(np.count_nonzero(low & g.tested))
-            noise[low] = floor
-        threshold = np.where(g.tested, noise * (g.factor * g.mean_of_statistic), np.inf)
+            if n_floored or low.any():
+                noise[low] = floor
+        threshold = noise * (g.factor * g.mean_of_statistic)
+        if not g.tested.all():
+            threshold[:, ~g.tested] = np.inf
         self.n_floored += n_floored
         return Detections(
             mask=power > threshold,

@@ -116,8 +116,12 @@ def _remove(window, m, value):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _replace(window, m, old, new):
-    i = _lower_bound(window, m, old)
-    p = _lower_bound(window, m, new)
+    # one pass finds both where ``old`` is and where ``new`` goes
+    i, p = 0, 0
+    for j in range(m):
+        value = window[j]
+        i += value < old
+        p += value < new
     if p > i:
         for j in range(i, p - 1):
             window[j] = window[j + 1]
@@ -130,25 +134,22 @@ def _replace(window, m, old, new):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _select(a, na, b, nb, r):
-    # the (r + 1)-th smallest of the union of the sorted a[:na] and b[:nb]
+    # the (r + 1)-th smallest of the union of the sorted a[:na] and b[:nb]: the smallest, over
+    # the ways of taking i of them from a and r + 1 - i from b, of the larger last one taken
     k = r + 1
-    lo, hi = max(0, k - nb), min(k, na)
-    while lo < hi:
-        i = (lo + hi) >> 1
-        if a[i] < b[k - i - 1]:
-            lo = i + 1
-        else:
-            hi = i
-    va = a[lo - 1] if lo > 0 else -np.inf
-    vb = b[k - lo - 1] if k - lo > 0 else -np.inf
-    return va if va > vb else vb
+    best = np.inf
+    for i in range(max(0, k - nb), min(k, na) + 1):
+        x = a[i - 1] if i > 0 else -np.inf
+        y = b[k - i - 1] if k - i > 0 else -np.inf
+        best = min(best, max(x, y))
+    return best
 
 
 @numba.njit(cache=True, nogil=True)
 def _ordered(power, n_train, n_guard, rank_index, out):
     # the leading and lagging windows are kept sorted apart (each slides by one cell per bin,
     # so each update moves half as many values as one window of both would); the ranked value
-    # is then selected from the two by bisection
+    # is then selected from the two
     n_az, n_bins = power.shape
     lead = np.empty(n_train + 1)
     lag = np.empty(n_train + 1)
