@@ -82,7 +82,7 @@ def test_unknown_component_lists_available_and_suggests(host):
     assert message(with_("detector", type="fixd"), host) == (
         "detector.type: unknown detector 'fixd' (did you mean 'fixed'?); available: ca, fixed, go, os, so")
     assert message(with_("filter", type="octomap"), host) == (
-        "filter.type: unknown filter 'octomap'; available: binary_bayes")
+        "filter.type: unknown filter 'octomap'; available: binary_bayes, evidential, moment, particle")
     data = with_("detector")
     del data["detector"]["type"]
     assert message(data, host).startswith("detector.type: unknown detector (missing); available: ca, fixed,")

@@ -53,6 +53,8 @@ def test_builtins_register_through_the_hook_path(host):
     assert names["source"] == ["oxford", "simulator"]
     assert names["detector"] == ["ca", "fixed", "go", "os", "so"]
     assert names["noise_model"] == ["exponential", "rayleigh", "weibull"]
+    assert names["likelihood"] == ["constant", "fixed_pd", "swerling1"]
+    assert names["filter"] == ["binary_bayes", "evidential", "moment", "particle"]
     assert names["exporter"] == ["nav2", "npz", "png"]
     entry = Registry("filter", host).get("binary_bayes", "filter.type")
     assert entry.plugin.name == "radarmap_plugins.filters"

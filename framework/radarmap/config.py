@@ -154,13 +154,23 @@ def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
     """Apply ``KEY=VALUE`` overrides; VALUE is read as YAML (``1e-4`` is a float, ``[1, 2]`` a list).
 
     Keys are dotted paths (``detector.pfa``); intermediate mappings are created as needed.
+    Setting a component's ``type`` to another component resets that slot to the new
+    component's defaults before the other overrides apply.
     """
     data = copy.deepcopy(config.data)
-    for item in overrides:
-        key, value = split_override(item)
+    parsed = [split_override(item) for item in overrides]
+    # a new component type starts from its own defaults: the old one's parameters are dropped
+    # (so type overrides are applied first, and parameters given with --set then apply to it)
+    for key, value in sorted(parsed, key=lambda kv: not kv[0].endswith(".type")):
         parts = key.split(".")
+        if len(parts) == 2 and parts[0] in COMPONENT_SLOTS and parts[1] == "type":
+            current = data.get(parts[0])
+            current_type = current.get("type") if isinstance(current, dict) else current
+            if current_type != value:
+                data[parts[0]] = {"type": value}
+                continue
         if any(not p for p in parts):
-            raise ConfigError(f"--set {item!r}: empty component in key {key!r}")
+            raise ConfigError(f"--set {key}: empty component in the key")
         if parts[0] not in TOP_LEVEL_KEYS:
             raise ConfigError(f"{key}: unknown top-level key {parts[0]!r}{suggest(parts[0], list(TOP_LEVEL_KEYS))}; "
                               f"accepted: {', '.join(TOP_LEVEL_KEYS)}")

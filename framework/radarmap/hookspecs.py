@@ -77,7 +77,9 @@ def radarmap_likelihoods() -> Iterable[type]:
 
     An estimator implements ``estimate(power, detections, detector) -> Likelihoods``: per bin
     the probability of detection given an occupied cell and of false alarm given an empty one,
-    with their uncertainty.
+    with their uncertainty. One that learns from the map defines ``feedback(measurements,
+    prior_mean)``, called before each filter update with the map's occupancy of the measured
+    cells.
 
     :returns: the likelihood estimator classes this plugin provides; ``[]`` for none.
     """
@@ -88,7 +90,8 @@ def radarmap_filters() -> Iterable[type]:
     """Return occupancy filter classes, selectable as ``filter.type``.
 
     A filter is built for the run's grid (``context.grid``), implements
-    ``update(measurements: CellMeasurements) -> None`` and ``map() -> OccupancyMap``, the
+    ``update(measurements: CellMeasurements) -> None``, ``mean_at(cells) -> ndarray`` (the
+    current occupancy probability of flat cell indices) and ``map() -> OccupancyMap``, the
     latter giving per cell a mean occupancy and a variance whose meaning it states.
 
     :returns: the filter classes this plugin provides; ``[]`` for none.

@@ -87,6 +87,8 @@ class Pipeline:
         self.host = host
         self.config = dict(config or {})
         self.summary = RunSummary()
+        feedback = getattr(likelihood, "feedback", None)
+        self._feedback = feedback if callable(feedback) else None
 
     def steps(self) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`."""
@@ -106,6 +108,10 @@ class Pipeline:
             # project: at most one measurement per grid cell
             measurements = self._stage("projection", timings, scan, project_to_grid,
                                        scan, detections, likelihoods, self.grid)
+            # feedback: an estimator that learns from the map sees its belief before this scan
+            if self._feedback is not None:
+                self._stage("likelihood", timings, scan, self._feedback, measurements,
+                            self.filter.mean_at(measurements.cells))
             # update the occupancy filter
             self._stage("filter", timings, scan, self.filter.update, measurements)
 
@@ -147,7 +153,7 @@ class Pipeline:
             where = f" on {scan.label or f'scan {scan.index}'}" if scan is not None else ""
             raise PluginError(f"{what} failed{where}: {type(exc).__name__}: {exc}") from exc
         elapsed = time.perf_counter() - start
-        timings[stage] = elapsed
+        timings[stage] = timings.get(stage, 0.0) + elapsed
         self.summary.timings_s[stage] = self.summary.timings_s.get(stage, 0.0) + elapsed
         return result
 

@@ -15,6 +15,8 @@ false-alarm likelihood is ``1 - prod(1 - theta_fa)`` over the bins, and its dete
 likelihood that of the strongest bin (highest ``theta_d``) together with the other bins' false
 alarms, ``1 - (1 - theta_d*) prod_{b != *}(1 - theta_fa_b)``. Standard deviations are
 propagated to first order; the uncertainty of ``theta_fa`` is taken as common to a scan's bins.
+Likelihoods marked ``per_cell`` (an inverse sensor model) describe the cell's decision
+directly: the strongest bin's values are passed on as they are.
 """
 
 from __future__ import annotations
@@ -79,7 +81,9 @@ class _BinValues:
         self.log_keep = np.log1p(-np.minimum(_squeeze(likelihoods.theta_fa, shape), FA_MAX))
         theta_fa_std = _squeeze(likelihoods.theta_fa_std, shape)
         self.fa_sensitivity = theta_fa_std / np.exp(self.log_keep)      # d(1 - theta_fa) terms
-        self.uniform = all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, self.log_keep))
+        self.theta_fa_std = theta_fa_std
+        self.per_cell = likelihoods.per_cell
+        self.uniform = all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, self.log_keep, theta_fa_std))
 
 
 def _squeeze(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -96,8 +100,15 @@ def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
     return values[a, k]
 
 
-def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep) -> CellMeasurements:
+def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
+               per_cell: bool = False, fa_std=None) -> CellMeasurements:
     """Cell likelihoods from the sums over its bins and the values of its strongest bin."""
+    if per_cell:
+        return CellMeasurements(cells=cells, detected=detected,
+                                theta_d=np.broadcast_to(theta_d, cells.shape),
+                                theta_d_std=np.broadcast_to(theta_d_std, cells.shape),
+                                theta_fa=np.broadcast_to(-np.expm1(log_keep), cells.shape),
+                                theta_fa_std=np.broadcast_to(fa_std, cells.shape), n_bins=n_bins)
     others_keep = np.exp(log_q - log_keep)
     return CellMeasurements(
         cells=cells,
@@ -144,7 +155,7 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, grid:
     detected = np.bincount(flat, weights=bins.mask[use], minlength=n_cells)[cells] > 0
     log_q, fa_sensitivity = cell_sum(bins.log_keep), cell_sum(bins.fa_sensitivity)
     if bins.uniform:
-        theta_d, theta_d_std, log_keep = bins.theta_d, bins.theta_d_std, bins.log_keep
+        theta_d, theta_d_std, log_keep, fa_std = bins.theta_d, bins.theta_d_std, bins.log_keep, bins.theta_fa_std
     else:
         # the strongest bin of each cell: highest theta_d (ties share the value, any one will do)
         used = np.flatnonzero(use.ravel())
@@ -156,8 +167,9 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, grid:
         representative[flat[chosen]] = chosen
         strongest = used[representative[cells]]
         theta_d, theta_d_std = _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest)
-        log_keep = _value(bins.log_keep, strongest)
-    aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep)
+        log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
+    aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
+                            bins.per_cell, fa_std)
     return aggregated, counts, flat, n_outside
 
 
@@ -213,7 +225,7 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
     strongest = strongest[keep]
     return _aggregate(cells[ok][keep], n_detected[keep] > 0, n_bins[keep].astype(np.intp), log_q[keep],
                       fa_sensitivity[keep], _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest),
-                      _value(bins.log_keep, strongest))
+                      _value(bins.log_keep, strongest), bins.per_cell, _value(bins.theta_fa_std, strongest))
 
 
 class _RangeSpans:

@@ -22,7 +22,7 @@ KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "noise_model": ("radarmap_noise_models", ("whiten",)),
     "detector": ("radarmap_detectors", ("detect", "pd")),
     "likelihood": ("radarmap_likelihoods", ("estimate",)),
-    "filter": ("radarmap_filters", ("update", "map")),
+    "filter": ("radarmap_filters", ("update", "mean_at", "map")),
     "exporter": ("radarmap_exporters", ("export",)),
 }
 

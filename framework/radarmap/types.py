@@ -240,6 +240,10 @@ class Likelihoods:
         Mean and standard deviation of the probability of false alarm.
     informative : ndarray of bool
         Bins whose measurement carries information; the others are not passed to the map.
+    per_cell : bool
+        The likelihoods describe a cell's decision as a whole (an inverse sensor model), not
+        one bin's: the projection then passes the strongest bin's values on unchanged instead
+        of compounding the false alarms of the cell's bins.
     """
 
     theta_d: np.ndarray
@@ -247,6 +251,7 @@ class Likelihoods:
     theta_fa: np.ndarray
     theta_fa_std: np.ndarray
     informative: np.ndarray
+    per_cell: bool = False
 
     def __post_init__(self) -> None:
         for name in ("theta_d", "theta_fa"):

@@ -115,6 +115,12 @@ class CFARDetector:
     def _pfa(self, factor: np.ndarray, g: WindowGeometry) -> np.ndarray:
         raise NotImplementedError
 
+    def _pfa_slope(self, factor: np.ndarray, g: WindowGeometry) -> tuple[np.ndarray, np.ndarray]:
+        """The false-alarm curve and its derivative in the factor (by a central difference
+        unless a subclass knows it in closed form)."""
+        step = 1e-6 * np.maximum(factor, 1e-12)
+        return self._pfa(factor, g), (self._pfa(factor + step, g) - self._pfa(factor - step, g)) / (2.0 * step)
+
     def _factors(self, g: WindowGeometry) -> np.ndarray:
         raise NotImplementedError
 
@@ -211,6 +217,15 @@ class CFARDetector:
         pd = self._pfa(g.factor / (1.0 + np.asarray(snr, dtype=float)), g)
         return np.where(g.tested, pd, 0.0)
 
+    def pd_slope(self, snr: np.ndarray, detections: Detections | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``pd`` and its derivative in ``snr``: with ``x = T / (1 + S)``,
+        ``dPd/dS = -F'(x) x / (1 + S)``."""
+        g = self._window_of(detections)
+        one_plus = 1.0 + np.asarray(snr, dtype=float)
+        x = g.factor / one_plus
+        pd, slope = self._pfa_slope(x, g)
+        return np.where(g.tested, pd, 0.0), np.where(g.tested, -slope * x / one_plus, 0.0)
+
 
 class CellAveragingCFAR(CFARDetector):
     """CA-CFAR: threshold ``alpha * mean(reference cells)``, ``alpha = N (Pfa^(-1/N) - 1)``."""
@@ -227,6 +242,11 @@ class CellAveragingCFAR(CFARDetector):
 
     def _pfa(self, factor, g):
         return theory.ca_pfa(factor, np.maximum(g.n_reference, 1))
+
+    def _pfa_slope(self, factor, g):
+        n = np.maximum(g.n_reference, 1)
+        pfa = theory.ca_pfa(factor, n)
+        return pfa, -pfa / (1.0 + factor / n)
 
     def _mean_of_statistic(self, g):
         return np.ones(g.n_reference.shape)
@@ -279,6 +299,10 @@ class OrderedStatisticCFAR(CFARDetector):
 
     def _pfa(self, factor, g):
         return np.exp(theory.os_log_pfa(factor, np.maximum(g.n_reference, 1), g.rank_index + 1))
+
+    def _pfa_slope(self, factor, g):
+        pfa, slope = theory.os_pfa_slope(factor, np.maximum(g.n_reference, 1), g.rank_index + 1)
+        return pfa, slope
 
     def _mean_of_statistic(self, g):
         # E[x_(k)] / mu = sum_{i<k} 1 / (n - i)

@@ -47,6 +47,21 @@ def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
     return total
 
 
+def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The OS false-alarm curve ``F(T) = prod_{i<k} (n-i)/(n-i+T)`` and its derivative
+    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, in one pass over the ranks (no logarithms)."""
+    factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
+    value = np.ones(factor.shape)
+    rate = np.zeros(factor.shape)
+    for i in range(int(k.max(initial=0))):
+        use = i < k
+        remaining = np.where(use, n - i, 1.0)
+        inverse = 1.0 / (remaining + factor)
+        value = np.where(use, value * remaining * inverse, value)
+        rate = np.where(use, rate + inverse, rate)
+    return value, -value * rate
+
+
 def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     """log E[exp(-t U) 1{U < V}] for U, V the means of n1 and n2 unit exponentials:
     ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + t/n1 + a)^-(n1+i)`` with ``a = n2 / n1``."""

@@ -103,6 +103,12 @@ class FixedThresholdDetector:
         """Swerling I probability of detection at mean SNR ``snr`` (linear), the same at every bin."""
         return fixed_pd(snr, self.pfa)
 
+    def pd_slope(self, snr: np.ndarray, detections: Detections | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``pd`` and its derivative in ``snr``: ``Pd ln(1/Pfa) / (1 + S)^2``."""
+        one_plus = 1.0 + np.asarray(snr, dtype=float)
+        pd = np.power(self.pfa, 1.0 / one_plus)
+        return pd, pd * -math.log(self.pfa) / one_plus**2
+
     def noise_relative_variance(self, detections: Detections | None = None) -> float:
         """``Var(mu_hat) / mu^2``: 0 for a known noise power, ``1 / (n ln(2)^2)`` for the median."""
         if self.params.noise_power is not None or not self._n_estimate:

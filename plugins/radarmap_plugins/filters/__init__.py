@@ -3,8 +3,11 @@
 from radarmap import hookimpl
 
 from .binary_bayes import BinaryBayesFilter
+from .evidential import EvidentialFilter
+from .moment import MomentFilter
+from .particle import ParticleFilter
 
 
 @hookimpl
 def radarmap_filters():
-    return [BinaryBayesFilter]
+    return [BinaryBayesFilter, ParticleFilter, MomentFilter, EvidentialFilter]

@@ -78,6 +78,10 @@ class BinaryBayesFilter:
         self.log_odds[cells] = np.clip(self.log_odds[cells] + llr, self._low, self._high)
         self.observations[cells] += 1
 
+    def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        """Current occupancy probability of the given flat cells."""
+        return expit(self.log_odds[cells])
+
     def map(self) -> OccupancyMap:
         mean = expit(self.log_odds).reshape(self.spec.shape)
         return OccupancyMap(

@@ -2,9 +2,11 @@
 
 from radarmap import hookimpl
 
+from .constant import ConstantLikelihood
 from .fixed_pd import FixedPdLikelihood
+from .swerling1 import Swerling1Likelihood
 
 
 @hookimpl
 def radarmap_likelihoods():
-    return [FixedPdLikelihood]
+    return [Swerling1Likelihood, ConstantLikelihood, FixedPdLikelihood]

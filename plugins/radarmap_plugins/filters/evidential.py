@@ -1,0 +1,95 @@
+"""The evidential (Dempster-Shafer) occupancy filter (method.md 5.3, paper eq. 3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from radarmap import BuildContext, CellMeasurements, OccupancyMap
+
+
+def sensor_masses(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarray):
+    """Masses ``(m(O), m(E), m(Theta))`` of one decision, by Shafer's likelihood-based consonant
+    belief function: the likelihood of the less likely hypothesis over that of the more likely
+    one is the ignorance, the rest goes to the more likely hypothesis.
+
+    On a detection the likelihoods are ``theta_d`` (occupied) and ``theta_fa`` (empty); on a miss
+    ``1 - theta_d`` and ``1 - theta_fa``.
+    """
+    l_occupied = np.where(detected, theta_d, 1.0 - theta_d)
+    l_empty = np.where(detected, theta_fa, 1.0 - theta_fa)
+    high = np.maximum(l_occupied, l_empty)
+    ignorance = np.where(high > 0, np.minimum(l_occupied, l_empty) / np.where(high > 0, high, 1.0), 1.0)
+    belief = 1.0 - ignorance
+    occupied_more = l_occupied >= l_empty
+    return np.where(occupied_more, belief, 0.0), np.where(occupied_more, 0.0, belief), ignorance
+
+
+def dempster(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]):
+    """Dempster's rule on the frame {O, E}: ``(m(O), m(E), m(Theta), K)`` with the conflict
+    ``K = a_O b_E + a_E b_O`` normalised away. Where ``K = 1`` (total conflict) the first
+    argument's masses are kept."""
+    a_o, a_e, a_t = a
+    b_o, b_e, b_t = b
+    conflict = a_o * b_e + a_e * b_o
+    keep = 1.0 - conflict
+    ok = keep > 1e-15
+    norm = np.where(ok, keep, 1.0)
+    m_o = np.where(ok, (a_o * b_o + a_o * b_t + a_t * b_o) / norm, a_o)
+    m_e = np.where(ok, (a_e * b_e + a_e * b_t + a_t * b_e) / norm, a_e)
+    m_t = np.where(ok, a_t * b_t / norm, a_t)
+    return m_o, m_e, m_t, conflict
+
+
+class EvidentialFilter:
+    """Per cell the masses of occupied, empty and ignorance, from total ignorance.
+
+    Mean: the pignistic probability ``BetP(O) = m(O) + m(Theta) / 2``. Variance: that of the
+    uniform distribution on the belief-plausibility interval ``[m(O), m(O) + m(Theta)]``,
+    ``m(Theta)^2 / 12``. Layers: the masses, and the conflict, the share of all mass Dempster's
+    rule has discarded, ``1 - prod_t (1 - K_t)``.
+    """
+
+    name: ClassVar[str] = "evidential"
+
+    @dataclass(frozen=True)
+    class Params:
+        """No parameters: the prior is total ignorance, m(Theta) = 1."""
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        self.spec = context.grid
+        n = self.spec.n_cells
+        self.m_occupied = np.zeros(n)
+        self.m_empty = np.zeros(n)
+        self.m_ignorance = np.ones(n)
+        self.log_kept = np.zeros(n)               # sum of log(1 - K_t)
+        self.observations = np.zeros(n, dtype=np.int32)
+
+    def update(self, measurements: CellMeasurements) -> None:
+        m = measurements
+        c = m.cells
+        sensor = sensor_masses(m.detected, np.broadcast_to(m.theta_d, c.shape), np.broadcast_to(m.theta_fa, c.shape))
+        o, e, t, conflict = dempster((self.m_occupied[c], self.m_empty[c], self.m_ignorance[c]), sensor)
+        self.m_occupied[c], self.m_empty[c], self.m_ignorance[c] = o, e, t
+        self.log_kept[c] += np.log1p(-np.minimum(conflict, 1.0 - 1e-15))
+        self.observations[c] += 1
+
+    def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        return self.m_occupied[cells] + 0.5 * self.m_ignorance[cells]
+
+    def map(self) -> OccupancyMap:
+        shape = self.spec.shape
+        return OccupancyMap(
+            spec=self.spec,
+            mean=(self.m_occupied + 0.5 * self.m_ignorance).reshape(shape),
+            variance=(self.m_ignorance**2 / 12.0).reshape(shape),
+            observations=self.observations.reshape(shape).copy(),
+            variance_meaning="m(Theta)^2 / 12: uniform on the belief-plausibility interval",
+            layers={"m_occupied": self.m_occupied.reshape(shape).copy(),
+                    "m_empty": self.m_empty.reshape(shape).copy(),
+                    "m_ignorance": self.m_ignorance.reshape(shape).copy(),
+                    "conflict": (-np.expm1(self.log_kept)).reshape(shape)},
+        )

@@ -1,0 +1,168 @@
+"""The moment filter: the particle filter's exact posterior mean, and its variance, in closed form.
+
+Because the likelihood draws are independent from update to update, the posterior probability
+of occupancy after decisions ``z_1..t`` is the Bayes update with the *mean* likelihoods
+``E[L1]``, ``E[L0]`` (method.md 5.2's note): the filter keeps that log-odds exactly.
+
+The particle filter's variance is the spread, over the posterior of the likelihood draws, of
+``P(occupied | z, theta) = sigma(l0 + sum_t r_t)`` with ``r_t = log(L1_t / L0_t)``. That posterior
+is a mixture: with probability ``P(occupied | z)`` the draws are independent, each tilted by
+``L1`` (``theta_d`` reweighted by the likelihood of the decision under occupancy), and otherwise
+each tilted by ``L0``. Under each component the log-odds is a sum of independent terms, so the
+filter keeps, per cell, the sums of the terms' tilted means and variances, and at ``map()``
+time treats each component's log-odds as Gaussian. Per update that is a handful of flops per
+cell: the cost of a log-odds filter.
+
+Approximations, beside the Gaussian log-odds: the moments of ``log(theta_d)`` from a fourth-order
+series around the truncated Gaussian's mean and variance; ``theta_fa``'s Beta moments are exact
+(digamma, trigamma).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from scipy import special
+
+from radarmap import BuildContext, CellMeasurements, OccupancyMap
+
+TINY = 1e-12
+HERMITE_NODES = 24
+
+
+def truncated_mean(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """Mean of a Gaussian truncated to [0, 1] (``mean`` itself where ``std`` is 0):
+    ``m + s (phi(a) - phi(b)) / (Phi(b) - Phi(a))`` with ``a = -m/s``, ``b = (1 - m)/s``; for
+    ``m`` in [0, 1] the interval holds the mode, so the ratio is well conditioned."""
+    mean, std = np.broadcast_arrays(np.clip(np.asarray(mean, float), 0.0, 1.0), np.asarray(std, float))
+    safe = np.where(std > 0, std, 1.0)
+    a, b = -mean / safe, (1.0 - mean) / safe
+    mass = special.ndtr(b) - special.ndtr(a)
+    density = np.exp(-0.5 * a * a) - np.exp(-0.5 * b * b)
+    value = mean + safe * density / (np.sqrt(2.0 * np.pi) * np.maximum(mass, TINY))
+    return np.where(std > 0, value, mean)
+
+
+def truncated_variance(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """Variance of a Gaussian truncated to [0, 1] (0 where ``std`` is 0)."""
+    mean, std = np.broadcast_arrays(np.clip(np.asarray(mean, float), 0.0, 1.0), np.asarray(std, float))
+    safe = np.where(std > 0, std, 1.0)
+    a, b = -mean / safe, (1.0 - mean) / safe
+    mass = np.maximum(special.ndtr(b) - special.ndtr(a), TINY)
+    pa, pb = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi), np.exp(-0.5 * b * b) / np.sqrt(2 * np.pi)
+    ratio = (pa - pb) / mass
+    value = safe**2 * (1.0 + (a * pa - b * pb) / mass - ratio**2)
+    return np.where(std > 0, np.maximum(value, 0.0), 0.0)
+
+
+def log_moments_gaussian(m: np.ndarray, s2: np.ndarray, tilted: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of ``log X`` for ``X`` of mean ``m`` and variance ``s2``, or for that
+    ``X`` tilted by itself (density times ``x``: mean ``m + s2/m``, variance ``s2 - s2^2/m^2``).
+
+    With ``X = m (1 + e)`` and ``e`` Gaussian of variance ``c^2 = s2 / m^2``, the series of
+    ``log(1 + e)`` to fourth order gives ``E = log m - c^2/2 - 3c^4/4`` and
+    ``Var = c^2 + 5c^4/2`` (the first-order delta method alone underestimates the variance by a
+    quarter at ``c = 0.3``). ``c`` is capped at 0.5, where the series stops being useful.
+    """
+    m = np.maximum(m, TINY)
+    if tilted:
+        m, s2 = m + s2 / m, np.maximum(s2 - s2**2 / m**2, 0.0)
+    c2 = np.minimum(s2 / (m * m), 0.25)
+    return np.log(m) - c2 / 2.0 - 0.75 * c2 * c2, c2 + 2.5 * c2 * c2
+
+
+def log_moments_beta(mean: np.ndarray, std: np.ndarray, tilted: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of ``log Y`` for ``Y ~ Beta`` of that mean and std (exact), or tilted
+    by itself (``Beta(a + 1, b)``); a fixed ``Y`` where ``std`` is 0."""
+    mean, std = np.broadcast_arrays(np.asarray(mean, float), np.asarray(std, float))
+    uncertain = std > 0
+    safe = np.where(uncertain, std, 1.0)
+    common = np.maximum(mean * (1.0 - mean) / safe**2 - 1.0, TINY)
+    a, b = mean * common + (1.0 if tilted else 0.0), (1.0 - mean) * common
+    log_mean = np.where(uncertain, special.digamma(a) - special.digamma(a + b), np.log(np.maximum(mean, TINY)))
+    log_var = np.where(uncertain, special.polygamma(1, a) - special.polygamma(1, a + b), 0.0)
+    return log_mean, log_var
+
+
+def sigmoid_moments(location: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``E[sigma(X)]`` and ``E[sigma(X)^2]`` for ``X ~ N(location, variance)``, by Gauss-Hermite."""
+    nodes, weights = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
+    weights = weights / weights.sum()
+    x = location[:, None] + np.sqrt(variance)[:, None] * nodes
+    s = special.expit(x)
+    return s @ weights, (s * s) @ weights
+
+
+class MomentFilter:
+    """The exact posterior mean of the particle filter's model, with a propagated variance.
+
+    ``variance`` is the variance of P(occupied) over the posterior of the likelihood draws,
+    the quantity the particle filter estimates by its particles' spread.
+    """
+
+    name: ClassVar[str] = "moment"
+
+    @dataclass(frozen=True)
+    class Params:
+        """No parameters: the prior is 0.5, exactly, as the particle filter's default."""
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        self.spec = context.grid
+        n = self.spec.n_cells
+        self.log_odds = np.zeros(n)
+        # per mixture component (occupied, empty): sums of the tilted means and variances of r_t
+        self.mean_occupied, self.var_occupied = np.zeros(n), np.zeros(n)
+        self.mean_empty, self.var_empty = np.zeros(n), np.zeros(n)
+        self.observations = np.zeros(n, dtype=np.int32)
+
+    def update(self, measurements: CellMeasurements) -> None:
+        m = measurements
+        cells, hit = m.cells, m.detected
+        td = np.broadcast_to(m.theta_d, cells.shape)
+        td_var = np.broadcast_to(m.theta_d_std, cells.shape) ** 2
+        tf, tf_std = np.broadcast_to(m.theta_fa, cells.shape), np.broadcast_to(m.theta_fa_std, cells.shape)
+        # L1 = X with X = theta_d on a detection, 1 - theta_d on a miss; L0 = Y likewise
+        expected_d = truncated_mean(td, np.sqrt(td_var))
+        td_var = truncated_variance(td, np.sqrt(td_var))
+        x_mean = np.where(hit, expected_d, 1.0 - expected_d)
+        y_mean = np.where(hit, tf, 1.0 - tf)
+        # exact: the Bayes update with the mean likelihoods
+        l1 = np.where(hit, expected_d, 1.0 - expected_d)
+        self.log_odds[cells] += np.log(np.maximum(l1, TINY)) - np.log(np.maximum(y_mean, TINY))
+        x_occ = log_moments_gaussian(x_mean, td_var, tilted=True)
+        x_emp = log_moments_gaussian(x_mean, td_var, tilted=False)
+        y_occ = log_moments_beta(y_mean, tf_std, tilted=False)
+        y_emp = log_moments_beta(y_mean, tf_std, tilted=True)
+        self.mean_occupied[cells] += x_occ[0] - y_occ[0]
+        self.var_occupied[cells] += x_occ[1] + y_occ[1]
+        self.mean_empty[cells] += x_emp[0] - y_emp[0]
+        self.var_empty[cells] += x_emp[1] + y_emp[1]
+        self.observations[cells] += 1
+
+    def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        return special.expit(self.log_odds[cells])
+
+    def moments(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and variance of the given flat cells."""
+        mean = special.expit(self.log_odds[cells])
+        e_occ, e2_occ = sigmoid_moments(self.mean_occupied[cells], self.var_occupied[cells])
+        e_emp, e2_emp = sigmoid_moments(self.mean_empty[cells], self.var_empty[cells])
+        mixture_mean = mean * e_occ + (1.0 - mean) * e_emp
+        variance = mean * e2_occ + (1.0 - mean) * e2_emp - mixture_mean**2
+        return mean, np.maximum(variance, 0.0)
+
+    def map(self) -> OccupancyMap:
+        mean = np.full(self.spec.n_cells, 0.5)
+        variance = np.zeros(self.spec.n_cells)
+        seen = np.flatnonzero(self.observations)
+        mean[seen], variance[seen] = self.moments(seen)
+        return OccupancyMap(
+            spec=self.spec,
+            mean=mean.reshape(self.spec.shape),
+            variance=variance.reshape(self.spec.shape),
+            observations=self.observations.reshape(self.spec.shape).copy(),
+            variance_meaning="variance of P(occupied) over the likelihood draws (moments, Gaussian log-odds)",
+        )

@@ -1,0 +1,138 @@
+"""The paper's particle filter over occupancy and measurement likelihoods (method.md 5.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from radarmap import BuildContext, CellMeasurements, OccupancyMap, check_range
+
+from .particle_kernels import full_update, paired_update
+
+
+class ParticleFilter:
+    """Per cell, ``n_particles`` occupancy probabilities with weights, updated with likelihoods
+    drawn from the estimator's distributions (the measurement likelihoods as random states).
+
+    ``mixing: paired`` (the fast default) lets every particle draw its own likelihoods and
+    resamples a cell when its effective sample size drops below ``resample_below * N``;
+    ``full`` is the paper's mixing of N particles with M likelihood samples. The reported
+    variance is the weighted variance of the particles: how uncertain P(occupied) remains given
+    the uncertainty of the likelihoods. Particles live only for cells a scan has observed, as
+    float32 (cells x particles); the randomness comes from the run's seed alone.
+    """
+
+    name: ClassVar[str] = "particle"
+
+    @dataclass(frozen=True)
+    class Params:
+        """
+        Attributes
+        ----------
+        n_particles : int
+        mixing : "paired" or "full"
+        n_likelihood_samples : int
+            M, the likelihood samples per update in ``full`` mixing.
+        resample_below : float
+            ``paired``: resample a cell when its ESS is below this fraction of ``n_particles``.
+        prior : "half" or "uniform"
+            Every particle at 0.5 (method.md's default), or drawn from U(0, 1) (the paper's
+            experiment).
+        """
+
+        n_particles: int = 100
+        mixing: Literal["paired", "full"] = "paired"
+        n_likelihood_samples: int = 10
+        resample_below: float = 0.5
+        prior: Literal["half", "uniform"] = "half"
+
+        def __post_init__(self) -> None:
+            check_range("n_particles", self.n_particles, low=1, high=100_000)
+            check_range("n_likelihood_samples", self.n_likelihood_samples, low=1, high=10_000)
+            check_range("resample_below", self.resample_below, low=0.0, high=1.0)
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        self.spec = context.grid
+        self.rng = context.rng
+        self.slots = np.full(self.spec.n_cells, -1, dtype=np.int64)
+        self.particles = np.empty((0, params.n_particles), dtype=np.float32)
+        self.weights = np.empty((0, params.n_particles), dtype=np.float32)
+        self.observations = np.zeros(self.spec.n_cells, dtype=np.int32)
+        self.n_rows = 0
+
+    def _rows(self, cells: np.ndarray) -> np.ndarray:
+        """The particle rows of ``cells``, allocating (at the prior) those seen for the first time."""
+        new = cells[self.slots[cells] < 0]
+        if new.size:
+            needed = self.n_rows + new.size
+            if needed > self.particles.shape[0]:
+                capacity = max(needed, 2 * self.particles.shape[0], 1024)
+                grown = np.empty((capacity, self.params.n_particles), dtype=np.float32)
+                grown[: self.n_rows] = self.particles[: self.n_rows]
+                weights = np.empty_like(grown)
+                weights[: self.n_rows] = self.weights[: self.n_rows]
+                self.particles, self.weights = grown, weights
+            rows = np.arange(self.n_rows, needed)
+            if self.params.prior == "uniform":
+                self.particles[rows] = self.rng.random((new.size, self.params.n_particles), dtype=np.float32)
+            else:
+                self.particles[rows] = 0.5
+            self.weights[rows] = 1.0 / self.params.n_particles
+            self.slots[new] = rows
+            self.n_rows = needed
+        return self.slots[cells]
+
+    def update(self, measurements: CellMeasurements) -> None:
+        m = measurements
+        rows = self._rows(m.cells)
+        arrays = [np.ascontiguousarray(np.broadcast_to(v, m.cells.shape), dtype=np.float64)
+                  for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)]
+        if self.params.mixing == "paired":
+            paired_update(self.particles, self.weights, rows, m.detected, *arrays, self.params.resample_below, self.rng)
+        else:
+            full_update(self.particles, self.weights, rows, m.detected, *arrays, self.params.n_likelihood_samples,
+                        self.rng)
+        self.observations[m.cells] += 1
+
+    def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Particles and weights of observed cells, each (n, N); NaN rows for cells never observed."""
+        rows = self.slots[cells]
+        particles = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
+        weights = np.full_like(particles, np.nan)
+        seen = rows >= 0
+        particles[seen], weights[seen] = self.particles[rows[seen]], self.weights[rows[seen]]
+        return particles, weights
+
+    def _moments(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.particles[rows].astype(np.float64)
+        w = self.weights[rows].astype(np.float64)
+        w /= w.sum(axis=1, keepdims=True)
+        mean = np.einsum("ij,ij->i", w, p)
+        variance = np.einsum("ij,ij->i", w, (p - mean[:, None]) ** 2)
+        return mean, variance
+
+    def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        rows = self.slots[cells]
+        mean = np.full(cells.size, 0.5)
+        seen = rows >= 0
+        mean[seen] = self._moments(rows[seen])[0]
+        return mean
+
+    def map(self) -> OccupancyMap:
+        n_cells = self.spec.n_cells
+        mean = np.full(n_cells, 0.5)
+        variance = np.full(n_cells, 1.0 / 12.0 if self.params.prior == "uniform" else 0.0)
+        seen = np.flatnonzero(self.slots >= 0)
+        for start in range(0, seen.size, 65536):        # bounded temporaries on large maps
+            cells = seen[start:start + 65536]
+            mean[cells], variance[cells] = self._moments(self.slots[cells])
+        return OccupancyMap(
+            spec=self.spec,
+            mean=mean.reshape(self.spec.shape),
+            variance=variance.reshape(self.spec.shape),
+            observations=self.observations.reshape(self.spec.shape).copy(),
+            variance_meaning="weighted variance of the occupancy particles (uncertainty from the likelihoods)",
+        )

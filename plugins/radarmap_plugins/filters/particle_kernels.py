@@ -1,0 +1,180 @@
+"""The particle filter's cell updates (method.md 5.2): numba kernels and a plain numpy reference.
+
+Each observed cell holds ``N`` particles ``p_i`` (an occupancy probability given that particle's
+history of likelihood draws) with weights ``w_i``. An update draws measurement likelihoods
+``theta = (theta_d, theta_fa)``, passes every particle through the discrete Bayes step with
+them, and weights it by the probability it gave the decision:
+
+    L1 = theta_d if D else 1 - theta_d,   L0 = theta_fa if D else 1 - theta_fa
+    gamma = L1 p + L0 (1 - p),   p' = L1 p / gamma,   w' ~ w gamma
+
+``theta_d`` is Gaussian truncated to [0, 1]; ``theta_fa`` is Beta of the given mean and
+standard deviation (exact when that is 0). Resampling is stratified: one uniform draw per
+stratum, so that candidates laid out row by row cannot collapse onto one likelihood sample
+(method.md 5.2's trap of systematic resampling).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from scipy import stats
+
+#: Rejection sampling of the truncated Gaussian gives up after this many tries and clips.
+MAX_TRIES = 1000
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _truncated_normal(mean, std, rng):
+    if std <= 0.0:
+        return min(max(mean, 0.0), 1.0)
+    for _ in range(MAX_TRIES):
+        x = mean + std * rng.standard_normal()
+        if 0.0 <= x <= 1.0:
+            return x
+    return min(max(mean, 0.0), 1.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _beta(mean, std, rng):
+    if std <= 0.0:
+        return mean
+    common = mean * (1.0 - mean) / (std * std) - 1.0
+    return rng.beta(mean * common, (1.0 - mean) * common)
+
+
+@numba.njit(cache=True, nogil=True)
+def _stratified(cumulative, n, rng, out):
+    """Fill ``out`` with ``n`` indices into the increasing ``cumulative`` weights (total last)."""
+    total = cumulative[cumulative.size - 1]
+    j = 0
+    for k in range(n):
+        u = (k + rng.random()) / n * total
+        while j < cumulative.size - 1 and cumulative[j] < u:
+            j += 1
+        out[k] = j
+
+
+@numba.njit(cache=True, nogil=True)
+def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
+                  resample_below, rng):
+    """Each particle draws its own likelihoods (M = 1); a cell is resampled when its effective
+    sample size falls below ``resample_below * N``. Arrays: particles and weights (cells, N)
+    float32, rows (n,) int, the rest (n,)."""
+    n_particles = particles.shape[1]
+    p_new = np.empty(n_particles)
+    w_new = np.empty(n_particles)
+    cumulative = np.empty(n_particles)
+    chosen = np.empty(n_particles, dtype=np.int64)
+    for c in range(rows.size):
+        r = rows[c]
+        hit = detected[c]
+        total = 0.0
+        for i in range(n_particles):
+            td = _truncated_normal(theta_d[c], theta_d_std[c], rng)
+            tf = _beta(theta_fa[c], theta_fa_std[c], rng)
+            l1 = td if hit else 1.0 - td
+            l0 = tf if hit else 1.0 - tf
+            p = particles[r, i]
+            gamma = l1 * p + l0 * (1.0 - p)
+            p_new[i] = l1 * p / gamma if gamma > 0.0 else p
+            w_new[i] = weights[r, i] * gamma
+            total += w_new[i]
+        if total <= 0.0:
+            continue
+        square = 0.0
+        for i in range(n_particles):
+            w_new[i] /= total
+            square += w_new[i] * w_new[i]
+        if 1.0 / square < resample_below * n_particles:
+            running = 0.0
+            for i in range(n_particles):
+                running += w_new[i]
+                cumulative[i] = running
+            _stratified(cumulative, n_particles, rng, chosen)
+            for i in range(n_particles):
+                particles[r, i] = p_new[chosen[i]]
+                weights[r, i] = 1.0 / n_particles
+        else:
+            for i in range(n_particles):
+                particles[r, i] = p_new[i]
+                weights[r, i] = w_new[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
+                n_samples, rng):
+    """The paper's mixing: M likelihood samples, all N x M pairs through the Bayes step with
+    weights ``w_i gamma_ij / M``, stratified resampling back to N equal weights."""
+    n_particles = particles.shape[1]
+    candidates = np.empty(n_particles * n_samples)
+    cumulative = np.empty(n_particles * n_samples)
+    l1s = np.empty(n_samples)
+    l0s = np.empty(n_samples)
+    chosen = np.empty(n_particles, dtype=np.int64)
+    for c in range(rows.size):
+        r = rows[c]
+        hit = detected[c]
+        for j in range(n_samples):
+            td = _truncated_normal(theta_d[c], theta_d_std[c], rng)
+            tf = _beta(theta_fa[c], theta_fa_std[c], rng)
+            l1s[j] = td if hit else 1.0 - td
+            l0s[j] = tf if hit else 1.0 - tf
+        running = 0.0
+        for i in range(n_particles):
+            p = particles[r, i]
+            for j in range(n_samples):
+                gamma = l1s[j] * p + l0s[j] * (1.0 - p)
+                k = i * n_samples + j
+                candidates[k] = l1s[j] * p / gamma if gamma > 0.0 else p
+                running += weights[r, i] * gamma / n_samples
+                cumulative[k] = running
+        if running <= 0.0:
+            continue
+        _stratified(cumulative, n_particles, rng, chosen)
+        for i in range(n_particles):
+            particles[r, i] = candidates[chosen[i]]
+            weights[r, i] = 1.0 / n_particles
+
+
+# -- the plain numpy reference, for tests ------------------------------------------------------
+
+
+def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
+    """Likelihood samples by scipy: ``theta_d`` truncated normal, ``theta_fa`` Beta; shape (n, size)."""
+    theta_d, theta_d_std = np.asarray(theta_d, float)[:, None], np.asarray(theta_d_std, float)[:, None]
+    theta_fa, theta_fa_std = np.asarray(theta_fa, float)[:, None], np.asarray(theta_fa_std, float)[:, None]
+    shape = (theta_d.shape[0], size)
+    safe = np.where(theta_d_std > 0, theta_d_std, 1.0)
+    td = stats.truncnorm.rvs((0.0 - theta_d) / safe, (1.0 - theta_d) / safe, loc=theta_d, scale=safe, size=shape,
+                             random_state=rng)
+    td = np.where(theta_d_std > 0, td, np.clip(theta_d, 0.0, 1.0))
+    spread = np.where(theta_fa_std > 0, theta_fa_std, 1.0)
+    common = theta_fa * (1.0 - theta_fa) / spread**2 - 1.0
+    a, b = np.maximum(theta_fa * common, 1e-9), np.maximum((1.0 - theta_fa) * common, 1e-9)
+    tf = np.where(theta_fa_std > 0, stats.beta.rvs(a, b, size=shape, random_state=rng), theta_fa)
+    return td, tf
+
+
+def stratified_reference(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Stratified resampling of every row of ``weights`` (rows, K) to ``n`` indices each."""
+    cumulative = np.cumsum(weights, axis=1)
+    cumulative /= cumulative[:, -1:]
+    u = (np.arange(n) + rng.random((weights.shape[0], n))) / n
+    # one searchsorted over rows laid end to end: row r's values are offset by r
+    rows = np.arange(weights.shape[0])[:, None]
+    flat = np.searchsorted((cumulative + rows).ravel(), (np.minimum(u, 1.0 - 1e-12) + rows).ravel(), side="left")
+    return (flat.reshape(u.shape) - rows * weights.shape[1]).clip(0, weights.shape[1] - 1)
+
+
+def full_update_reference(particles, detected, theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng):
+    """:func:`full_update` for equal-weight particles (cells, N), vectorised over cells."""
+    td, tf = draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng)
+    hit = np.asarray(detected, bool)[:, None]
+    l1 = np.where(hit, td, 1.0 - td)[:, None, :]
+    l0 = np.where(hit, tf, 1.0 - tf)[:, None, :]
+    p = particles.astype(float)[:, :, None]
+    gamma = l1 * p + l0 * (1.0 - p)
+    candidates = (l1 * p / gamma).reshape(p.shape[0], -1)
+    chosen = stratified_reference(gamma.reshape(p.shape[0], -1), particles.shape[1], rng)
+    return np.take_along_axis(candidates, chosen, axis=1)

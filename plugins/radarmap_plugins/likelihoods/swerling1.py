@@ -1,0 +1,161 @@
+"""The paper's measurement likelihood estimator (method.md 4): theta_d from each bin's SNR."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from radarmap import BuildContext, CellMeasurements, Detections, Likelihoods, ParameterError, check_range
+
+#: With no detection to learn the targets' SNR from, the snr_prior mode assumes this (dB).
+FALLBACK_PRIOR_SNR_DB = 13.0
+
+
+def snr_estimate(power: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """Mean-SNR estimate of every bin, ``S_hat = max(0, (s - mu_hat) / mu_hat)`` (paper eq. 16)."""
+    return np.maximum(power / noise - 1.0, 0.0)
+
+
+def snr_std(snr: np.ndarray, noise_relative_variance: np.ndarray) -> np.ndarray:
+    """Standard deviation of the SNR estimate of one exponential sample over a noise estimate,
+    ``(1 + S_hat) sqrt(1 + c_mu)`` with ``c_mu = Var(mu_hat) / mu^2`` (method.md 4)."""
+    return (1.0 + snr) * np.sqrt(1.0 + np.asarray(noise_relative_variance))
+
+
+def pd_and_slope(detector: object, snr: np.ndarray, detections: Detections) -> tuple[np.ndarray, np.ndarray]:
+    """The detector's Swerling I Pd at ``snr`` and ``dPd/dS``, by a central difference when the
+    detector does not give its slope."""
+    if hasattr(detector, "pd_slope"):
+        return detector.pd_slope(snr, detections)
+    step = 1e-4 * (1.0 + snr)
+    low = np.maximum(snr - step, 0.0)
+    return detector.pd(snr, detections), (detector.pd(snr + step, detections) - detector.pd(low, detections)) / (
+        snr + step - low)
+
+
+def shadow(mask: np.ndarray, snr: np.ndarray, strong: float) -> np.ndarray:
+    """Bins behind the first detection of SNR at least ``strong`` on their azimuth, shape (n_az, n_bins)."""
+    hit = mask & (snr >= strong)
+    first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), hit.shape[1])
+    return np.arange(hit.shape[1]) > first[:, None]
+
+
+def beta_std(mean: np.ndarray, relative: float) -> np.ndarray:
+    """``relative * mean``, kept below the largest a Beta of that mean can have, ``sqrt(m (1 - m))``."""
+    return np.minimum(relative * mean, 0.999 * np.sqrt(mean * (1.0 - mean)))
+
+
+class Swerling1Likelihood:
+    """theta_d from each bin's estimated SNR and the detector's own Swerling I curve; theta_fa
+    the detector's Pfa, exact or uncertain (Beta), optionally learned from the map.
+
+    ``non_detection: paper`` evaluates every bin's theta_d from its own SNR estimate, detected or
+    not: a bin of noise has ``S_hat ~ 0`` and ``theta_d ~ theta_fa``, so a miss carries almost no
+    evidence. ``snr_prior`` gives undetected bins the Pd of a typical target instead (the
+    configured SNR, or the median SNR estimate of this scan's detections), except in the shadow
+    behind the first strong detection of each azimuth, where they carry no information.
+    """
+
+    name: ClassVar[str] = "swerling1"
+
+    @dataclass(frozen=True)
+    class Params:
+        """
+        Attributes
+        ----------
+        non_detection : "paper" or "snr_prior"
+        prior_snr_db : float or None
+            snr_prior: the targets' mean SNR; None learns it from each scan's detections.
+        shadow_snr_db : float or None
+            snr_prior: misses behind the first detection at least this strong carry no
+            information; None: no shadow.
+        pfa_uncertainty : float or None
+            Standard deviation of theta_fa relative to the detector's Pfa (a Beta around it);
+            None: theta_fa is exact.
+        adapt_pfa : bool
+            Update that Beta with the detections in cells the map believes empty (its mean
+            below ``empty_below``): a Beta-binomial count over their bins. Needs
+            ``pfa_uncertainty``.
+        empty_below : float
+        """
+
+        non_detection: Literal["paper", "snr_prior"] = "paper"
+        prior_snr_db: float | None = None
+        shadow_snr_db: float | None = 15.0
+        pfa_uncertainty: float | None = None
+        adapt_pfa: bool = False
+        empty_below: float = 0.2
+
+        def __post_init__(self) -> None:
+            if self.pfa_uncertainty is not None:
+                check_range("pfa_uncertainty", self.pfa_uncertainty, low=0.0, high=100.0, low_open=True)
+            if self.adapt_pfa and self.pfa_uncertainty is None:
+                raise ParameterError("adapt_pfa", "needs pfa_uncertainty, the spread of the prior it updates")
+            check_range("empty_below", self.empty_below, low=0.0, high=0.5, low_open=True)
+
+    def __init__(self, params: Params, *, context: BuildContext) -> None:
+        self.params = params
+        # Beta counts of false alarms seen in believed-empty cells' bins (adapt_pfa)
+        self.false_alarms = 0.0
+        self.trials = 0.0
+        self.prior_snr_used: list[float] = []
+        # the pipeline feeds back the map's belief only to an estimator that learns from it
+        self.feedback = self._count_false_alarms if params.adapt_pfa else None
+
+    def _theta_fa(self, pfa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        if p.pfa_uncertainty is None:
+            return pfa, np.zeros_like(pfa)
+        std = beta_std(pfa, p.pfa_uncertainty)
+        if not p.adapt_pfa or self.trials == 0:
+            return pfa, std
+        # the prior Beta(a0, b0) of mean pfa and this std, plus the counts seen
+        common = pfa * (1.0 - pfa) / std**2 - 1.0
+        a, b = pfa * common + self.false_alarms, (1.0 - pfa) * common + self.trials - self.false_alarms
+        mean = a / (a + b)
+        return mean, np.sqrt(a * b / ((a + b) ** 2 * (a + b + 1.0)))
+
+    def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
+        """Likelihoods of every bin of a whitened scan, shape (n_azimuths, n_bins)."""
+        p = self.params
+        snr = snr_estimate(power, detections.noise_estimate)
+        theta_d, slope = pd_and_slope(detector, snr, detections)
+        relative = detector.noise_relative_variance(detections) if hasattr(detector, "noise_relative_variance") else 0.0
+        theta_d_std = np.abs(slope) * snr_std(snr, relative)
+        informative = np.broadcast_to(detections.tested, snr.shape)
+        if p.non_detection == "snr_prior":
+            missed = ~detections.mask & informative
+            detected_snr = snr[detections.mask & informative]
+            prior_db = p.prior_snr_db if p.prior_snr_db is not None else (
+                10.0 * math.log10(max(float(np.median(detected_snr)), 1e-3)) if detected_snr.size
+                else FALLBACK_PRIOR_SNR_DB)
+            self.prior_snr_used.append(prior_db)
+            prior = np.full(snr.shape, 10.0 ** (prior_db / 10.0))
+            prior_pd, prior_slope = pd_and_slope(detector, prior, detections)
+            # the prior SNR is uncertain by its own size (first order)
+            theta_d = np.where(missed, prior_pd, theta_d)
+            theta_d_std = np.where(missed, np.abs(prior_slope) * prior, theta_d_std)
+            if p.shadow_snr_db is not None:
+                hidden = shadow(detections.mask, snr, 10.0 ** (p.shadow_snr_db / 10.0)) & missed
+                informative = informative & ~hidden
+        theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
+        theta_d = np.clip(theta_d, 0.0, 1.0)
+        return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
+
+    def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
+        """Count false alarms in the cells the map believed empty before this scan (adapt_pfa)."""
+        empty = prior_mean < self.params.empty_below
+        self.false_alarms += float(np.count_nonzero(measurements.detected[empty]))
+        self.trials += float(measurements.n_bins[empty].sum())
+
+    def report(self) -> dict[str, object]:
+        out: dict[str, object] = {"non_detection": self.params.non_detection}
+        if self.prior_snr_used:
+            out["prior_snr_db_mean"] = float(np.mean(self.prior_snr_used))
+        if self.params.adapt_pfa:
+            out.update(false_alarms_counted=self.false_alarms, bins_counted=self.trials,
+                       empirical_pfa=self.false_alarms / self.trials if self.trials else None)
+        return out
