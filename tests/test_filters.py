@@ -1,0 +1,246 @@
+"""Occupancy filters against exact posteriors, brute force and each other (method.md 5).
+
+Monte Carlo tolerances are four standard errors, estimated from the spread over independent
+cells that all see the same history of decisions.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+from scipy.special import expit
+
+import radarmap
+from radarmap import BuildContext, CellMeasurements, GridSpec
+from radarmap_plugins.filters.evidential import dempster, sensor_masses
+from radarmap_plugins.filters.moment import truncated_mean, truncated_variance
+from radarmap_plugins.filters.particle_kernels import full_update_reference, stratified_reference
+
+N_CELLS = 2000
+
+
+def make(kind: str, n_cells: int = N_CELLS, seed: int = 7, **params):
+    grid = GridSpec(resolution_m=1.0, size_m=(float(n_cells), 1.0))
+    return radarmap.create("filter", {"type": kind, **params}, context=BuildContext(grid, np.random.default_rng(seed)))
+
+
+def history(seed: int, steps: int = 6, uncertain: bool = True):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        out.append((bool(rng.random() < 0.5), rng.uniform(0.3, 0.8), rng.uniform(0.05, 0.2) if uncertain else 0.0,
+                    rng.uniform(0.01, 0.1), rng.uniform(0.0, 0.02) if uncertain else 0.0))
+    return out
+
+
+def measurements(step, n_cells: int = N_CELLS) -> CellMeasurements:
+    z, td, tds, tf, tfs = step
+    full = lambda v: np.full(n_cells, v)  # noqa: E731
+    return CellMeasurements(np.arange(n_cells), np.full(n_cells, z), full(td), full(tds), full(tf), full(tfs),
+                            np.ones(n_cells, int))
+
+
+def exact_posterior(steps) -> float:
+    """Bayes with the mean likelihoods (the likelihoods are independent between updates)."""
+    log_odds = 0.0
+    for z, td, tds, tf, _ in steps:
+        mean_d = float(truncated_mean(td, tds))
+        log_odds += math.log(mean_d if z else 1 - mean_d) - math.log(tf if z else 1 - tf)
+    return float(expit(log_odds))
+
+
+def run(filt, steps):
+    for step in steps:
+        filt.update(measurements(step, filt.spec.n_cells))
+    result = filt.map()
+    return result.mean.ravel(), result.variance.ravel()
+
+
+def test_truncated_gaussian_moments_match_scipy():
+    mean, std = np.array([0.0, 0.3, 0.95, 1e-6, 0.5]), np.array([0.3, 0.1, 0.2, 1e-5, 0.0])
+    safe = np.where(std > 0, std, 1.0)
+    a, b = -mean / safe, (1 - mean) / safe
+    reference = stats.truncnorm(a, b, loc=mean, scale=safe)
+    np.testing.assert_allclose(truncated_mean(mean, std)[:4], reference.mean()[:4], rtol=1e-9)
+    np.testing.assert_allclose(truncated_variance(mean, std)[:4], reference.var()[:4], rtol=1e-7)
+    assert truncated_mean(mean, std)[4] == 0.5 and truncated_variance(mean, std)[4] == 0.0
+
+
+@pytest.mark.parametrize("mixing", ["paired", "full"])
+def test_particle_filter_without_likelihood_uncertainty_is_the_binary_bayes_filter(mixing):
+    steps = history(11, uncertain=False)
+    mean, variance = run(make("particle", n_cells=50, n_particles=64, mixing=mixing), steps)
+    bayes_mean, _ = run(make("binary_bayes", n_cells=50, clamp_min=None, clamp_max=None), steps)
+    np.testing.assert_allclose(mean, bayes_mean, rtol=2e-6)       # float32 particles
+    np.testing.assert_allclose(variance, 0.0, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_particle_mean_converges_to_the_exact_posterior(seed):
+    steps = history(seed)
+    exact = exact_posterior(steps)
+    errors = []
+    for n_particles in (25, 1000):
+        mean, _ = run(make("particle", n_particles=n_particles), steps)
+        errors.append(abs(mean.mean() - exact))
+        standard_error = mean.std() / math.sqrt(mean.size)
+    assert errors[1] < 4 * standard_error          # no bias left at N = 1000
+    assert errors[1] < errors[0]                   # and less than at N = 25
+
+
+def test_paired_and_full_mixing_agree_in_distribution():
+    steps = history(3)
+    paired_mean, paired_var = run(make("particle", n_particles=200), steps)
+    full_mean, full_var = run(make("particle", n_particles=200, mixing="full", n_likelihood_samples=200), steps)
+    for a, b in [(paired_mean, full_mean), (paired_var, full_var)]:
+        se = math.sqrt(a.var() / a.size + b.var() / b.size)
+        assert abs(a.mean() - b.mean()) < 4 * se + 1e-3 * abs(a.mean())
+    # the particles themselves: one cell's cloud from each, pooled over cells, same distribution
+    p_filter = make("particle", n_cells=200, n_particles=100)
+    f_filter = make("particle", n_cells=200, n_particles=100, mixing="full", n_likelihood_samples=200)
+    for filt in (p_filter, f_filter):
+        run(filt, steps)
+    paired_cloud = _resampled(p_filter)
+    full_cloud = f_filter.particles_of(np.arange(200))[0].ravel()
+    assert stats.ks_2samp(paired_cloud, full_cloud).pvalue > 1e-3
+
+
+def _resampled(filt):
+    particles, weights = filt.particles_of(np.arange(filt.spec.n_cells))
+    chosen = stratified_reference(weights.astype(float), particles.shape[1], np.random.default_rng(0))
+    return np.take_along_axis(particles, chosen, axis=1).ravel()
+
+
+def test_full_mixing_kernel_agrees_with_the_numpy_reference():
+    steps = history(4)
+    filt = make("particle", n_particles=100, mixing="full", n_likelihood_samples=20)
+    rng = np.random.default_rng(8)
+    reference = np.full((N_CELLS, 100), 0.5)
+    for step in steps:
+        m = measurements(step)
+        filt.update(m)
+        reference = full_update_reference(reference, m.detected, m.theta_d, m.theta_d_std, m.theta_fa,
+                                          m.theta_fa_std, 20, rng)
+    kernel_mean = filt.map().mean.ravel()
+    reference_mean = reference.mean(axis=1)
+    se = math.sqrt(kernel_mean.var() / N_CELLS + reference_mean.var() / N_CELLS)
+    assert abs(kernel_mean.mean() - reference_mean.mean()) < 4 * se
+
+
+def test_stratified_resampling_avoids_the_systematic_trap():
+    """After the prior every row of candidates is the same; systematic resampling (one offset
+    for the whole comb) would pick the same likelihood sample in every stratum and leave no
+    spread (method.md 5.2). One update from p = 0.5 gives p' = theta_d / (theta_d + theta_fa),
+    weighted by theta_d + theta_fa: its mean and variance by quadrature are the truth."""
+    filt = make("particle", n_cells=1000, n_particles=50, mixing="full", n_likelihood_samples=50)
+    step = (True, 0.6, 0.2, 0.05, 0.0)
+    mean, variance = run(filt, [step])
+    x = np.linspace(0, 1, 200001)
+    density = stats.truncnorm.pdf(x, -0.6 / 0.2, 0.4 / 0.2, loc=0.6, scale=0.2) * (x + 0.05)
+    density /= np.trapezoid(density, x)
+    posterior = x / (x + 0.05)
+    true_mean = np.trapezoid(density * posterior, x)
+    true_var = np.trapezoid(density * (posterior - true_mean) ** 2, x)
+    assert true_var > 5e-4
+    # per cell the 50 resampled particles estimate the variance with a (N - 1) / N bias
+    assert abs(variance.mean() - true_var * 49 / 50) < 4 * variance.std() / math.sqrt(variance.size) + 2e-5
+    assert abs(mean.mean() - true_mean) < 4 * mean.std() / math.sqrt(mean.size) + 1e-3     # O(1/M) ratio bias
+
+
+def test_particle_filter_is_reproducible_from_the_seed():
+    steps = history(5)
+    a = run(make("particle", n_cells=100, seed=3), steps)[0]
+    b = run(make("particle", n_cells=100, seed=3), steps)[0]
+    c = run(make("particle", n_cells=100, seed=4), steps)[0]
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_uniform_prior_and_unobserved_cells():
+    filt = make("particle", n_cells=10, n_particles=400, prior="uniform")
+    filt.update(CellMeasurements(np.array([3]), np.array([True]), np.array([0.7]), np.array([0.0]),
+                                 np.array([0.1]), np.array([0.0]), np.ones(1, int)))
+    result = filt.map()
+    assert result.mean.ravel()[0] == 0.5 and result.variance.ravel()[0] == pytest.approx(1 / 12)
+    # particles from U(0, 1), weighted by gamma after one hit: the mean is Bayes from the prior
+    # mean 0.5, 0.7 * 0.5 / (0.7 * 0.5 + 0.1 * 0.5) = 0.875
+    particles = filt.particles_of(np.array([3]))[0].ravel()
+    assert abs(result.mean.ravel()[3] - 0.875) < 4 * particles.std() / math.sqrt(400)
+
+
+def test_moment_filter_mean_is_the_exact_posterior():
+    for seed in range(1, 9):
+        steps = history(seed)
+        mean, _ = run(make("moment", n_cells=1), steps)
+        assert mean[0] == pytest.approx(exact_posterior(steps), rel=1e-12)
+
+
+def test_moment_filter_variance_tracks_the_particle_filters():
+    """1000 cells, each with its own random history of six decisions: the particle filter at
+    1000 particles against the moment filter. Measured: rank correlation 0.98; where the
+    variance exceeds 1e-3 the moment filter's is about 10 % lower (median ratio 0.90, 10 to 90 %
+    range 0.58 to 1.20); it takes each mixture component's log-odds as Gaussian."""
+    n = 1000
+    rng = np.random.default_rng(5)
+    particle, moment = make("particle", n_cells=n, n_particles=1000, seed=1), make("moment", n_cells=n)
+    for _ in range(6):
+        m = CellMeasurements(np.arange(n), rng.random(n) < 0.5, rng.uniform(0.3, 0.8, n), rng.uniform(0.05, 0.2, n),
+                             rng.uniform(0.01, 0.1, n), rng.uniform(0.0, 0.02, n), np.ones(n, int))
+        particle.update(m)
+        moment.update(m)
+    vp, vm = particle.map().variance.ravel(), moment.map().variance.ravel()
+    assert stats.spearmanr(vp, vm).statistic > 0.95
+    large = vp > 1e-3
+    assert large.sum() > 200 and 0.8 < np.median(vm[large] / vp[large]) < 1.0
+
+
+def brute_force_dempster(m1: dict, m2: dict) -> dict:
+    """Dempster's rule over the power set of {O, E}, by enumeration."""
+    sets = {"O": {"O"}, "E": {"E"}, "T": {"O", "E"}}
+    combined = {"O": 0.0, "E": 0.0, "T": 0.0}
+    conflict = 0.0
+    for (a, ma), (b, mb) in itertools.product(m1.items(), m2.items()):
+        meet = sets[a] & sets[b]
+        if not meet:
+            conflict += ma * mb
+        else:
+            combined[next(k for k, v in sets.items() if v == meet)] += ma * mb
+    return {k: v / (1 - conflict) for k, v in combined.items()} | {"K": conflict}
+
+
+def test_dempster_rule_against_enumeration_and_a_hand_example():
+    # m1: 0.8 occupied, 0.2 ignorance; m2: 0.6 empty, 0.4 ignorance -> K = 0.48
+    o, e, t, k = dempster((np.array([0.8]), np.array([0.0]), np.array([0.2])),
+                          (np.array([0.0]), np.array([0.6]), np.array([0.4])))
+    assert (o[0], e[0], t[0], k[0]) == pytest.approx((0.32 / 0.52, 0.12 / 0.52, 0.08 / 0.52, 0.48))
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        a, b = rng.dirichlet(np.ones(3)), rng.dirichlet(np.ones(3))
+        got = dempster(tuple(np.array([v]) for v in a), tuple(np.array([v]) for v in b))
+        expected = brute_force_dempster(dict(zip("OET", a)), dict(zip("OET", b)))
+        assert [float(g[0]) for g in got] == pytest.approx([expected[k] for k in "OETK"])
+        assert float(got[0][0] + got[1][0] + got[2][0]) == pytest.approx(1.0)
+
+
+def test_sensor_masses_and_the_evidential_filter():
+    o, e, t = sensor_masses(np.array([True, False]), np.array([0.8, 0.8]), np.array([0.1, 0.1]))
+    assert (o[0], e[0], t[0]) == pytest.approx((1 - 0.1 / 0.8, 0.0, 0.1 / 0.8))
+    assert (o[1], e[1], t[1]) == pytest.approx((0.0, 1 - 0.2 / 0.9, 0.2 / 0.9))
+    filt = make("evidential", n_cells=3)
+    result = filt.map()
+    assert np.all(result.mean == 0.5) and np.all(result.layers["m_ignorance"] == 1.0)   # total ignorance
+    cells = np.array([0, 1])
+    for z in (True, False):
+        filt.update(CellMeasurements(cells, np.full(2, z), np.full(2, 0.8), np.zeros(2), np.full(2, 0.1),
+                                     np.zeros(2), np.ones(2, int)))
+    result = filt.map()
+    m_o, m_e, m_t = (result.layers[k].ravel()[0] for k in ("m_occupied", "m_empty", "m_ignorance"))
+    expected = brute_force_dempster({"O": 0.875, "E": 0.0, "T": 0.125}, {"O": 0.0, "E": 1 - 0.2 / 0.9, "T": 0.2 / 0.9})
+    assert (m_o, m_e, m_t) == pytest.approx((expected["O"], expected["E"], expected["T"]))
+    assert result.mean.ravel()[0] == pytest.approx(m_o + m_t / 2)
+    assert result.variance.ravel()[0] == pytest.approx(m_t**2 / 12)
+    assert result.layers["conflict"].ravel()[0] == pytest.approx(expected["K"])
+    assert result.observations.ravel().tolist() == [2, 2, 0]

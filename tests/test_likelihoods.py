@@ -1,0 +1,132 @@
+"""Measurement likelihood estimators: swerling1 (method.md 4) and the constant inverse model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.special import logit
+
+import radarmap
+from radarmap import BuildContext, ConfigError, Detections, GridSpec, Likelihoods, Pose2D
+from radarmap.projection import project_to_grid
+from radarmap_plugins.likelihoods.constant import inverse_model_likelihoods
+from radarmap_plugins.likelihoods.swerling1 import shadow, snr_estimate, snr_std
+from radarmap_plugins.sources.radar_model import draw_power
+
+from helpers import make_scan
+
+
+def os_detector(**params):
+    return radarmap.create("detector", {"type": "os", "pfa": 1e-4, "n_train": 8, "n_guard": 1, "noise_floor": None,
+                                        **params})
+
+
+@pytest.mark.parametrize("name", ["fixed", "ca", "os", "go", "so"])
+def test_pd_slopes_match_a_numerical_derivative(name):
+    params = {"type": name, "pfa": 1e-4} if name == "fixed" else {"type": name, "pfa": 1e-4, "n_train": 8, "n_guard": 1}
+    detector = radarmap.create("detector", params)
+    detections = detector.detect(np.random.default_rng(0).exponential(1.0, (3, 40)))
+    snr = np.linspace(0.0, 200.0, 40)[None, :].repeat(3, axis=0)
+    pd, slope = detector.pd_slope(snr, detections)
+    step = 1e-4 * (1 + snr)
+    numeric = (detector.pd(snr + step, detections) - detector.pd(snr - step, detections)) / (2 * step)
+    np.testing.assert_allclose(pd, detector.pd(snr, detections), rtol=1e-12)
+    np.testing.assert_allclose(slope, numeric, rtol=1e-4, atol=1e-9)
+
+
+def test_swerling1_theta_d_is_the_detectors_curve_at_the_snr_estimate():
+    rng = np.random.default_rng(1)
+    detector = os_detector()
+    snr_true = np.zeros((2000, 60))
+    snr_true[:, 30] = 20.0
+    power = draw_power(snr_true, 1.0, 0.0, rng)
+    detections = detector.detect(power)
+    estimator = radarmap.create("likelihood", "swerling1")
+    lik = estimator.estimate(power, detections, detector)
+    s_hat = np.maximum(power / detections.noise_estimate - 1.0, 0.0)
+    np.testing.assert_allclose(lik.theta_d, detector.pd(s_hat, detections), rtol=1e-12)
+    pd, slope = detector.pd_slope(s_hat, detections)
+    relative = detector.noise_relative_variance(detections)
+    np.testing.assert_allclose(lik.theta_d_std, np.abs(slope) * (1 + s_hat) * np.sqrt(1 + relative), rtol=1e-12)
+    assert float(np.max(lik.theta_fa)) == 1e-4 and float(np.max(lik.theta_fa_std)) == 0.0
+    # noise bins: S_hat ~ 0, so theta_d ~ theta_fa and a miss carries almost no evidence
+    noise = ~detections.mask & (snr_true == 0)
+    assert np.median(lik.theta_d[noise]) < 2e-4
+    # the target bin's SNR estimate: E[s / mu_hat] ~ (1 + S)(1 + c_mu) to first order (Jensen)
+    estimate = power[:, 30] / detections.noise_estimate[:, 30] - 1.0
+    expected = 21.0 * (1.0 + relative[30]) - 1.0
+    assert abs(estimate.mean() - expected) < 4 * estimate.std() / math.sqrt(estimate.size)
+
+
+def test_snr_estimate_and_its_spread():
+    assert snr_estimate(np.array([3.0, 0.5]), np.array([1.0, 1.0])).tolist() == [2.0, 0.0]
+    assert snr_std(np.array([9.0]), 0.25)[0] == pytest.approx(10 * math.sqrt(1.25))
+
+
+def test_snr_prior_mode_and_its_shadow():
+    rng = np.random.default_rng(2)
+    power = rng.exponential(1.0, (4, 60))
+    power[0, 20] = 1e4                         # a strong target on azimuth 0
+    detector = os_detector()
+    detections = detector.detect(power)
+    paper = radarmap.create("likelihood", "swerling1").estimate(power, detections, detector)
+    prior = radarmap.create("likelihood", {"type": "swerling1", "non_detection": "snr_prior", "prior_snr_db": 13.0})
+    lik = prior.estimate(power, detections, detector)
+    missed = ~detections.mask & np.broadcast_to(detections.tested, power.shape)
+    expected = detector.pd(np.full(power.shape, 10 ** 1.3), detections)
+    np.testing.assert_allclose(lik.theta_d[missed & lik.informative], expected[missed & lik.informative])
+    np.testing.assert_allclose(lik.theta_d[detections.mask], paper.theta_d[detections.mask])
+    behind = shadow(detections.mask, snr_estimate(power, detections.noise_estimate), 10 ** 1.5)
+    assert behind[0, 21:].all() and not behind[0, :21].any() and not behind[1:].any()
+    assert not lik.informative[0, 21:][~detections.mask[0, 21:]].any()
+    learned = radarmap.create("likelihood", {"type": "swerling1", "non_detection": "snr_prior"})
+    learned.estimate(power, detections, detector)
+    detected_snr = snr_estimate(power, detections.noise_estimate)[detections.mask]
+    assert learned.report()["prior_snr_db_mean"] == pytest.approx(10 * math.log10(np.median(detected_snr)))
+
+
+def test_uncertain_and_adapted_false_alarm_probability():
+    detector = os_detector()
+    power = np.random.default_rng(3).exponential(1.0, (4, 60))
+    detections = detector.detect(power)
+    estimator = radarmap.create("likelihood", {"type": "swerling1", "pfa_uncertainty": 0.5, "adapt_pfa": True})
+    lik = estimator.estimate(power, detections, detector)
+    assert float(np.max(lik.theta_fa)) == pytest.approx(1e-4) and float(np.max(lik.theta_fa_std)) == pytest.approx(5e-5)
+    cells = np.arange(3)
+    measured = radarmap.CellMeasurements(cells, np.array([True, False, True]), np.zeros(3), np.zeros(3), np.zeros(3),
+                                         np.zeros(3), np.array([100, 50, 40]))
+    estimator.feedback(measured, np.array([0.1, 0.15, 0.9]))   # the third cell is believed occupied
+    assert estimator.report()["false_alarms_counted"] == 1 and estimator.report()["bins_counted"] == 150
+    # Beta prior of mean 1e-4 and std 5e-5, plus 1 false alarm in 150 bins
+    common = 1e-4 * (1 - 1e-4) / 5e-5**2 - 1
+    a, b = 1e-4 * common + 1, (1 - 1e-4) * common + 149
+    adapted = estimator.estimate(power, detections, detector)
+    assert float(np.max(adapted.theta_fa)) == pytest.approx(a / (a + b), rel=1e-9)
+    assert float(np.max(adapted.theta_fa_std)) == pytest.approx(math.sqrt(a * b / ((a + b) ** 2 * (a + b + 1))))
+    with pytest.raises(ConfigError, match="likelihood.adapt_pfa: needs pfa_uncertainty"):
+        radarmap.create("likelihood", {"type": "swerling1", "adapt_pfa": True})
+
+
+def test_constant_inverse_model_gives_octomaps_increments_per_cell():
+    theta_d, theta_fa = inverse_model_likelihoods(0.7, 0.4)
+    assert (theta_d, theta_fa) == (pytest.approx(7 / 15), pytest.approx(0.2))
+    assert math.log(theta_d / theta_fa) == pytest.approx(logit(0.7))
+    assert math.log((1 - theta_d) / (1 - theta_fa)) == pytest.approx(logit(0.4))
+    # through the projection a cell of many bins still gets exactly one hit or one miss
+    estimator = radarmap.create("likelihood", "constant")
+    mask = np.zeros((90, 400), bool)
+    mask[0, 5] = True
+    zeros = np.zeros(mask.shape)
+    detections = Detections(mask, zeros, zeros + 1, np.zeros(1, int), np.ones(1, bool), 1e-4)
+    lik = estimator.estimate(zeros, detections, None)
+    m = project_to_grid(make_scan(np.ones(mask.shape), resolution_m=0.05, pose=Pose2D(0.1, 0.1, 0.0)), detections,
+                        lik, GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)))
+    assert m.n_bins.max() > 50
+    np.testing.assert_allclose(m.theta_d, 7 / 15)
+    np.testing.assert_allclose(m.theta_fa, 0.2)
+    bayes = radarmap.create("filter", {"type": "binary_bayes", "clamp_min": None, "clamp_max": None},
+                            context=BuildContext(GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)), np.random.default_rng(0)))
+    bayes.update(m)
+    np.testing.assert_allclose(np.unique(bayes.log_odds[m.cells]), sorted([logit(0.4), logit(0.7)]))
