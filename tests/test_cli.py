@@ -176,3 +176,18 @@ def test_simulate_checks_its_arguments_before_simulating(tmp_path, capsys, argv,
     code, out, err = run(["simulate", "--out", str(tmp_path / "log"), *argv], capsys)
     assert code == 1 and out == "" and message in err and err.count("\n") == 1
     assert not (tmp_path / "log").exists()
+
+
+def test_evaluate_scores_a_map_against_a_truth_file(tmp_path, capsys):
+    log = tmp_path / "log"
+    assert run(["simulate", "--out", str(log), "--set", "n_scans=4", "--set", "n_azimuths=100"], capsys)[0] == 0
+    assert run(["run", str(log / "log.yaml"), "--out", str(tmp_path / "map"), "--quiet"], capsys)[0] == 0
+    code, out, _ = run(["evaluate", str(tmp_path / "map" / "map.npz"), str(log / "truth.npz"), "--json"], capsys)
+    assert code == 0
+    metrics = json.loads(out)
+    recorded = json.loads((tmp_path / "map" / "run.json").read_text())["metrics"]
+    assert metrics == pytest.approx(recorded)          # the same figures the run reported
+    code, out, _ = run(["evaluate", str(tmp_path / "map" / "map.npz"), str(log / "truth.npz")], capsys)
+    assert code == 0 and out.splitlines()[0].startswith("cells_scored")
+    code, _, err = run(["evaluate", str(tmp_path / "nope.npz"), str(log / "truth.npz")], capsys)
+    assert code == 1 and err == f"radarmap: data error: {tmp_path / 'nope.npz'}: no such file\n"

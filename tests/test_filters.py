@@ -75,7 +75,7 @@ def test_particle_filter_without_likelihood_uncertainty_is_the_binary_bayes_filt
     steps = history(11, uncertain=False)
     mean, variance = run(make("particle", n_cells=50, n_particles=64, mixing=mixing), steps)
     bayes_mean, _ = run(make("binary_bayes", n_cells=50, clamp_min=None, clamp_max=None), steps)
-    np.testing.assert_allclose(mean, bayes_mean, rtol=2e-6)       # float32 particles
+    np.testing.assert_allclose(mean, bayes_mean, rtol=1e-12)
     np.testing.assert_allclose(variance, 0.0, atol=1e-10)
 
 
@@ -244,3 +244,22 @@ def test_sensor_masses_and_the_evidential_filter():
     assert result.variance.ravel()[0] == pytest.approx(m_t**2 / 12)
     assert result.layers["conflict"].ravel()[0] == pytest.approx(expected["K"])
     assert result.observations.ravel().tolist() == [2, 2, 0]
+
+
+def test_the_kernels_truncated_gaussian_sampler_is_exact():
+    import numba
+
+    from radarmap_plugins.filters.particle_kernels import _truncated_normal, _truncation
+
+    @numba.njit
+    def draw(mean, std, n, rng):
+        out = np.empty(n)
+        low, span = _truncation(mean, std)
+        for i in range(n):
+            out[i] = _truncated_normal(mean, std, low, span, rng)
+        return out
+
+    rng = np.random.default_rng(12)
+    for mean, std in ((1e-4, 6e-4), (0.6, 0.15), (0.98, 0.1), (0.0, 0.3)):
+        reference = stats.truncnorm(-mean / std, (1 - mean) / std, loc=mean, scale=std)
+        assert stats.kstest(draw(mean, std, 100_000, rng), reference.cdf).pvalue > 1e-3

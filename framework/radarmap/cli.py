@@ -1,4 +1,4 @@
-"""The ``radarmap`` command line: run, check, plugins, simulate.
+"""The ``radarmap`` command line: run, check, plugins, evaluate, simulate.
 
 Errors meant for the user are printed as one line and exit with status 1 (2 for usage
 errors); ``--debug`` shows the traceback instead.
@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
+import math
 import os
 import sys
 import traceback
@@ -21,7 +23,8 @@ from .config import COMPONENT_SLOTS, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, PluginError, RadarmapError
 from .files import check_writable_folder, staging_directory
 from .formats.oxford import write_log
-from .mapio import write_truth_npz
+from .mapio import read_map_npz, read_truth_npz, write_truth_npz
+from .metrics import evaluate
 from .pipeline import build_pipeline
 from .plugin_manager import PluginHost, own_distribution
 from .registry import KINDS, Registry
@@ -54,6 +57,11 @@ def _parser() -> argparse.ArgumentParser:
     overrides(check)
 
     commands.add_parser("plugins", help="list every component: kind, name, plugin, version")
+
+    evaluate = commands.add_parser("evaluate", help="score a map against ground truth (method.md section 7)")
+    evaluate.add_argument("map", help="a map.npz written by radarmap run")
+    evaluate.add_argument("truth", help="a truth.npz (occupied, resolution_m, origin_m), e.g. from radarmap simulate")
+    evaluate.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     simulate = commands.add_parser("simulate", help="write a simulated log in the Oxford format, with truth.npz")
     simulate.add_argument("--scene", default="carpark", help="simulator scene (default: carpark)")
@@ -149,6 +157,18 @@ def cmd_plugins(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    metrics = evaluate(read_map_npz(args.map), read_truth_npz(args.truth))
+    if args.json:
+        print(json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()},
+                         indent=2))
+    else:
+        width = max(len(k) for k in metrics)
+        for key, value in metrics.items():
+            print(f"{key.ljust(width)}  {_fmt(value)}")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -194,7 +214,8 @@ def _log_config(args: argparse.Namespace, source: object) -> str:
     return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
 
 
-COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "simulate": cmd_simulate}
+COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
+            "simulate": cmd_simulate}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

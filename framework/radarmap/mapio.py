@@ -49,8 +49,8 @@ def write_map_npz(path: str | Path, occupancy_map: OccupancyMap) -> Path:
     """Write ``mean``, ``variance``, ``observations``, ``resolution_m``, ``origin_m``, the
     ``variance_meaning`` and every extra layer (as ``layer_<name>``)."""
     arrays = {
-        "mean": occupancy_map.mean.astype(np.float32),
-        "variance": occupancy_map.variance.astype(np.float32),
+        "mean": occupancy_map.mean.astype(np.float64),
+        "variance": occupancy_map.variance.astype(np.float64),
         "observations": occupancy_map.observations.astype(np.int32),
         "resolution_m": np.float64(occupancy_map.spec.resolution_m),
         "origin_m": np.asarray(occupancy_map.spec.origin_m, dtype=np.float64),

@@ -20,8 +20,10 @@ class ParticleFilter:
     resamples a cell when its effective sample size drops below ``resample_below * N``;
     ``full`` is the paper's mixing of N particles with M likelihood samples. The reported
     variance is the weighted variance of the particles: how uncertain P(occupied) remains given
-    the uncertainty of the likelihoods. Particles live only for cells a scan has observed, as
-    float32 (cells x particles); the randomness comes from the run's seed alone.
+    the uncertainty of the likelihoods. Particles live only for cells a scan has observed
+    (cells x particles): float64, since after many misses they fall far below float32's
+    smallest value and would tie at 0; weights float32. The randomness comes from the run's
+    seed alone.
     """
 
     name: ClassVar[str] = "particle"
@@ -58,7 +60,7 @@ class ParticleFilter:
         self.spec = context.grid
         self.rng = context.rng
         self.slots = np.full(self.spec.n_cells, -1, dtype=np.int64)
-        self.particles = np.empty((0, params.n_particles), dtype=np.float32)
+        self.particles = np.empty((0, params.n_particles), dtype=np.float64)
         self.weights = np.empty((0, params.n_particles), dtype=np.float32)
         self.observations = np.zeros(self.spec.n_cells, dtype=np.int32)
         self.n_rows = 0
@@ -70,14 +72,14 @@ class ParticleFilter:
             needed = self.n_rows + new.size
             if needed > self.particles.shape[0]:
                 capacity = max(needed, 2 * self.particles.shape[0], 1024)
-                grown = np.empty((capacity, self.params.n_particles), dtype=np.float32)
+                grown = np.empty((capacity, self.params.n_particles), dtype=np.float64)
                 grown[: self.n_rows] = self.particles[: self.n_rows]
-                weights = np.empty_like(grown)
+                weights = np.empty((capacity, self.params.n_particles), dtype=np.float32)
                 weights[: self.n_rows] = self.weights[: self.n_rows]
                 self.particles, self.weights = grown, weights
             rows = np.arange(self.n_rows, needed)
             if self.params.prior == "uniform":
-                self.particles[rows] = self.rng.random((new.size, self.params.n_particles), dtype=np.float32)
+                self.particles[rows] = self.rng.random((new.size, self.params.n_particles))
             else:
                 self.particles[rows] = 0.5
             self.weights[rows] = 1.0 / self.params.n_particles
@@ -100,14 +102,14 @@ class ParticleFilter:
     def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Particles and weights of observed cells, each (n, N); NaN rows for cells never observed."""
         rows = self.slots[cells]
-        particles = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
-        weights = np.full_like(particles, np.nan)
+        particles = np.full((cells.size, self.params.n_particles), np.nan)
+        weights = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
         seen = rows >= 0
         particles[seen], weights[seen] = self.particles[rows[seen]], self.weights[rows[seen]]
         return particles, weights
 
     def _moments(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = self.particles[rows].astype(np.float64)
+        p = self.particles[rows]
         w = self.weights[rows].astype(np.float64)
         w /= w.sum(axis=1, keepdims=True)
         mean = np.einsum("ij,ij->i", w, p)

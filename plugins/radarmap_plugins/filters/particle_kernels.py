@@ -8,31 +8,70 @@ them, and weights it by the probability it gave the decision:
     L1 = theta_d if D else 1 - theta_d,   L0 = theta_fa if D else 1 - theta_fa
     gamma = L1 p + L0 (1 - p),   p' = L1 p / gamma,   w' ~ w gamma
 
-``theta_d`` is Gaussian truncated to [0, 1]; ``theta_fa`` is Beta of the given mean and
-standard deviation (exact when that is 0). Resampling is stratified: one uniform draw per
+``theta_d`` is Gaussian truncated to [0, 1] (drawn by its inverse distribution function);
+``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling is stratified: one uniform draw per
 stratum, so that candidates laid out row by row cannot collapse onto one likelihood sample
 (method.md 5.2's trap of systematic resampling).
 """
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from scipy import stats
 
-#: Rejection sampling of the truncated Gaussian gives up after this many tries and clips.
-MAX_TRIES = 1000
+# Acklam's rational approximation of the standard normal quantile (relative error 1.15e-9).
+_A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02,
+      -3.066479806614716e01, 2.506628277459239e00)
+_B = (-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02, 6.680131188771972e01,
+      -1.328068155288572e01)
+_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00, -2.549732539343734e00,
+      4.374664141464968e00, 2.938163982698783e00)
+_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00)
+_LOW = 0.02425
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _truncated_normal(mean, std, rng):
-    if std <= 0.0:
+def _normal_quantile(q):
+    if q < _LOW:
+        t = math.sqrt(-2.0 * math.log(q))
+        return (((((_C[0] * t + _C[1]) * t + _C[2]) * t + _C[3]) * t + _C[4]) * t + _C[5]) / \
+            ((((_D[0] * t + _D[1]) * t + _D[2]) * t + _D[3]) * t + 1.0)
+    if q > 1.0 - _LOW:
+        t = math.sqrt(-2.0 * math.log(1.0 - q))
+        return -(((((_C[0] * t + _C[1]) * t + _C[2]) * t + _C[3]) * t + _C[4]) * t + _C[5]) / \
+            ((((_D[0] * t + _D[1]) * t + _D[2]) * t + _D[3]) * t + 1.0)
+    u = q - 0.5
+    r = u * u
+    return (((((_A[0] * r + _A[1]) * r + _A[2]) * r + _A[3]) * r + _A[4]) * r + _A[5]) * u / \
+        (((((_B[0] * r + _B[1]) * r + _B[2]) * r + _B[3]) * r + _B[4]) * r + 1.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _normal_cdf(x):
+    return 0.5 * math.erfc(-x / math.sqrt(2.0))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _truncated_normal(mean, std, low_cdf, cdf_span, rng):
+    """A draw from N(mean, std) truncated to [0, 1] by its inverse distribution function;
+    ``low_cdf`` and ``cdf_span`` are the standard normal CDF at (0 - mean)/std and the mass of
+    [0, 1], computed once per cell (rejection sampling costs four times as much here)."""
+    if std <= 0.0 or cdf_span <= 0.0:
         return min(max(mean, 0.0), 1.0)
-    for _ in range(MAX_TRIES):
-        x = mean + std * rng.standard_normal()
-        if 0.0 <= x <= 1.0:
-            return x
-    return min(max(mean, 0.0), 1.0)
+    q = low_cdf + rng.random() * cdf_span
+    q = min(max(q, 1e-300), 1.0 - 1e-16)
+    return min(max(mean + std * _normal_quantile(q), 0.0), 1.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _truncation(mean, std):
+    if std <= 0.0:
+        return 0.0, 0.0
+    low = _normal_cdf((0.0 - mean) / std)
+    return low, _normal_cdf((1.0 - mean) / std) - low
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -59,8 +98,8 @@ def _stratified(cumulative, n, rng, out):
 def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
                   resample_below, rng):
     """Each particle draws its own likelihoods (M = 1); a cell is resampled when its effective
-    sample size falls below ``resample_below * N``. Arrays: particles and weights (cells, N)
-    float32, rows (n,) int, the rest (n,)."""
+    sample size falls below ``resample_below * N``. Arrays: particles (cells, N) float64, weights
+    (cells, N) float32, rows (n,) int, the rest (n,)."""
     n_particles = particles.shape[1]
     p_new = np.empty(n_particles)
     w_new = np.empty(n_particles)
@@ -70,8 +109,9 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
         r = rows[c]
         hit = detected[c]
         total = 0.0
+        low, span = _truncation(theta_d[c], theta_d_std[c])
         for i in range(n_particles):
-            td = _truncated_normal(theta_d[c], theta_d_std[c], rng)
+            td = _truncated_normal(theta_d[c], theta_d_std[c], low, span, rng)
             tf = _beta(theta_fa[c], theta_fa_std[c], rng)
             l1 = td if hit else 1.0 - td
             l0 = tf if hit else 1.0 - tf
@@ -115,8 +155,9 @@ def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_
     for c in range(rows.size):
         r = rows[c]
         hit = detected[c]
+        low, span = _truncation(theta_d[c], theta_d_std[c])
         for j in range(n_samples):
-            td = _truncated_normal(theta_d[c], theta_d_std[c], rng)
+            td = _truncated_normal(theta_d[c], theta_d_std[c], low, span, rng)
             tf = _beta(theta_fa[c], theta_fa_std[c], rng)
             l1s[j] = td if hit else 1.0 - td
             l0s[j] = tf if hit else 1.0 - tf
