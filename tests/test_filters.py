@@ -11,13 +11,14 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
+from scipy import special, stats
 from scipy.special import expit
 
 import radarmap
 from radarmap import BuildContext, CellMeasurements, GridSpec
 from radarmap_plugins.filters.evidential import dempster, sensor_masses
 from radarmap_plugins.filters.moment import truncated_mean, truncated_variance
+from radarmap_plugins.filters.moment_kernels import digamma, trigamma
 from radarmap_plugins.filters.particle_kernels import full_update_reference, stratified_reference
 
 N_CELLS = 2000
@@ -196,6 +197,31 @@ def test_moment_filter_variance_tracks_the_particle_filters():
     large = vp > 1e-3
     assert large.sum() > 200 and 0.8 < np.median(vm[large] / vp[large]) < 1.0
 
+
+
+def test_digamma_and_trigamma_kernels_match_scipy():
+    x = np.geomspace(1e-8, 1e8, 400)
+    np.testing.assert_allclose([digamma(v) for v in x], special.digamma(x), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose([trigamma(v) for v in x], special.polygamma(1, x), rtol=1e-12)
+
+
+def test_moment_kernel_matches_its_numpy_reference():
+    """Detections and misses, certain and uncertain likelihoods, theta_d at the bounds."""
+    n = 3000
+    rng = np.random.default_rng(11)
+    kernel, reference = make("moment", n_cells=n), make("moment", n_cells=n)
+    for _ in range(3):
+        cells = rng.permutation(n)[: n // 2]
+        td = np.where(rng.random(cells.size) < 0.1, rng.choice([0.0, 1.0], cells.size), rng.random(cells.size))
+        td_std = np.where(rng.random(cells.size) < 0.3, 0.0, rng.uniform(0.0, 0.4, cells.size))
+        tf = rng.uniform(1e-7, 0.1, cells.size)
+        tf_std = np.where(rng.random(cells.size) < 0.5, 0.0, tf * rng.uniform(0.0, 0.5, cells.size))
+        m = CellMeasurements(cells, rng.random(cells.size) < 0.4, td, td_std, tf, tf_std, np.ones(cells.size, int))
+        kernel.update(m)
+        reference.update_reference(m)
+    for name in ("log_odds", "mean_occupied", "var_occupied", "mean_empty", "var_empty"):
+        np.testing.assert_allclose(getattr(kernel, name), getattr(reference, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(kernel.observations, reference.observations)
 
 def brute_force_dempster(m1: dict, m2: dict) -> dict:
     """Dempster's rule over the power set of {O, E}, by enumeration."""

@@ -21,6 +21,7 @@ directly: the strongest bin's values are passed on as they are.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .geometry import AzimuthLookup
@@ -96,6 +97,10 @@ def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
     """The values of the bins at flat (row-major) indices; a scalar stays a scalar."""
     if np.ndim(values) == 0:
         return values
+    if values.flags.c_contiguous:
+        return values.reshape(-1)[flat_index]
+    if values.strides[0] == 0:                      # one row broadcast to every azimuth
+        return values[0, flat_index % values.shape[1]]
     a, k = np.divmod(flat_index, values.shape[1])
     return values[a, k]
 
@@ -212,10 +217,11 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
     first = np.floor(np.maximum(distance - half_diagonal, 0.0) / scan.resolution_m).astype(np.intp)
     last = np.minimum(np.floor((distance + half_diagonal) / scan.resolution_m).astype(np.intp), scan.n_bins - 1)
     ok = within & (first < scan.n_bins)
-    spans = _RangeSpans(bins, max_length=int(np.max(last - first, initial=0)) + 1)
-    *sums, strongest, score = spans.query(az[ok], first[ok], last[ok])
+    values = [np.broadcast_to(v, bins.shape) for v in (bins.mask, bins.informative, bins.theta_d, bins.log_keep,
+                                                       bins.fa_sensitivity)]
+    *sums, strongest, score = _span_totals(az[ok], first[ok], last[ok], *values)
     also = np.flatnonzero((ok & reaches)[ok])
-    *more, other, other_score = spans.query(neighbour[ok][also], first[ok][also], last[ok][also])
+    *more, other, other_score = _span_totals(neighbour[ok][also], first[ok][also], last[ok][also], *values)
     for total, extra in zip(sums, more):
         total[also] += extra
     better = other_score > score[also]
@@ -228,62 +234,28 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
                       _value(bins.log_keep, strongest), bins.per_cell, _value(bins.theta_fa_std, strongest))
 
 
-class _RangeSpans:
-    """Sums and the strongest bin over runs of consecutive bins of one azimuth.
-
-    Prefix sums along range give each run's bin count, detections and the sums of
-    ``log(1 - theta_fa)`` and of the false-alarm sensitivities in O(1) (values common to all
-    bins need no prefix sum); a sparse table of running maxima, as deep as the longest run
-    needs, gives the run's strongest bin (highest ``theta_d``) in O(1) as well.
-    """
-
-    def __init__(self, bins: _BinValues, max_length: int) -> None:
-        self.bins = bins
-        self.n_bins = bins.shape[1]
-        self.all_informative = bool(bins.informative.all())
-        self.count = None if self.all_informative else self._prefix(bins.informative)
-        self.detected = self._prefix(bins.mask & bins.informative)
-        self.log_keep = None if np.ndim(bins.log_keep) == 0 else self._prefix(bins.log_keep * bins.informative)
-        self.fa = None if np.ndim(bins.fa_sensitivity) == 0 else self._prefix(bins.fa_sensitivity * bins.informative)
-        self.levels = []
-        if not bins.uniform or not self.all_informative:
-            score = np.where(bins.informative, np.broadcast_to(bins.theta_d, bins.shape), -1.0)
-            index = np.broadcast_to(np.arange(self.n_bins, dtype=np.int32), bins.shape)
-            self.levels.append((score, index))
-            width = 1
-            while 2 * width <= max_length:
-                score, index = self.levels[-1]
-                take = score[:, width:] > score[:, :-width]
-                self.levels.append((np.where(take, score[:, width:], score[:, :-width]),
-                                    np.where(take, index[:, width:], index[:, :-width])))
-                width *= 2
-
-    @staticmethod
-    def _prefix(values: np.ndarray) -> np.ndarray:
-        total = np.zeros((values.shape[0], values.shape[1] + 1))
-        np.cumsum(values, axis=1, out=total[:, 1:])
-        return total
-
-    def query(self, az: np.ndarray, first: np.ndarray, last: np.ndarray):
-        """Per run ``bins first..last`` of azimuth ``az``: bins, detections, log sum, sensitivity,
-        the flat index of its strongest bin and that bin's score."""
-        def run_sum(prefix: np.ndarray | None, value: np.ndarray, count: np.ndarray) -> np.ndarray:
-            return count * value if prefix is None else prefix[az, last + 1] - prefix[az, first]
-
-        count = (last - first + 1).astype(float) if self.count is None else \
-            self.count[az, last + 1] - self.count[az, first]
-        detected = self.detected[az, last + 1] - self.detected[az, first]
-        log_keep = run_sum(self.log_keep, self.bins.log_keep, count)
-        fa = run_sum(self.fa, self.bins.fa_sensitivity, count)
-        best_index = first.copy()
-        best_score = np.ones(az.size)
-        if self.levels:
-            level = np.floor(np.log2(last - first + 1)).astype(np.intp)
-            for j in np.unique(level):
-                sel = level == j
-                score, index = self.levels[j]
-                a, left, right = az[sel], first[sel], last[sel] - (1 << j) + 1
-                take = score[a, right] > score[a, left]
-                best_score[sel] = np.where(take, score[a, right], score[a, left])
-                best_index[sel] = np.where(take, index[a, right], index[a, left])
-        return count, detected, log_keep, fa, az * self.n_bins + best_index, best_score
+@numba.njit(cache=True, nogil=True)
+def _span_totals(az, first, last, detected, informative, theta_d, log_keep, fa_sensitivity):
+    """Per run of bins ``first..last`` (inclusive) of azimuth ``az``, over its informative bins:
+    the bin count, detections, the sums of ``log(1 - theta_fa)`` and of the false-alarm
+    sensitivities, the flat index of the strongest bin (highest ``theta_d``, the first of equals)
+    and its ``theta_d`` (-1 where no bin is informative). Value arrays are (n_azimuths, n_bins)."""
+    n_runs, n_bins = az.size, detected.shape[1]
+    count, n_detected = np.zeros(n_runs), np.zeros(n_runs)
+    log_q, fa = np.zeros(n_runs), np.zeros(n_runs)
+    best, best_score = np.empty(n_runs, dtype=np.int64), np.empty(n_runs)
+    for r in range(n_runs):
+        a = az[r]
+        index, top = first[r], -np.inf
+        for k in range(first[r], last[r] + 1):
+            score = -1.0
+            if informative[a, k]:
+                count[r] += 1.0
+                n_detected[r] += detected[a, k]
+                log_q[r] += log_keep[a, k]
+                fa[r] += fa_sensitivity[a, k]
+                score = theta_d[a, k]
+            if score > top:
+                index, top = k, score
+        best[r], best_score[r] = a * n_bins + index, top
+    return count, n_detected, log_q, fa, best, best_score

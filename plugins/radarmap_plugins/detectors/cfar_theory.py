@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from scipy import optimize
 from scipy.special import gammaln, logsumexp
@@ -47,9 +48,10 @@ def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
     return total
 
 
-def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def os_pfa_slope_reference(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The OS false-alarm curve ``F(T) = prod_{i<k} (n-i)/(n-i+T)`` and its derivative
-    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, in one pass over the ranks (no logarithms)."""
+    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, in numpy, one pass per rank; :func:`os_pfa_slope`
+    computes the same in one pass over the bins."""
     factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
     value = np.ones(factor.shape)
     rate = np.zeros(factor.shape)
@@ -60,6 +62,40 @@ def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.n
         value = np.where(use, value * remaining * inverse, value)
         rate = np.where(use, rate + inverse, rate)
     return value, -value * rate
+
+
+@numba.njit(cache=True, nogil=True)
+def _os_pfa_slope_rows(factor, n, k, value, slope):
+    """Row by row over 2-D arrays (``n``, ``k`` may be broadcast views), rank by rank within a
+    row so that the compiler can vectorise along it."""
+    rate = np.empty(factor.shape[1])
+    for a in range(factor.shape[0]):
+        value[a, :] = 1.0
+        rate[:] = 0.0
+        ranks = 0
+        for b in range(factor.shape[1]):
+            ranks = max(ranks, k[a, b])
+        for i in range(ranks):
+            for b in range(factor.shape[1]):
+                if i < k[a, b]:
+                    remaining = n[a, b] - i
+                    inverse = 1.0 / (remaining + factor[a, b])
+                    value[a, b] *= remaining * inverse
+                    rate[b] += inverse
+        for b in range(factor.shape[1]):
+            slope[a, b] = -value[a, b] * rate[b]
+
+
+def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The OS false-alarm curve ``F(T) = prod_{i<k} (n-i)/(n-i+T)`` and its derivative
+    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, broadcasting over all arguments."""
+    shape = np.broadcast_shapes(np.shape(factor), np.shape(n), np.shape(k))
+    factor, n, k = (np.broadcast_to(np.asarray(x, dtype), shape) for x, dtype in
+                    ((factor, np.float64), (n, np.float64), (k, np.int64)))
+    rows = (1, -1) if factor.ndim < 2 else (-1, shape[-1])
+    value, slope = np.empty(shape), np.empty(shape)
+    _os_pfa_slope_rows(*(x.reshape(rows) for x in (factor, n, k, value, slope)))
+    return value, slope
 
 
 def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:

@@ -28,6 +28,8 @@ from scipy import special
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap
 
+from .moment_kernels import moment_update
+
 TINY = 1e-12
 HERMITE_NODES = 24
 
@@ -120,18 +122,27 @@ class MomentFilter:
 
     def update(self, measurements: CellMeasurements) -> None:
         m = measurements
+        shape = m.cells.shape
+        moment_update(self.log_odds, self.mean_occupied, self.var_occupied, self.mean_empty, self.var_empty,
+                      self.observations, np.ascontiguousarray(m.cells, dtype=np.int64),
+                      np.ascontiguousarray(m.detected, dtype=np.bool_),
+                      *(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), shape))
+                        for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)))
+
+    def update_reference(self, measurements: CellMeasurements) -> None:
+        """:meth:`update` in numpy, from the functions above; tests check one against the other."""
+        m = measurements
         cells, hit = m.cells, m.detected
         td = np.broadcast_to(m.theta_d, cells.shape)
-        td_var = np.broadcast_to(m.theta_d_std, cells.shape) ** 2
+        td_std = np.broadcast_to(m.theta_d_std, cells.shape)
         tf, tf_std = np.broadcast_to(m.theta_fa, cells.shape), np.broadcast_to(m.theta_fa_std, cells.shape)
         # L1 = X with X = theta_d on a detection, 1 - theta_d on a miss; L0 = Y likewise
-        expected_d = truncated_mean(td, np.sqrt(td_var))
-        td_var = truncated_variance(td, np.sqrt(td_var))
+        expected_d = truncated_mean(td, td_std)
+        td_var = truncated_variance(td, td_std)
         x_mean = np.where(hit, expected_d, 1.0 - expected_d)
         y_mean = np.where(hit, tf, 1.0 - tf)
         # exact: the Bayes update with the mean likelihoods
-        l1 = np.where(hit, expected_d, 1.0 - expected_d)
-        self.log_odds[cells] += np.log(np.maximum(l1, TINY)) - np.log(np.maximum(y_mean, TINY))
+        self.log_odds[cells] += np.log(np.maximum(x_mean, TINY)) - np.log(np.maximum(y_mean, TINY))
         x_occ = log_moments_gaussian(x_mean, td_var, tilted=True)
         x_emp = log_moments_gaussian(x_mean, td_var, tilted=False)
         y_occ = log_moments_beta(y_mean, tf_std, tilted=False)

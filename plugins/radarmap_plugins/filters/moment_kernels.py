@@ -1,0 +1,119 @@
+"""The moment filter's cell update as one numba pass; :mod:`.moment` holds the numpy reference.
+
+Per cell it needs the truncated Gaussian's mean and variance (two ``erfc``, two ``exp``), two
+logarithms, and, only where ``theta_fa`` is uncertain, digamma and trigamma, which ``math``
+lacks: they are computed by the recurrence up to 10 and the asymptotic series (Abramowitz and
+Stegun 6.3.18 and 6.4.12), relative error below 1e-12 there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+TINY = 1e-12
+_SQRT2 = math.sqrt(2.0)
+_SQRT2PI = math.sqrt(2.0 * math.pi)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def digamma(x):
+    """psi(x) for x > 0."""
+    shift = 0.0
+    while x < 10.0:
+        shift -= 1.0 / x
+        x += 1.0
+    inv2 = 1.0 / (x * x)
+    series = inv2 * (1.0 / 12.0 - inv2 * (1.0 / 120.0 - inv2 * (1.0 / 252.0 - inv2 * (1.0 / 240.0 - inv2 / 132.0))))
+    return shift + math.log(x) - 0.5 / x - series
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def trigamma(x):
+    """psi'(x) for x > 0."""
+    shift = 0.0
+    while x < 10.0:
+        shift += 1.0 / (x * x)
+        x += 1.0
+    inv = 1.0 / x
+    inv2 = inv * inv
+    series = inv + 0.5 * inv2 + inv * inv2 * (1.0 / 6.0 - inv2 * (1.0 / 30.0 - inv2 * (1.0 / 42.0 - inv2 * (1.0 / 30.0 - inv2 * 5.0 / 66.0))))
+    return shift + series
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _log_gaussian(m, s2, log_m, tilted):
+    """Mean and variance of log X (X of mean m, variance s2, or tilted by itself); the series of
+    :func:`.moment.log_moments_gaussian`. ``log_m`` is log(max(m, TINY)), which the caller has."""
+    m = max(m, TINY)
+    if tilted:
+        r = s2 / (m * m)
+        m, s2 = m * (1.0 + r), max(s2 - s2 * r, 0.0)
+        # log(m (1 + r)), with log1p's series where r is small (error below r^4 / 4)
+        log_m += r * (1.0 - r * (0.5 - r / 3.0)) if r < 1e-4 else math.log1p(r)
+    c2 = min(s2 / (m * m), 0.25)
+    return log_m - c2 / 2.0 - 0.75 * c2 * c2, c2 + 2.5 * c2 * c2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _log_beta(mean, std, log_mean, tilted):
+    """Mean and variance of log Y, Y ~ Beta of that mean and std (or tilted: Beta(a + 1, b));
+    a fixed Y, of logarithm ``log_mean``, where ``std`` is 0."""
+    if std <= 0.0:
+        return log_mean, 0.0
+    common = max(mean * (1.0 - mean) / (std * std) - 1.0, TINY)
+    a, b = mean * common + (1.0 if tilted else 0.0), (1.0 - mean) * common
+    return digamma(a) - digamma(a + b), trigamma(a) - trigamma(a + b)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _density(x):
+    """The standard normal density; 0 beyond 40 standard deviations, where it underflows anyway."""
+    return math.exp(-0.5 * x * x) / _SQRT2PI if abs(x) < 40.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _upper_cdf(b):
+    """Phi(b) for b >= 0, 1 to the last bit beyond 9 (1 - Phi(9) = 1.1e-19)."""
+    return 1.0 if b > 9.0 else 0.5 * math.erfc(-b / _SQRT2)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lower_cdf(a):
+    """Phi(a) for a <= 0, below 1e-300 beyond -37."""
+    return 0.0 if a < -37.0 else 0.5 * math.erfc(-a / _SQRT2)
+
+
+@numba.njit(cache=True, nogil=True)
+def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, observations,
+                  cells, detected, theta_d, theta_d_std, theta_fa, theta_fa_std):
+    """Add one scan's terms to the per-cell sums in place; ``cells`` (n,) distinct flat indices,
+    the rest (n,) arrays (broadcast by the caller)."""
+    for k in range(cells.size):
+        c = cells[k]
+        hit = detected[k]
+        m = min(max(theta_d[k], 0.0), 1.0)
+        s = theta_d_std[k]
+        if s > 0.0:
+            a, b = -m / s, (1.0 - m) / s
+            mass = max(_upper_cdf(b) - _lower_cdf(a), TINY)
+            pa, pb = _density(a), _density(b)
+            ratio = (pa - pb) / mass
+            expected_d = m + s * ratio
+            var_d = max(s * s * (1.0 + (a * pa - b * pb) / mass - ratio * ratio), 0.0)
+        else:
+            expected_d, var_d = m, 0.0
+        x_mean = expected_d if hit else 1.0 - expected_d
+        y_mean = theta_fa[k] if hit else 1.0 - theta_fa[k]
+        log_x, log_y = math.log(max(x_mean, TINY)), math.log(max(y_mean, TINY))
+        log_odds[c] += log_x - log_y
+        xo_mean, xo_var = _log_gaussian(x_mean, var_d, log_x, True)
+        xe_mean, xe_var = _log_gaussian(x_mean, var_d, log_x, False)
+        yo_mean, yo_var = _log_beta(y_mean, theta_fa_std[k], log_y, False)
+        ye_mean, ye_var = _log_beta(y_mean, theta_fa_std[k], log_y, True)
+        mean_occupied[c] += xo_mean - yo_mean
+        var_occupied[c] += xo_var + yo_var
+        mean_empty[c] += xe_mean - ye_mean
+        var_empty[c] += xe_var + ye_var
+        observations[c] += 1
