@@ -132,6 +132,20 @@ def test_full_mixing_kernel_agrees_with_the_numpy_reference():
     assert abs(kernel_mean.mean() - reference_mean.mean()) < 4 * se
 
 
+
+@pytest.mark.parametrize("mixing", ["paired", "full"])
+def test_a_cell_made_certain_by_detections_is_brought_back_by_misses(mixing):
+    """Five strong detections (theta_fa 1e-6) put P(occupied) within 1e-20 of 1, below the
+    resolution of a float64 near 1; forty misses of a likely target then make it empty. The
+    exact posterior (mean likelihoods) goes from 1 - 1e-25 to 1e-26; each cell's particle mean
+    must follow it to within a decade (particles stored as p would stay at 1)."""
+    hit, miss = (True, 0.6, 0.15, 1e-6, 0.0), (False, 0.967, 0.033, 1e-6, 0.0)
+    filt = make("particle", n_cells=200, n_particles=200, mixing=mixing)
+    mean, _ = run(filt, [hit] * 5 + [miss] * 40)
+    exact = exact_posterior([hit] * 5 + [miss] * 40)
+    assert 1e-30 < exact < 1e-20
+    assert np.abs(np.median(np.log10(mean)) - math.log10(exact)) < 1.0 and mean.max() < 1e-15
+
 def test_stratified_resampling_avoids_the_systematic_trap():
     """After the prior every row of candidates is the same; systematic resampling (one offset
     for the whole comb) would pick the same likelihood sample in every stratum and leave no
@@ -270,6 +284,38 @@ def test_sensor_masses_and_the_evidential_filter():
     assert result.variance.ravel()[0] == pytest.approx(m_t**2 / 12)
     assert result.layers["conflict"].ravel()[0] == pytest.approx(expected["K"])
     assert result.observations.ravel().tolist() == [2, 2, 0]
+
+
+def test_evidential_filter_stays_a_mass_function_through_long_opposing_sequences():
+    """60 strong detections then 40 misses, and random sequences, against Dempster's rule in exact
+    rational arithmetic: before the fix the rounding of near-certain cells was amplified by
+    1 / (1 - K) on every miss and the pignistic mean reached 1.375."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(4)
+    sequences = [np.r_[np.ones(60, bool), np.zeros(40, bool)]] + [rng.random(100) < 0.5 for _ in range(3)]
+    filt = make("evidential", n_cells=len(sequences))
+    exact = [(Fraction(0), Fraction(0), Fraction(1)) for _ in sequences]
+    cells = np.arange(len(sequences))
+    for t in range(100):
+        z = np.array([s[t] for s in sequences])
+        theta_d = np.full(cells.size, 0.9)
+        theta_fa = np.full(cells.size, 1e-6)
+        filt.update(CellMeasurements(cells, z, theta_d, np.zeros(cells.size), theta_fa,
+                                     np.zeros(cells.size), np.ones(cells.size, int)))
+        for i, (a_o, a_e, a_t) in enumerate(exact):
+            l_o = Fraction(0.9) if z[i] else 1 - Fraction(0.9)
+            l_e = Fraction(1e-6) if z[i] else 1 - Fraction(1e-6)
+            b_t = min(l_o, l_e) / max(l_o, l_e)
+            b_o, b_e = (1 - b_t, Fraction(0)) if l_o >= l_e else (Fraction(0), 1 - b_t)
+            n = (a_o * b_o + a_o * b_t + a_t * b_o, a_e * b_e + a_e * b_t + a_t * b_e, a_t * b_t)
+            exact[i] = tuple(v / sum(n) for v in n)
+        masses = np.stack([filt.m_occupied, filt.m_empty, filt.m_ignorance])
+        assert np.all(masses >= 0) and np.allclose(masses.sum(axis=0), 1.0, rtol=0, atol=1e-12)
+    mean = filt.map().mean.ravel()
+    expected = [float(o + t / 2) for o, _, t in exact]
+    assert np.all((mean >= 0) & (mean <= 1))
+    assert mean == pytest.approx(expected, abs=1e-9)
 
 
 def test_the_kernels_truncated_gaussian_sampler_is_exact():

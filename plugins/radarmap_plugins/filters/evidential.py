@@ -34,12 +34,17 @@ def dempster(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]):
     a_o, a_e, a_t = a
     b_o, b_e, b_t = b
     conflict = a_o * b_e + a_e * b_o
-    keep = 1.0 - conflict
-    ok = keep > 1e-15
+    n_o = a_o * b_o + a_o * b_t + a_t * b_o
+    n_e = a_e * b_e + a_e * b_t + a_t * b_e
+    n_t = a_t * b_t
+    # Normalising by the sum of the numerators rather than by 1 - K keeps the masses summing to
+    # one: near-certain cells otherwise amplify rounding by 1 / (1 - K) on every opposing update.
+    keep = n_o + n_e + n_t
+    ok = keep > 0
     norm = np.where(ok, keep, 1.0)
-    m_o = np.where(ok, (a_o * b_o + a_o * b_t + a_t * b_o) / norm, a_o)
-    m_e = np.where(ok, (a_e * b_e + a_e * b_t + a_t * b_e) / norm, a_e)
-    m_t = np.where(ok, a_t * b_t / norm, a_t)
+    m_o = np.where(ok, n_o / norm, a_o)
+    m_e = np.where(ok, n_e / norm, a_e)
+    m_t = np.where(ok, n_t / norm, a_t)
     return m_o, m_e, m_t, conflict
 
 

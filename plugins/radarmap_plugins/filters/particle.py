@@ -9,7 +9,7 @@ import numpy as np
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, check_range
 
-from .particle_kernels import full_update, paired_update
+from .particle_kernels import decode, encode, full_update, paired_update
 
 
 class ParticleFilter:
@@ -21,9 +21,10 @@ class ParticleFilter:
     ``full`` is the paper's mixing of N particles with M likelihood samples. The reported
     variance is the weighted variance of the particles: how uncertain P(occupied) remains given
     the uncertainty of the likelihoods. Particles live only for cells a scan has observed
-    (cells x particles): float64, since after many misses they fall far below float32's
-    smallest value and would tie at 0; weights float32. The randomness comes from the run's
-    seed alone.
+    (cells x particles), float64 and stored as the smaller of p and 1 - p (see
+    :mod:`.particle_kernels`), so that a cell certain after many detections or misses can still
+    be brought back by the opposite evidence; weights float32. The randomness comes from the
+    run's seed alone.
     """
 
     name: ClassVar[str] = "particle"
@@ -79,7 +80,7 @@ class ParticleFilter:
                 self.particles, self.weights = grown, weights
             rows = np.arange(self.n_rows, needed)
             if self.params.prior == "uniform":
-                self.particles[rows] = self.rng.random((new.size, self.params.n_particles))
+                self.particles[rows] = encode(self.rng.random((new.size, self.params.n_particles)))
             else:
                 self.particles[rows] = 0.5
             self.weights[rows] = 1.0 / self.params.n_particles
@@ -105,11 +106,11 @@ class ParticleFilter:
         particles = np.full((cells.size, self.params.n_particles), np.nan)
         weights = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
         seen = rows >= 0
-        particles[seen], weights[seen] = self.particles[rows[seen]], self.weights[rows[seen]]
+        particles[seen], weights[seen] = decode(self.particles[rows[seen]]), self.weights[rows[seen]]
         return particles, weights
 
     def _moments(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = self.particles[rows]
+        p = decode(self.particles[rows])
         w = self.weights[rows].astype(np.float64)
         w /= w.sum(axis=1, keepdims=True)
         mean = np.einsum("ij,ij->i", w, p)

@@ -8,6 +8,11 @@ them, and weights it by the probability it gave the decision:
     L1 = theta_d if D else 1 - theta_d,   L0 = theta_fa if D else 1 - theta_fa
     gamma = L1 p + L0 (1 - p),   p' = L1 p / gamma,   w' ~ w gamma
 
+Each particle is stored as the smaller of ``p`` and ``1 - p``, negative (by its sign bit) when
+it is ``1 - p``: both ends then keep their full relative precision. Stored as ``p`` itself, a
+cell that some detections made certain would round to ``p = 1`` exactly, and no number of
+misses could bring it back.
+
 ``theta_d`` is Gaussian truncated to [0, 1] (drawn by its inverse distribution function);
 ``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling is stratified: one uniform draw per
 stratum, so that candidates laid out row by row cannot collapse onto one likelihood sample
@@ -82,6 +87,31 @@ def _beta(mean, std, rng):
     return rng.beta(mean * common, (1.0 - mean) * common)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _decode(x):
+    """(p, 1 - p) of a stored particle."""
+    if math.copysign(1.0, x) < 0.0:
+        return 1.0 + x, -x
+    return x, 1.0 - x
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _encode(p, q):
+    """The stored particle of occupancy ``p = 1 - q``."""
+    return p if p <= q else -q
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bayes(x, l1, l0):
+    """One particle through the Bayes step: the stored posterior and ``gamma``."""
+    p, q = _decode(x)
+    a, b = l1 * p, l0 * q
+    gamma = a + b
+    if gamma <= 0.0:
+        return x, 0.0
+    return _encode(a / gamma, b / gamma), gamma
+
+
 @numba.njit(cache=True, nogil=True)
 def _stratified(cumulative, n, rng, out):
     """Fill ``out`` with ``n`` indices into the increasing ``cumulative`` weights (total last)."""
@@ -113,11 +143,7 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
         for i in range(n_particles):
             td = _truncated_normal(theta_d[c], theta_d_std[c], low, span, rng)
             tf = _beta(theta_fa[c], theta_fa_std[c], rng)
-            l1 = td if hit else 1.0 - td
-            l0 = tf if hit else 1.0 - tf
-            p = particles[r, i]
-            gamma = l1 * p + l0 * (1.0 - p)
-            p_new[i] = l1 * p / gamma if gamma > 0.0 else p
+            p_new[i], gamma = _bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
             w_new[i] = weights[r, i] * gamma
             total += w_new[i]
         if total <= 0.0:
@@ -163,11 +189,10 @@ def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_
             l0s[j] = tf if hit else 1.0 - tf
         running = 0.0
         for i in range(n_particles):
-            p = particles[r, i]
+            x = particles[r, i]
             for j in range(n_samples):
-                gamma = l1s[j] * p + l0s[j] * (1.0 - p)
                 k = i * n_samples + j
-                candidates[k] = l1s[j] * p / gamma if gamma > 0.0 else p
+                candidates[k], gamma = _bayes(x, l1s[j], l0s[j])
                 running += weights[r, i] * gamma / n_samples
                 cumulative[k] = running
         if running <= 0.0:
@@ -179,6 +204,17 @@ def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_
 
 
 # -- the plain numpy reference, for tests ------------------------------------------------------
+
+
+def decode(stored: np.ndarray) -> np.ndarray:
+    """Occupancy probabilities of stored particles (see the module docstring)."""
+    return np.where(np.signbit(stored), 1.0 + stored, stored)
+
+
+def encode(p: np.ndarray) -> np.ndarray:
+    """Stored particles of occupancy probabilities ``p``."""
+    p = np.asarray(p, dtype=np.float64)
+    return np.where(p <= 0.5, p, -(1.0 - p))
 
 
 def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
