@@ -50,7 +50,7 @@ class GoodDetector:
 def test_builtins_register_through_the_hook_path(host):
     assert [p.name for p in host.plugins()] == list(BUILTIN_PLUGINS)
     names = {kind: Registry(kind, host).names() for kind in KINDS}
-    assert names["source"] == ["oxford", "simulator"]
+    assert names["source"] == ["boreas", "navtech", "oxford", "radiate", "rosbag", "simulator"]
     assert names["detector"] == ["ca", "fixed", "go", "os", "so"]
     assert names["noise_model"] == ["exponential", "rayleigh", "weibull"]
     assert names["likelihood"] == ["constant", "fixed_pd", "swerling1"]

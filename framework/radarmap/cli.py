@@ -1,4 +1,4 @@
-"""The ``radarmap`` command line: run, check, plugins, evaluate, simulate.
+"""The ``radarmap`` command line: run, check, plugins, evaluate, simulate, emulate.
 
 Errors meant for the user are printed as one line and exit with status 1 (2 for usage
 errors); ``--debug`` shows the traceback instead.
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .checkpoint import CHECKPOINT_FILE, read_checkpoint
 from .config import COMPONENT_SLOTS, apply_overrides, load_config, locate_config, packaged_configs, split_override
 from .errors import ConfigError, DataError, PluginError, RadarmapError
 from .files import check_writable_folder, staging_directory
@@ -51,6 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     overrides(run)
     run.add_argument("--out", help="output folder (default: the config's output.dir)")
     run.add_argument("--quiet", action="store_true", help="print only errors")
+    run.add_argument("--checkpoint-every", type=int, metavar="N",
+                     help="save the complete map state to OUT/checkpoint.npz every N scans")
+    run.add_argument("--resume", metavar="DIR", help="continue the interrupted run whose output folder is DIR")
 
     check = commands.add_parser("check", help="validate a config and build its components, reading no data")
     check.add_argument("config", help="a YAML config file or a packaged config's name")
@@ -72,6 +76,22 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument("--db-per-count", type=float, default=0.5, help="8-bit power scale (default: 0.5)")
     simulate.add_argument("--truth-resolution", type=float, default=0.1,
                           help="cell size of truth.npz in metres (default: 0.1)")
+
+    emulate = commands.add_parser("emulate", help="serve an Oxford-format log as a Navtech radar on loopback "
+                                  "(Colossus over TCP)")
+    emulate.add_argument("log", help="an Oxford-format log folder (radar/*.png), e.g. from radarmap simulate")
+    emulate.add_argument("--port", type=int, default=6317, help="TCP port on 127.0.0.1 (default: 6317; 0: any)")
+    emulate.add_argument("--rate", type=float, default=1.0,
+                         help="speed relative to the log's timing (default: 1, real time; 0: as fast as read)")
+    emulate.add_argument("--repeat", type=int, default=0, help="replay the log this many times (default: 0, forever)")
+    emulate.add_argument("--resolution-m", type=float, default=None,
+                         help="range bin size to announce (default: the log.yaml's, else Oxford's 0.0432)")
+    emulate.add_argument("--keepalive-s", type=float, default=1.0, help="keep-alive period (default: 1; 0: none)")
+    emulate.add_argument("--high-precision", action="store_true", help="send 16-bit bins (message type 31)")
+    emulate.add_argument("--no-non-contour", action="store_true",
+                         help="ignore start message 140, as an older radar would")
+    emulate.add_argument("--fault", action="append", default=[], metavar="KIND@N",
+                         help="inject a fault at FFT message N: drop, garbage, stall, truncate, oversize (repeatable)")
     return parser
 
 
@@ -81,9 +101,21 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    path = locate_config(args.config)
-    config = apply_overrides(load_config(path), args.overrides)
-    assembly = build_pipeline(config, output_dir=args.out)
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise ConfigError(f"--checkpoint-every: must be a positive number of scans, got {args.checkpoint_every}")
+    resume = None
+    if args.resume is not None:
+        if args.config is not None or args.overrides:
+            raise ConfigError("--resume: continues a run with the configuration saved in its checkpoint; "
+                              "give no CONFIG and no --set")
+        resume = read_checkpoint(Path(args.resume) / CHECKPOINT_FILE)
+        config, path = resume.config, resume.config_file
+        out = args.out if args.out is not None else args.resume
+    else:
+        path = locate_config(args.config)
+        config = apply_overrides(load_config(path), args.overrides)
+        out = args.out
+    assembly = build_pipeline(config, output_dir=out)
     check_writable_folder(assembly.output_dir, "output.dir")
     pipeline = assembly.pipeline
     grid = pipeline.grid
@@ -92,12 +124,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     _say(args, f"radarmap {own_distribution()[1]}: {path}")
     _say(args, f"source    {pipeline.source.describe()}")
     _say(args, f"pipeline  {names}; grid {grid.shape[1]} x {grid.shape[0]} cells of {grid.resolution_m} m")
+    if resume is not None:
+        _say(args, f"resume    after scan {resume.scans_yielded} of the checkpoint in {args.resume}")
     with _progress(not args.quiet):
-        report = execute(assembly, config_file=str(path))
+        report = execute(assembly, config_file=None if path is None else str(path), config=config,
+                         checkpoint_every=args.checkpoint_every, resume=resume)
     record = report.record
     times = ", ".join(f"{stage} {value:.2f} s" for stage, value in record["timings_s"].items())
     _say(args, f"processed {record['scans']['processed']} scans in {record['wall_time_s']:.1f} s "
                f"({record['scans_per_second']} scans/s): {times}")
+    if record["scans"]["skipped"]:
+        _say(args, f"skipped   {record['scans']['skipped']} bad scans (on_bad_scan: skip), the first: "
+                   f"{record['scans']['skipped_errors'][0]}")
     outside = record["bins_outside_grid"]
     if outside > 0.05 * (outside + record["bins_inside_grid"]):
         share = outside / (outside + record["bins_inside_grid"])
@@ -214,8 +252,55 @@ def _log_config(args: argparse.Namespace, source: object) -> str:
     return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
 
 
+def cmd_emulate(args: argparse.Namespace) -> int:
+    from .emulator import Emulator, Fault, OxfordLog
+
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port: must be 0 to 65535, got {args.port}")
+    if args.rate < 0:
+        raise ConfigError(f"--rate: must be 0 or positive, got {args.rate}")
+    if args.repeat < 0:
+        raise ConfigError(f"--repeat: must be 0 (forever) or positive, got {args.repeat}")
+    try:
+        faults = [Fault.parse(text) for text in args.fault]
+    except ValueError as exc:
+        raise ConfigError(f"--fault: {exc}") from None
+    path = Path(args.log)
+    resolution_m = args.resolution_m
+    if resolution_m is None:
+        resolution_m = _log_resolution(path) or 0.0432
+    if not 0.0 < resolution_m < 6.5:
+        raise ConfigError(f"--resolution-m: must be in (0, 6.5), got {resolution_m}")
+    log = OxfordLog(path, resolution_m)
+    configuration = log.configuration(high_precision=args.high_precision)
+    emulator = Emulator(log.rows(args.repeat), configuration, port=args.port, rate=args.rate,
+                        keepalive_s=args.keepalive_s, faults=faults, non_contour=not args.no_non_contour)
+
+    def ready(server: Emulator) -> None:
+        print(f"emulating a Navtech radar on 127.0.0.1:{server.port}: {path}, {len(log.files)} scans of "
+              f"{configuration.azimuth_samples} x {configuration.range_in_bins} bins of {resolution_m} m at "
+              f"{configuration.rotation_hz:g} Hz; map from it with source: {{type: navtech, port: {server.port}}}",
+              flush=True)
+
+    try:
+        emulator.serve(on_ready=ready)
+    except OSError as exc:
+        raise DataError(f"--port {args.port}: cannot listen ({exc.strerror or exc})") from None
+    print(f"replayed {emulator.messages_sent} FFT messages to {emulator.connections} connections", flush=True)
+    return 0
+
+
+def _log_resolution(path: Path) -> float | None:
+    """The range resolution the log's own log.yaml (from radarmap simulate) gives, if any."""
+    try:
+        source = yaml.safe_load((path / "log.yaml").read_text(encoding="utf-8")).get("source", {})
+        return float(source["resolution_m"])
+    except (OSError, AttributeError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return None
+
+
 COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
-            "simulate": cmd_simulate}
+            "simulate": cmd_simulate, "emulate": cmd_emulate}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from .errors import ParameterError
 
@@ -47,10 +48,16 @@ class SourceParams:
     ----------
     max_scans : int or None
         Stop after this many complete scans; ``None`` reads everything.
+    on_bad_scan : "fail" or "skip"
+        A scan that cannot be read (a corrupt file, bad values, no pose for it) stops the run
+        with its error, or is skipped and counted in ``run.json``.
     """
 
     max_scans: int | None = None
+    on_bad_scan: Literal["fail", "skip"] = "fail"
 
     def __post_init__(self) -> None:
         if self.max_scans is not None:
             check_range("max_scans", self.max_scans, low=1)
+        if self.on_bad_scan not in ("fail", "skip"):
+            raise ParameterError("on_bad_scan", f"expected 'fail' or 'skip', got {self.on_bad_scan!r}")

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .config import COMPONENT_SLOTS, OutputParams, RawConfig, check_top_level
-from .errors import ConfigError, PluginError, RadarmapError
+from .errors import ConfigError, DataError, PluginError, RadarmapError
 from .projection import project_to_grid
 from .plugin_manager import PluginHost
 from .registry import ComponentEntry, Registry, construct
@@ -90,9 +90,16 @@ class Pipeline:
         feedback = getattr(likelihood, "feedback", None)
         self._feedback = feedback if callable(feedback) else None
 
-    def steps(self) -> Iterator[StepResult]:
-        """Process the source's scans one by one, yielding each scan's :class:`StepResult`."""
+    def steps(self, *, skip_scans: int = 0) -> Iterator[StepResult]:
+        """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
+
+        ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward).
+        """
         scans = iter(self.source)
+        for done in range(skip_scans):
+            if self._stage("source", {}, None, next, scans, None) is None:
+                raise DataError(f"source {getattr(self.source, 'name', '')!r} yielded {done} scans, but the "
+                                f"checkpoint was taken after {skip_scans}; is it the same log?")
         while True:
             timings: dict[str, float] = {}
             scan = self._stage("source", timings, None, next, scans, None)
@@ -120,19 +127,32 @@ class Pipeline:
             self.notify("radarmap_scan_done", pipeline=self, step=step)
             yield step
 
-    def run(self) -> RunSummary:
-        """Process every scan; return the summary. Observers see the start and the end."""
-        self.summary = RunSummary()
+    def run(self, *, resume: RunSummary | None = None, skip_scans: int = 0,
+            after_step: Callable[[StepResult], None] | None = None) -> RunSummary:
+        """Process every scan; return the summary. Observers see the start and the end.
+
+        Parameters
+        ----------
+        resume : RunSummary or None
+            The counters of the run this one continues (a checkpoint's); None starts afresh.
+        skip_scans : int
+            Source scans to pass over first (see :meth:`steps`).
+        after_step : callable or None
+            Called with each step once the filter has taken it (checkpointing).
+        """
+        self.summary = resume if resume is not None else RunSummary()
+        earlier_s = self.summary.wall_time_s
         self.notify("radarmap_run_started", pipeline=self, config=self.config)
         start = time.perf_counter()
         try:
-            for _ in self.steps():
-                pass
+            for step in self.steps(skip_scans=skip_scans):
+                if after_step is not None:
+                    after_step(step)
         except BaseException as exc:
             self.summary.error = str(exc) or type(exc).__name__
             raise
         finally:
-            self.summary.wall_time_s = time.perf_counter() - start
+            self.summary.wall_time_s = earlier_s + time.perf_counter() - start
             self.summary.scans_yielded = int(getattr(self.source, "n_scans_yielded", self.summary.scans_processed))
             close = getattr(self.source, "close", None)
             if close is not None:

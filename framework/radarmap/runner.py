@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from .checkpoint import CHECKPOINT_FILE, Checkpoint, restore, write_checkpoint
+from .config import RawConfig
 from .errors import DataError, PluginError, RadarmapError
 from .files import atomic_write, staging_directory
 from .metrics import evaluate
@@ -24,6 +26,8 @@ from .plugin_manager import own_distribution
 from .types import OccupancyMap
 
 RUN_FILE = "run.json"
+#: the errors of at most this many skipped scans are listed in run.json (all are counted)
+MAX_SKIPPED_LISTED = 20
 
 
 @dataclass(frozen=True)
@@ -61,8 +65,22 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
+def execute(assembly: Assembly, *, config_file: str | None = None, config: RawConfig | None = None,
+            checkpoint_every: int | None = None, resume: Checkpoint | None = None) -> RunReport:
     """Run the pipeline over every scan, then write the map, the metrics and ``run.json``.
+
+    Parameters
+    ----------
+    assembly : Assembly
+    config_file : str or None
+        Where the configuration came from, for the record.
+    config : RawConfig or None
+        The configuration the assembly was built from; needed to write checkpoints.
+    checkpoint_every : int or None
+        Save ``checkpoint.npz`` in the output folder every this many scans (removed when the
+        run completes).
+    resume : Checkpoint or None
+        Continue from this checkpoint; the assembly must be built from its configuration.
 
     Raises
     ------
@@ -73,7 +91,23 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
     """
     pipeline = assembly.pipeline
     started = _now()
-    summary = pipeline.run()
+    checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
+    after_step = None
+    if checkpoint_every is not None:
+        if config is None:
+            raise ValueError("execute: checkpoints need the configuration the assembly was built from")
+
+        def after_step(step) -> None:
+            if pipeline.summary.scans_processed % checkpoint_every == 0:
+                assembly.output_dir.mkdir(parents=True, exist_ok=True)
+                write_checkpoint(checkpoint_path, pipeline, config, config_file)
+
+    if resume is not None:
+        restore(pipeline, resume)
+        skip = 0 if getattr(pipeline.source, "live", False) else resume.scans_yielded
+        summary = pipeline.run(resume=resume.summary, skip_scans=skip, after_step=after_step)
+    else:
+        summary = pipeline.run(after_step=after_step)
     if summary.scans_processed == 0:
         raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
     occupancy_map = pipeline.filter.map()
@@ -81,6 +115,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
     truth = truth_fn(pipeline.grid) if truth_fn is not None else None
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
 
+    skipped = list(getattr(pipeline.source, "skipped_scans", []))
     version = own_distribution()[1]
     processed = summary.scans_processed
     record: dict[str, Any] = {
@@ -100,7 +135,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
                     for p in assembly.host.plugins()],
         "environment": {"python": platform.python_version(), "numpy": np.__version__,
                         "platform": platform.platform()},
-        "scans": {"yielded": summary.scans_yielded, "processed": processed},
+        "resumed_after_scans": None if resume is None else resume.scans_yielded,
+        "scans": {"yielded": summary.scans_yielded, "processed": processed, "skipped": len(skipped),
+                  "skipped_errors": skipped[:MAX_SKIPPED_LISTED]},
         "timings_s": {stage: round(summary.timings_s.get(stage, 0.0), 6) for stage in STAGES},
         "timings_ms_per_scan": {stage: round(1e3 * summary.timings_s.get(stage, 0.0) / processed, 3)
                                 for stage in STAGES},
@@ -141,6 +178,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None) -> RunReport:
             atomic_write(stage / RUN_FILE, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     except OSError as exc:
         raise DataError(f"{out}: cannot write outputs: {exc}") from exc
+    if checkpoint_every is not None or resume is not None:
+        checkpoint_path.unlink(missing_ok=True)           # the run is complete: nothing to resume
     return RunReport(_clean(record), occupancy_map, outputs)
 
 

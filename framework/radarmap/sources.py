@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import ClassVar
 
+from .errors import DataError
 from .params import SourceParams
 from .types import BuildContext, GridSpec, GroundTruth, Scan
 
@@ -13,7 +14,9 @@ class ScanSource:
     """Base class for sources. Subclasses implement :meth:`_scans`.
 
     Iterating the source yields at most ``params.max_scans`` complete scans and counts them in
-    ``n_scans_yielded``. Subclasses' ``Params`` inherit from :class:`radarmap.SourceParams`.
+    ``n_scans_yielded``; with ``on_bad_scan: skip`` the scans that fail to read are skipped and
+    their errors kept in ``skipped_scans``. Subclasses' ``Params`` inherit from
+    :class:`radarmap.SourceParams`.
     """
 
     name: ClassVar[str] = ""
@@ -23,9 +26,12 @@ class ScanSource:
         self.params = params
         self.context = context
         self.n_scans_yielded = 0
+        self.skipped_scans: list[str] = []
 
-    def _scans(self) -> Iterator[Scan]:
-        """Yield every scan the source has, in time order."""
+    def _scans(self) -> Iterator[Scan | Callable[[], Scan]]:
+        """Yield every scan the source has, in time order: a :class:`Scan`, or a function that
+        reads one. A :class:`DataError` raised by such a function concerns that scan alone (and
+        ``on_bad_scan: skip`` skips it); one raised by the iterator itself ends the run."""
         raise NotImplementedError
 
     def _available_scans(self) -> int | None:
@@ -34,12 +40,22 @@ class ScanSource:
 
     def __iter__(self) -> Iterator[Scan]:
         self.n_scans_yielded = 0
+        self.skipped_scans = []
         limit = self.params.max_scans
+        skip = getattr(self.params, "on_bad_scan", "fail") == "skip"
         scans = self._scans()
         try:
-            for scan in scans:
+            for item in scans:
+                if callable(item):
+                    try:
+                        item = item()
+                    except DataError as exc:
+                        if not skip:
+                            raise
+                        self.skipped_scans.append(str(exc))
+                        continue
                 self.n_scans_yielded += 1
-                yield scan
+                yield item
                 if limit is not None and self.n_scans_yielded >= limit:
                     return
         finally:

@@ -55,14 +55,14 @@ class PolarImage:
     counts: np.ndarray
 
 
-def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarImage:
-    """Read and check one Oxford polar PNG.
+def read_grayscale_png(path: Path) -> np.ndarray:
+    """Read an 8-bit grayscale PNG as it is stored, shape (height, width), dtype uint8.
 
     Raises
     ------
     DataError
-        If the file is missing, not a decodable 8-bit grayscale PNG, too narrow to hold the
-        metadata columns, or its timestamps or encoder counts are inconsistent.
+        If the file is missing, not a PNG, not 8-bit grayscale (RGB, 16-bit, palette, ...),
+        implausibly large, or cannot be decoded (corrupt or truncated).
     """
     try:
         with Image.open(path) as image:
@@ -80,6 +80,19 @@ def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarIm
         raise DataError(f"{path}: no such file") from None
     except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as exc:
         raise DataError(f"{path}: cannot decode PNG ({exc}); the file is corrupt or truncated") from exc
+    return pixels
+
+
+def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarImage:
+    """Read and check one Oxford polar PNG.
+
+    Raises
+    ------
+    DataError
+        If the file is missing, not a decodable 8-bit grayscale PNG, too narrow to hold the
+        metadata columns, or its timestamps or encoder counts are inconsistent.
+    """
+    pixels = read_grayscale_png(path)
     if pixels.ndim != 2 or pixels.shape[1] <= METADATA_COLUMNS:
         raise DataError(f"{path}: has shape {pixels.shape}, expected rows of {METADATA_COLUMNS} metadata "
                         "bytes followed by range bins")

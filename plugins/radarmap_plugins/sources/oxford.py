@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Literal
@@ -110,9 +111,10 @@ class OxfordSource(ScanSource):
             return None
         return resample_truth(read_truth_npz(self.params.truth), grid)
 
-    def _scans(self) -> Iterator[Scan]:
+    def _scans(self) -> Iterator[Callable[[], Scan]]:
         p = self.params
-        files = self._files[: self.expected_scans]
+        # skipping bad scans may need scans beyond max_scans to reach it
+        files = self._files if p.on_bad_scan == "skip" else self._files[: self.expected_scans]
         stamps = [int(f.stem) for f in files]
         if p.poses == "odometry":
             key_times, key_poses, first_key = oxford.scan_keyframes(
@@ -121,44 +123,59 @@ class OxfordSource(ScanSource):
             key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
         # poses may be extrapolated by up to one scan interval beyond the odometry's ends
         margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
-        anchor = None
-        n_bins = None
+        keys = _Keyframes(key_times, key_poses, first_key, margin)
         for index, (path, stamp) in enumerate(zip(files, stamps)):
-            image = oxford.decode_polar_png(path, encoder_size=p.encoder_size)
-            label = str(path)
-            if n_bins is not None and image.counts.shape[1] != n_bins:
-                raise DataError(f"{label}: has {image.counts.shape[1]} range bins, expected {n_bins} "
-                                "like the scans before it")
-            n_bins = image.counts.shape[1]
-            if not image.valid.any():
-                raise DataError(f"{label}: no azimuth has the valid flag (byte 10 = 255)")
-            if abs(int(image.timestamps_us[0]) - stamp) > MAX_STAMP_OFFSET_US:
-                raise DataError(f"{label}: its first azimuth is stamped {image.timestamps_us[0]}, "
-                                f"{(int(image.timestamps_us[0]) - stamp) / 1e6:+.3f} s from the file name; "
-                                "expected the file name to be the first azimuth's UNIX time in microseconds")
-            keep = image.valid
-            times = image.timestamps_us[keep]
-            if p.poses == "odometry" and (times[0] < key_times[0] - margin or times[-1] > key_times[-1] + margin):
-                raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
-                                f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
-                                "the odometry does not cover this scan")
-            if p.motion_compensation:
-                azimuth_poses = interpolate_poses(times, key_times, key_poses)
-                scan_pose = interpolate_poses(np.array([stamp]), key_times, key_poses)[0]
-            else:
-                azimuth_poses = None
-                scan_pose = key_poses[min(first_key + index, len(key_poses) - 1)]
-            if anchor is None:
-                anchor = inverse(scan_pose)
-            scan_pose = compose(anchor, scan_pose)
-            yield Scan(
-                power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
-                azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
-                resolution_m=p.resolution_m,
-                timestamp_us=stamp,
-                pose=Pose2D(*scan_pose),
-                azimuth_timestamps_us=times,
-                azimuth_poses=None if azimuth_poses is None else compose(anchor, azimuth_poses),
-                index=index,
-                label=label,
-            )
+            yield functools.partial(self._read_scan, index, path, stamp, keys)
+
+    def _read_scan(self, index: int, path: Path, stamp: int, keys: _Keyframes) -> Scan:
+        p = self.params
+        key_times, key_poses, margin = keys.times_us, keys.poses, keys.margin_us
+        image = oxford.decode_polar_png(path, encoder_size=p.encoder_size)
+        label = str(path)
+        if keys.n_bins is not None and image.counts.shape[1] != keys.n_bins:
+            raise DataError(f"{label}: has {image.counts.shape[1]} range bins, expected {keys.n_bins} "
+                            "like the scans before it")
+        if not image.valid.any():
+            raise DataError(f"{label}: no azimuth has the valid flag (byte 10 = 255)")
+        if abs(int(image.timestamps_us[0]) - stamp) > MAX_STAMP_OFFSET_US:
+            raise DataError(f"{label}: its first azimuth is stamped {image.timestamps_us[0]}, "
+                            f"{(int(image.timestamps_us[0]) - stamp) / 1e6:+.3f} s from the file name; "
+                            "expected the file name to be the first azimuth's UNIX time in microseconds")
+        keep = image.valid
+        times = image.timestamps_us[keep]
+        if p.poses == "odometry" and (times[0] < key_times[0] - margin or times[-1] > key_times[-1] + margin):
+            raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
+                            f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
+                            "the odometry does not cover this scan")
+        if p.motion_compensation:
+            azimuth_poses = interpolate_poses(times, key_times, key_poses)
+            scan_pose = interpolate_poses(np.array([stamp]), key_times, key_poses)[0]
+        else:
+            azimuth_poses = None
+            scan_pose = key_poses[min(keys.first + index, len(key_poses) - 1)]
+        anchor = inverse(scan_pose) if keys.anchor is None else keys.anchor
+        scan = Scan(
+            power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
+            azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
+            resolution_m=p.resolution_m,
+            timestamp_us=stamp,
+            pose=Pose2D(*compose(anchor, scan_pose)),
+            azimuth_timestamps_us=times,
+            azimuth_poses=None if azimuth_poses is None else compose(anchor, azimuth_poses),
+            index=index,
+            label=label,
+        )
+        keys.anchor, keys.n_bins = anchor, image.counts.shape[1]     # the first good scan sets them
+        return scan
+
+
+@dataclass
+class _Keyframes:
+    """The poses of a log's scans, and what its first good scan fixed (the map frame, the bins)."""
+
+    times_us: np.ndarray
+    poses: np.ndarray
+    first: int
+    margin_us: int
+    anchor: np.ndarray | None = None
+    n_bins: int | None = None

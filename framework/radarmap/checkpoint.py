@@ -1,0 +1,183 @@
+"""Checkpoints of a run: the complete map state, saved atomically, from which a run resumes.
+
+A checkpoint (``checkpoint.npz`` in the output folder) holds the configuration as the run read
+it, how many scans the source had yielded, the run's counters, and the state of the noise
+model, detector, likelihood estimator and filter: every attribute that is an array, a number,
+a string, a list of those, or a ``numpy.random.Generator`` (its bit generator's state). Other
+attributes are caches a component rebuilds, or its parameters. A component whose state lives
+elsewhere defines ``checkpoint_state() -> dict`` and ``restore_state(state)`` over such values.
+
+Resuming rebuilds the pipeline from the saved configuration, reads the source again up to
+where the checkpoint was taken (a file or simulated source gives the same scans again; a live
+source, ``live = True``, is not fast-forwarded), restores every state and goes on, so that the
+map is the one an uninterrupted run with the same seed makes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import RawConfig
+from .errors import ConfigError, DataError
+from .files import atomic_write
+from .pipeline import Pipeline, RunSummary
+
+CHECKPOINT_FILE = "checkpoint.npz"
+FORMAT = 1
+SLOTS = ("noise_model", "detector", "likelihood", "filter")
+_SKIPPED = frozenset({"params", "spec", "context"})
+_META = "__meta__"
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """What :func:`read_checkpoint` returns.
+
+    Attributes
+    ----------
+    config : RawConfig
+        The configuration the run read, overrides applied.
+    config_file : str or None
+    effective_config : dict
+        The run's effective configuration, as JSON gives it back.
+    scans_yielded : int
+        Scans the source had yielded when the checkpoint was taken.
+    summary : RunSummary
+        The run's counters at that point.
+    states : dict
+        Per slot, the component state.
+    """
+
+    config: RawConfig
+    config_file: str | None
+    effective_config: dict[str, Any]
+    scans_yielded: int
+    summary: RunSummary
+    states: dict[str, dict[str, Any]]
+
+
+def component_state(component: Any) -> dict[str, Any]:
+    """The saved state of one component: its plain attributes, or its own ``checkpoint_state()``."""
+    own = getattr(component, "checkpoint_state", None)
+    if callable(own):
+        return dict(own())
+    state = {}
+    for name, value in vars(component).items():
+        if name in _SKIPPED or callable(value):
+            continue
+        if isinstance(value, np.random.Generator):
+            state[name] = {"__generator__": value.bit_generator.state}
+        elif isinstance(value, np.ndarray) or _is_plain(value):
+            state[name] = value
+    return state
+
+
+def restore_component(component: Any, state: dict[str, Any]) -> None:
+    """Put a state from :func:`component_state` back into a freshly built component."""
+    own = getattr(component, "restore_state", None)
+    if callable(own):
+        own(state)
+        return
+    for name, value in state.items():
+        if isinstance(value, dict) and "__generator__" in value:
+            getattr(component, name).bit_generator.state = value["__generator__"]
+        else:
+            setattr(component, name, value)
+
+
+def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_file: str | None) -> Path:
+    """Save the pipeline's state to ``path`` atomically (a file beside it, synced, then renamed).
+
+    An interrupted write leaves the previous checkpoint as it was.
+    """
+    arrays: dict[str, np.ndarray] = {}
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "config": config.data,
+        "base_dir": None if config.base_dir is None else str(config.base_dir),
+        "origin": config.origin,
+        "config_file": config_file,
+        "effective_config": json.loads(json.dumps(pipeline.config, default=str)),
+        "scans_yielded": int(getattr(pipeline.source, "n_scans_yielded", pipeline.summary.scans_processed)),
+        "summary": {k: v for k, v in asdict(pipeline.summary).items() if k != "error"},
+        "states": {},
+    }
+    for slot in SLOTS:
+        plain = {}
+        for name, value in component_state(getattr(pipeline, slot)).items():
+            if isinstance(value, np.ndarray):
+                arrays[f"{slot}/{name}"] = value
+            else:
+                plain[name] = value.item() if isinstance(value, np.generic) else value
+        meta["states"][slot] = plain
+    arrays[_META] = np.array(json.dumps(meta, default=str))
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as handle:
+            np.savez(handle, **arrays)
+            handle.flush()
+            os.fsync(handle.fileno())
+
+    return atomic_write(path, write)
+
+
+def read_checkpoint(path: Path) -> Checkpoint:
+    """Read a checkpoint written by :func:`write_checkpoint`.
+
+    Raises
+    ------
+    DataError
+        If the file is missing, not a checkpoint, or of another format.
+    """
+    if not path.is_file():
+        raise DataError(f"{path}: no such checkpoint (a run writes one with --checkpoint-every N)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data[_META]))
+            arrays = {name: data[name] for name in data.files if name != _META}
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
+    if meta.get("format") != FORMAT:
+        raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
+    states = {slot: dict(meta["states"].get(slot, {})) for slot in SLOTS}
+    for key, value in arrays.items():
+        slot, _, name = key.partition("/")
+        states[slot][name] = value
+    base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
+    return Checkpoint(config=RawConfig(meta["config"], base_dir, meta["origin"]), config_file=meta["config_file"],
+                      effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=RunSummary(**meta["summary"]),
+                      states=states)
+
+
+def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
+    """Restore every component's state from ``checkpoint`` into a pipeline built from its config.
+
+    Raises
+    ------
+    ConfigError
+        If the pipeline's effective configuration is not the checkpoint's (other defaults, e.g.
+        after an upgrade of a plugin).
+    """
+    effective = json.loads(json.dumps(pipeline.config, default=str))
+    saved = checkpoint.effective_config
+    # where the outputs go may change (--out); everything that makes the map may not
+    differ = sorted(k for k in set(effective) | set(saved) if k != "output" and effective.get(k) != saved.get(k))
+    if differ:
+        raise ConfigError(f"the checkpoint's configuration differs from the one rebuilt from it in "
+                          f"{', '.join(differ)} (were plugins upgraded?); cannot resume")
+    for slot in SLOTS:
+        restore_component(getattr(pipeline, slot), checkpoint.states[slot])
+
+
+def _is_plain(value: Any) -> bool:
+    if value is None or isinstance(value, (bool, int, float, str, np.bool_, np.integer, np.floating)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return all(_is_plain(v) for v in value)
+    return False

@@ -1,0 +1,174 @@
+"""Checkpoint and resume: a resumed run ends with the map of an uninterrupted one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from radarmap.checkpoint import CHECKPOINT_FILE, read_checkpoint, restore, write_checkpoint
+from radarmap.cli import main
+from radarmap.config import apply_overrides, load_config
+from radarmap.mapio import read_map_npz
+from radarmap.pipeline import build_pipeline
+from radarmap.runner import execute
+
+N_SCANS = 7
+SMALL = [f"source.n_scans={N_SCANS}", "source.n_azimuths=60", "source.n_bins=240", "grid.resolution_m=0.5",
+         "detector.type=os", "likelihood.type=swerling1"]
+FILTERS = {
+    "particle, paired": ["filter.type=particle", "filter.n_particles=20"],
+    "particle, full": ["filter.type=particle", "filter.n_particles=10", "filter.mixing=full",
+                       "filter.n_likelihood_samples=4"],
+    "moment": ["filter.type=moment"],
+    "evidential": ["filter.type=evidential"],
+    "binary_bayes, adapted Pfa": ["filter.type=binary_bayes", "likelihood.pfa_uncertainty=0.5",
+                                  "likelihood.adapt_pfa=true"],
+}
+
+
+class Interrupted(Exception):
+    pass
+
+
+def config_of(overrides):
+    from importlib import resources
+    with resources.as_file(resources.files("radarmap.configs") / "default.yaml") as path:
+        return apply_overrides(load_config(path), [*SMALL, *overrides, "output.exporters=[npz]"])
+
+
+@pytest.mark.parametrize("name", FILTERS)
+def test_resuming_gives_the_map_of_an_uninterrupted_run(tmp_path, name):
+    config = config_of(FILTERS[name])
+    whole = execute(build_pipeline(config, output_dir=tmp_path / "whole"))
+
+    # the first run saves a checkpoint after scan 3 and is stopped after scan 5
+    first = build_pipeline(config, output_dir=tmp_path / "cut")
+    pipeline = first.pipeline
+
+    def step_done(step):
+        if pipeline.summary.scans_processed == 3:
+            write_checkpoint(tmp_path / CHECKPOINT_FILE, pipeline, config, None)
+        if pipeline.summary.scans_processed == 5:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        pipeline.run(after_step=step_done)
+
+    checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
+    assert checkpoint.scans_yielded == 3 and checkpoint.summary.scans_processed == 3
+    resumed = execute(build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed"), resume=checkpoint)
+    np.testing.assert_array_equal(resumed.occupancy_map.mean, whole.occupancy_map.mean)
+    np.testing.assert_array_equal(resumed.occupancy_map.variance, whole.occupancy_map.variance)
+    np.testing.assert_array_equal(resumed.occupancy_map.observations, whole.occupancy_map.observations)
+    assert resumed.record["scans"]["processed"] == N_SCANS
+    assert resumed.record["detections"] == whole.record["detections"]
+    assert resumed.record["cell_updates"] == whole.record["cell_updates"]
+    assert resumed.record["resumed_after_scans"] == 3
+
+
+def test_a_restored_pipeline_holds_the_same_particles_and_random_state(tmp_path):
+    config = config_of(FILTERS["particle, paired"])
+    a = build_pipeline(config, output_dir=tmp_path).pipeline
+    for _ in zip(range(2), a.steps()):
+        pass
+    write_checkpoint(tmp_path / CHECKPOINT_FILE, a, config, None)
+    b = build_pipeline(config, output_dir=tmp_path).pipeline
+    restore(b, read_checkpoint(tmp_path / CHECKPOINT_FILE))
+    np.testing.assert_array_equal(a.filter.particles, b.filter.particles)
+    np.testing.assert_array_equal(a.filter.weights, b.filter.weights)
+    assert a.filter.rng.random() == b.filter.rng.random()
+
+
+def test_the_cli_resumes_a_run_that_failed_on_a_bad_scan(tmp_path, capsys):
+    log = tmp_path / "log"
+    assert main(["simulate", "--out", str(log), "--set", f"n_scans={N_SCANS}", "--set", "n_azimuths=60",
+                 "--set", "n_bins=240"]) == 0
+    pngs = sorted((log / "radar").glob("*.png"))
+    good = pngs[5].read_bytes()
+    pngs[5].write_bytes(good[:100])
+    out, whole = tmp_path / "out", tmp_path / "whole"
+    assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(out), "--checkpoint-every", "2"]) == 1
+    assert "cannot decode PNG" in capsys.readouterr().err
+    assert read_checkpoint(out / CHECKPOINT_FILE).scans_yielded == 4
+    pngs[5].write_bytes(good)
+    assert main(["run", "--resume", str(out)]) == 0
+    assert "resume    after scan 4 of the checkpoint" in capsys.readouterr().out
+    assert not (out / CHECKPOINT_FILE).exists()                  # the run is complete
+    assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(whole)]) == 0
+    np.testing.assert_array_equal(read_map_npz(out / "map.npz").mean, read_map_npz(whole / "map.npz").mean)
+    record = json.loads((out / "run.json").read_text())
+    assert record["scans"]["processed"] == N_SCANS and record["resumed_after_scans"] == 4
+
+
+def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
+    """A process killed (SIGKILL) in the middle of writing its second checkpoint."""
+    overrides = [*SMALL, *FILTERS["moment"], "output.exporters=[npz]"]
+    config = config_of(FILTERS["moment"])
+    script = tmp_path / "writer.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys, time
+        import numpy as np
+        from importlib import resources
+        from radarmap import checkpoint
+        from radarmap.config import apply_overrides, load_config
+        from radarmap.pipeline import build_pipeline
+
+        with resources.as_file(resources.files("radarmap.configs") / "default.yaml") as default:
+            config = apply_overrides(load_config(default), {overrides!r})
+        pipeline = build_pipeline(config, output_dir={str(tmp_path)!r}).pipeline
+        steps = pipeline.steps()
+        next(steps)
+        path = checkpoint.Path({str(tmp_path / CHECKPOINT_FILE)!r})
+        checkpoint.write_checkpoint(path, pipeline, config, None)
+        next(steps)
+
+        def stuck(handle, **arrays):        # half of the file, then wait to be killed
+            handle.write(b"PK" + bytes(5000))
+            handle.flush()
+            print("writing", flush=True)
+            time.sleep(60)
+
+        checkpoint.np.savez = stuck
+        checkpoint.write_checkpoint(path, pipeline, config, None)
+    """))
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline() == "writing\n"
+        child.send_signal(signal.SIGKILL)
+        child.wait(10)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(f".{CHECKPOINT_FILE}.")]
+    assert len(leftovers) == 1                            # the half-written file is beside, not in place
+    checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
+    assert checkpoint.scans_yielded == 1
+    whole = execute(build_pipeline(config, output_dir=tmp_path / "whole"))
+    resumed = execute(build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed"), resume=checkpoint)
+    np.testing.assert_array_equal(resumed.occupancy_map.mean, whole.occupancy_map.mean)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "default", "--resume", "DIR"], "--resume: continues a run with the configuration saved in its "
+                                            "checkpoint; give no CONFIG and no --set"),
+    (["run", "--resume", "DIR"], "DIR/checkpoint.npz: no such checkpoint (a run writes one with --checkpoint-every N)"),
+    (["run", "--checkpoint-every", "0"], "--checkpoint-every: must be a positive number of scans, got 0"),
+])
+def test_resume_errors(tmp_path, capsys, argv, message):
+    argv = [a.replace("DIR", str(tmp_path / "nothing")) for a in argv]
+    assert main(argv) == 1
+    assert message.replace("DIR", str(tmp_path / "nothing")) in capsys.readouterr().err
+
+
+def test_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
+    (tmp_path / CHECKPOINT_FILE).write_bytes(b"not a zip")
+    assert main(["run", "--resume", str(tmp_path)]) == 1
+    assert f"{tmp_path / CHECKPOINT_FILE}: not a readable checkpoint" in capsys.readouterr().err
+

@@ -1,0 +1,226 @@
+"""The navtech source against the loopback emulator: round trips, every injected fault, the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from radarmap import BuildContext, DataError, GridSpec, create
+from radarmap.cli import main
+from radarmap.emulator import Emulator, Fault, OxfordLog
+from radarmap.mapio import read_map_npz
+
+N_SCANS, N_AZIMUTHS = 4, 100
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("log") / "carpark"
+    assert main(["simulate", "--out", str(folder), "--set", f"n_scans={N_SCANS}",
+                 "--set", f"n_azimuths={N_AZIMUTHS}"]) == 0
+    return folder
+
+
+def build(section: dict):
+    return create("source", section, context=BuildContext(GridSpec(), np.random.default_rng(0)))
+
+
+def from_file(path, **extra):
+    resolution = yaml.safe_load((path / "log.yaml").read_text())["source"]["resolution_m"]
+    return list(build({"type": "oxford", "path": str(path), "poses": "identity", "resolution_m": resolution,
+                       **extra}))
+
+
+def navtech(port: int, **extra):
+    return build({"type": "navtech", "port": port, "read_timeout_s": 1.0, "backoff_s": 0.05,
+                  "start_fallback_s": 0.3, **extra})
+
+
+def emulator(path, *, repeat=1, **options) -> Emulator:
+    replay = OxfordLog(path, yaml.safe_load((path / "log.yaml").read_text())["source"]["resolution_m"])
+    return Emulator(replay.rows(repeat), replay.configuration(), rate=0, keepalive_s=0.05, **options)
+
+
+def assert_same_scan(received, expected):
+    np.testing.assert_array_equal(received.power, expected.power)
+    np.testing.assert_array_equal(received.azimuths_rad, expected.azimuths_rad)
+    np.testing.assert_array_equal(received.azimuth_timestamps_us, expected.azimuth_timestamps_us)
+    assert received.resolution_m == pytest.approx(expected.resolution_m, rel=1e-7)
+
+
+def test_scans_from_the_emulator_equal_the_logs(log):
+    expected = from_file(log)
+    with emulator(log, repeat=0) as emu:                      # a radar that goes on turning
+        source = navtech(emu.port, max_scans=N_SCANS)
+        assert source.describe().startswith(f"navtech radar at 127.0.0.1:{emu.port}: {N_AZIMUTHS} azimuths x")
+        received = list(source)
+        time.sleep(0.2)
+        assert emu.stops_received == 1                     # a clean stop: message 22, then close
+    assert len(received) == N_SCANS
+    for got, want in zip(received, expected):
+        assert_same_scan(got, want)
+    report = source.report()
+    assert report["start_message"] == 140 and report["reconnections"] == 0
+    assert report["revolutions_dropped"] == report["messages_lost"] == report["bad_messages"] == 0
+
+
+def test_the_map_from_the_emulator_equals_the_map_from_the_log(log, tmp_path, capsys):
+    with emulator(log) as emu:
+        code = main(["run", str(log / "log.yaml"), "--quiet", "--out", str(tmp_path / "live"),
+                     "--set", "source.type=navtech", "--set", f"source.port={emu.port}",
+                     "--set", f"source.max_scans={N_SCANS}"])
+    assert code == 0, capsys.readouterr().err
+    assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(tmp_path / "file"),
+                 "--set", "source.poses=identity", "--set", "source.truth=null"]) == 0
+    live, file = read_map_npz(tmp_path / "live" / "map.npz"), read_map_npz(tmp_path / "file" / "map.npz")
+    np.testing.assert_array_equal(live.mean, file.mean)
+    np.testing.assert_array_equal(live.observations, file.observations)
+    record = json.loads((tmp_path / "live" / "run.json").read_text())
+    assert record["reports"]["source"]["radar"] == f"127.0.0.1:{emu.port}"
+    assert record["source"].startswith("navtech radar at")
+
+
+def test_sixteen_bit_bins_arrive_as_sent(log):
+    replay = OxfordLog(log, 0.25)
+    configuration = replay.configuration(high_precision=True)
+    with Emulator(replay.rows(1), configuration, rate=0) as emu:
+        received = list(navtech(emu.port, max_scans=1, db_per_count_16bit=0.5))
+    expected = from_file(log, max_scans=1)[0]
+    np.testing.assert_allclose(received[0].power, expected.power, rtol=1e-13)   # the same counts and scale
+
+
+def test_a_dropped_connection_is_reconnected_and_only_whole_revolutions_pass(log):
+    expected = from_file(log)
+    middle_of_the_second = N_AZIMUTHS + N_AZIMUTHS // 2
+    with emulator(log, faults=[Fault("drop", middle_of_the_second)]) as emu:
+        source = navtech(emu.port, max_scans=N_SCANS - 2)
+        received = list(source)
+    report = source.report()
+    assert report["reconnections"] == 1
+    # the second revolution is cut by the drop, and its rest, which arrives on the new connection
+    # (the emulator goes on where it was), is dropped too; the third is whole
+    assert report["revolutions_dropped"] == 2
+    stamps = [s.azimuth_timestamps_us[0] for s in received]
+    assert stamps == [expected[0].azimuth_timestamps_us[0], expected[2].azimuth_timestamps_us[0]]
+    assert_same_scan(received[1], expected[2])
+
+
+def test_garbage_is_skipped_by_resynchronisation(log):
+    expected = from_file(log)
+    with emulator(log, faults=[Fault("garbage", 30), Fault("garbage", 250)]) as emu:
+        source = navtech(emu.port, max_scans=N_SCANS)
+        received = list(source)
+    assert source.report()["bytes_skipped"] == 400
+    assert len(received) == N_SCANS
+    for got, want in zip(received, expected):
+        assert_same_scan(got, want)
+
+
+def test_a_truncated_message_costs_its_revolution_not_the_session(log):
+    expected = from_file(log)
+    with emulator(log, faults=[Fault("truncate", 150)]) as emu:
+        source = navtech(emu.port, max_scans=N_SCANS - 1)
+        received = list(source)
+    report = source.report()
+    assert report["revolutions_dropped"] == 1 and report["bad_messages"] >= 1 and report["reconnections"] == 0
+    for got, want in zip(received, [expected[0], expected[2], expected[3]]):
+        assert_same_scan(got, want)
+
+
+def test_an_oversized_length_is_rejected_and_the_stream_goes_on(log):
+    expected = from_file(log)
+    with emulator(log, faults=[Fault("oversize", 120)]) as emu:
+        source = navtech(emu.port, max_scans=N_SCANS)
+        received = list(source)
+    assert source.report()["bad_messages"] == 1
+    for got, want in zip(received, expected):
+        assert_same_scan(got, want)
+
+
+def test_a_stall_hits_the_timeout_with_a_clear_message(log):
+    with emulator(log, faults=[Fault("stall", 150)]) as emu:
+        source = navtech(emu.port, read_timeout_s=0.4, reconnect_attempts=2)
+        started = time.monotonic()
+        with pytest.raises(DataError) as error:
+            list(source)
+        elapsed = time.monotonic() - started
+    assert str(error.value) == (f"navtech 127.0.0.1:{emu.port}: no FFT data for 0.4 s (the radar stalled or "
+                                "stopped streaming); gave up after 2 reconnections without FFT data")
+    assert source.n_scans_yielded == 1 and source.report()["stalls"] == 3
+    assert elapsed < 5.0
+
+
+def test_a_radar_without_the_non_contour_start_gets_the_old_one(log):
+    with emulator(log, non_contour=False) as emu:
+        source = navtech(emu.port, max_scans=1)
+        assert len(list(source)) == 1
+    assert source.report()["start_message"] == 21
+
+
+def test_nothing_listening_and_a_silent_server_are_clear_errors():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    with pytest.raises(DataError, match=rf"^navtech 127.0.0.1:{port}: cannot connect \("):
+        navtech(port).describe()
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen()
+    accepted = []
+    thread = threading.Thread(target=lambda: accepted.append(silent.accept()), daemon=True)
+    thread.start()
+    try:
+        port = silent.getsockname()[1]
+        with pytest.raises(DataError, match=rf"^navtech 127.0.0.1:{port}: no configuration message within 0.3 s"):
+            navtech(port, read_timeout_s=0.3).describe()
+    finally:
+        silent.close()
+
+
+@pytest.mark.parametrize("override, message", [
+    ("port=0", "source.port: must be in [1, 65535]"),
+    ("read_timeout_s=0", "source.read_timeout_s: must be in (0, 3600], got 0.0"),
+    ("start=contoured", "source.start:"),
+])
+def test_bad_parameters_are_config_errors(log, tmp_path, capsys, override, message):
+    code = main(["check", str(log / "log.yaml"), "--set", "source.type=navtech", "--set", f"source.{override}"])
+    assert code == 1 and message in capsys.readouterr().err
+
+
+def test_the_emulate_command_serves_radarmap_run(log, tmp_path):
+    env = dict(os.environ, RADARMAP_DISABLE_PLUGIN_AUTOLOAD="1", RADARMAP_PROGRESS="0")
+    server = subprocess.Popen([sys.executable, "-m", "radarmap.cli", "emulate", str(log), "--port", "0",
+                               "--rate", "0", "--repeat", "1"], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        first = server.stdout.readline()
+        assert first.startswith("emulating a Navtech radar on 127.0.0.1:")
+        port = int(first.split("127.0.0.1:")[1].split(":")[0])
+        result = subprocess.run([sys.executable, "-m", "radarmap.cli", "run", str(log / "log.yaml"),
+                                 "--out", str(tmp_path / "out"), "--set", "source.type=navtech",
+                                 "--set", f"source.port={port}", "--set", "source.max_scans=2"],
+                                capture_output=True, text=True, env=env, timeout=120)
+        assert result.returncode == 0, result.stderr
+        assert f"source    navtech radar at 127.0.0.1:{port}: {N_AZIMUTHS} azimuths" in result.stdout
+        assert "processed 2 scans" in result.stdout
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+def test_the_real_oxford_scans_round_trip(oxford_path):
+    path = oxford_path
+    replay = OxfordLog(path)
+    expected = list(build({"type": "oxford", "path": str(path), "poses": "identity", "max_scans": 3}))
+    with Emulator(replay.rows(1), replay.configuration(), rate=0) as emu:
+        received = list(navtech(emu.port, max_scans=3))
+    for got, want in zip(received, expected, strict=True):
+        assert_same_scan(got, want)
