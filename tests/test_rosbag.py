@@ -319,6 +319,38 @@ def test_bad_encoder_counts_and_timestamps(tmp_path, context):
             list(source(fft_bag(tmp_path / f"bag{k}", radar, edit=change), context))
 
 
+def test_skip_drops_the_revolution_of_a_bad_message_and_goes_on(tmp_path, context):
+    radar = synthetic_radar(full=4)
+
+    def edit(field, value, at):
+        def apply(index, msg):
+            if index == at:
+                setattr(msg, field, value)
+            return msg
+        return apply
+
+    def shorten(index, msg):
+        if index == 20:
+            msg.data, msg.data_length = msg.data[:5], 5
+        return msg
+
+    at = [20, 21, 22, 23]
+    cases = [shorten, edit("azimuth", ENCODER_SIZE + 1, at[1]), edit("azimuth", int(radar.encoder[21]), at[2]),
+             edit("ntp_split_seconds", 10**9, at[3])]
+    for k, change in enumerate(cases):
+        bag = fft_bag(tmp_path / f"bag{k}", radar, edit=change)
+        reader = source(bag, context, on_bad_scan="skip")
+        scans = list(reader)
+        hit = [j for j, rows in enumerate(radar.revolutions) if rows.start <= at[k] < rows.stop]
+        assert len(hit) == 1 and len(scans) == len(radar.revolutions) - 1
+        kept = [rows for j, rows in enumerate(radar.revolutions) if j != hit[0]]
+        for scan, rows in zip(scans, kept):
+            np.testing.assert_array_equal(scan.azimuth_timestamps_us, radar.time_ns[rows] // 1000)
+        assert len(reader.skipped_scans) == 1 and f"message {at[k]}" in reader.skipped_scans[0]
+        with pytest.raises(DataError, match=f"message {at[k]}"):
+            list(source(bag, context))
+
+
 def test_configuration_change_within_a_bag(tmp_path, context):
     radar = synthetic_radar()
     store = rosbag.message_typestore(ros2=True)

@@ -428,11 +428,13 @@ class _Building:
     first_message: int
     last_message: int = -1
     last_time_us: int = -(2**63)
+    spoiled: bool = False                # a bad message fell into it (on_bad_scan: skip)
 
 
 def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_samples: int | None,
                          encoder_size: int, data_format: DataFormat, where: Callable[[int, int | None], str],
-                         tally: RevolutionTally) -> Iterator[Revolution]:
+                         tally: RevolutionTally,
+                         skip_bad: Callable[[DataError], None] | None = None) -> Iterator[Revolution]:
     """Assemble azimuth rows into complete revolutions (navtech-protocol.md 8.1, step 6).
 
     Parameters
@@ -450,6 +452,9 @@ def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_
         ``where(message_index, row)`` names a message (and a row, or None) for errors.
     tally : RevolutionTally
         Updated with what is dropped.
+    skip_bad : callable or None
+        Given, a bad message is passed to it instead of raised, and the revolution it falls in
+        is dropped; the rest of the message is ignored.
 
     Yields
     ------
@@ -468,6 +473,8 @@ def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_
 
     def close(bounded_after: bool) -> Revolution | None:
         assert building is not None
+        if building.spoiled:
+            return None
         missing = int(np.count_nonzero(~building.filled))
         if missing == 0:
             return Revolution(building.counts, building.encoder, building.timestamps_us,
@@ -481,21 +488,30 @@ def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_
             tally.discarded_partial += 1
         return None
 
+    def bad(error: DataError) -> None:
+        if skip_bad is None:
+            raise error
+        skip_bad(error)
+        if building is not None:
+            building.spoiled = True
+
     for message, rows in batches:
         n_rows, n_bins = rows.counts.shape
         if shape is None:
             azimuth_samples = tally.azimuth_samples = azimuth_samples or n_rows
             shape = (n_bins, rows.counts.dtype, message)
         elif (n_bins, rows.counts.dtype) != shape[:2]:
-            raise DataError(f"{where(message, None)}: {data_format.bins_field}: has {n_bins} bins of "
-                            f"{rows.counts.dtype}, expected {shape[0]} of {shape[1]} like message {shape[2]}")
+            bad(DataError(f"{where(message, None)}: {data_format.bins_field}: has {n_bins} bins of "
+                          f"{rows.counts.dtype}, expected {shape[0]} of {shape[1]} like message {shape[2]}"))
+            continue
         for row in np.flatnonzero(rows.valid):
             encoder = int(rows.encoder[row])
             timestamp = int(rows.timestamps_us[row])
             label = where(message, int(row) if n_rows > 1 else None)
             if not 0 <= encoder < encoder_size:
-                raise DataError(f"{label}: {data_format.encoder_field}: encoder count {encoder} is not below the "
-                                f"encoder size {encoder_size}")
+                bad(DataError(f"{label}: {data_format.encoder_field}: encoder count {encoder} is not below the "
+                              f"encoder size {encoder_size}"))
+                break
             if building is not None and encoder < previous_encoder:
                 if (revolution := close(bounded_after=True)) is not None:
                     yield revolution
@@ -508,13 +524,15 @@ def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_
                                      np.zeros(azimuth_samples, dtype=np.int64), message)
             index = encoder * azimuth_samples // encoder_size
             if building.filled[index]:
-                raise DataError(f"{label}: {data_format.encoder_field}: encoder count {encoder} falls on azimuth "
-                                f"{index}, already filled by encoder count {building.encoder[index]} (message "
-                                f"{building.source_message[index]}); expected one row per azimuth "
-                                f"({azimuth_samples} azimuths of {encoder_size} counts)")
+                bad(DataError(f"{label}: {data_format.encoder_field}: encoder count {encoder} falls on azimuth "
+                              f"{index}, already filled by encoder count {building.encoder[index]} (message "
+                              f"{building.source_message[index]}); expected one row per azimuth "
+                              f"({azimuth_samples} azimuths of {encoder_size} counts)"))
+                break
             if timestamp < building.last_time_us:
-                raise DataError(f"{label}: {data_format.time_field}: time {timestamp} µs is earlier than the "
-                                f"previous azimuth's ({building.last_time_us} µs) within one revolution")
+                bad(DataError(f"{label}: {data_format.time_field}: time {timestamp} µs is earlier than the "
+                              f"previous azimuth's ({building.last_time_us} µs) within one revolution"))
+                break
             building.counts[index] = rows.counts[row]
             building.encoder[index] = encoder
             building.timestamps_us[index] = timestamp
@@ -730,7 +748,14 @@ class RosbagSource(ScanSource):
         topics = [self.topic] + ([self.config_topic] if self.config_topic is not None else [])
         for topic, index, msg in self._messages(reader, topics):
             if topic == self.topic:
-                yield index, self._decode(self.format.decode, msg, topic, index)
+                try:
+                    rows = self._decode(self.format.decode, msg, topic, index)
+                except DataError as error:
+                    if self.params.on_bad_scan != "skip":
+                        raise
+                    self.skipped_scans.append(str(error))   # its revolution then lacks an azimuth
+                    continue
+                yield index, rows
             else:
                 self._check_configuration(index, self._decode(self._config_format.decode, msg, topic, index))
 
@@ -742,7 +767,8 @@ class RosbagSource(ScanSource):
             revolutions = assemble_revolutions(
                 self._batches(reader), azimuth_samples=geometry.azimuth_samples,
                 encoder_size=geometry.encoder_size, data_format=self.format,
-                where=lambda message, row: self._where(self.topic, message, row), tally=self.tally)
+                where=lambda message, row: self._where(self.topic, message, row), tally=self.tally,
+                skip_bad=(lambda error: self.skipped_scans.append(str(error))) if p.on_bad_scan == "skip" else None)
             for revolution in revolutions:
                 yield Scan(
                     power=counts_to_power(revolution.counts, p.db_per_count, p.db_per_count_16bit),
