@@ -94,3 +94,22 @@ def test_resampling_truth_keeps_thin_objects_and_handles_finer_maps():
     assert np.argwhere(finer.occupied).tolist() == [[26, 14], [26, 15], [27, 14], [27, 15]]
     outside = resample_truth(truth, GridSpec(resolution_m=0.5, size_m=(2.0, 2.0), origin_m=(-1.0, 0.0)))
     assert not outside.scorable[:, :2].any() and outside.occupied.sum() == 1
+
+
+def test_roc_curve_area_is_the_auc_and_calibration_bins_by_hand():
+    from radarmap.metrics import calibration_curve, roc_curve
+
+    rng = np.random.default_rng(3)
+    labels = rng.random(500) < 0.2
+    scores = np.round(rng.random(500) + labels * 0.4, 2)             # rounded: many ties
+    fpr, tpr = roc_curve(scores, labels)
+    assert fpr[0] == tpr[0] == 0.0 and fpr[-1] == tpr[-1] == 1.0 and np.all(np.diff(fpr) >= 0)
+    assert np.sum(np.diff(fpr) * (tpr[1:] + tpr[:-1]) / 2) == pytest.approx(roc_auc(scores, labels), abs=1e-12)
+    p = rng.random(300)
+    y = rng.random(300) < p
+    predicted, observed, count = calibration_curve(p, y, n_bins=5)
+    for k in range(5):
+        inside = (p >= k / 5) & (p < (k + 1) / 5)
+        assert count[k] == inside.sum()
+        assert predicted[k] == pytest.approx(p[inside].mean()) and observed[k] == pytest.approx(y[inside].mean())
+    assert roc_curve(scores, np.zeros(500, bool))[0].size == 0

@@ -1,4 +1,4 @@
-"""The ``radarmap`` command line: run, check, plugins, evaluate, simulate, emulate.
+"""The ``radarmap`` command line: run, check, plugins, evaluate, simulate, sweep, plot, emulate.
 
 Errors meant for the user are printed as one line and exit with status 1 (2 for usage
 errors); ``--debug`` shows the traceback instead.
@@ -76,6 +76,20 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument("--db-per-count", type=float, default=0.5, help="8-bit power scale (default: 0.5)")
     simulate.add_argument("--truth-resolution", type=float, default=0.1,
                           help="cell size of truth.npz in metres (default: 0.1)")
+
+    sweep = commands.add_parser("sweep", help="run a config over a grid of parameters and seeds on Dask")
+    sweep.add_argument("config", help="the base config: a YAML file or a packaged config's name")
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="a swept key and its values, e.g. --grid detector.pfa=1e-3,1e-6 (repeatable)")
+    sweep.add_argument("--seeds", type=int, default=1,
+                       help="runs per configuration, seeded from the config's seed on (default: 1)")
+    sweep.add_argument("--scheduler", help="a Dask scheduler address (default: a local cluster)")
+    sweep.add_argument("--workers", type=int, default=2, help="local cluster workers, one thread each (default: 2)")
+    sweep.add_argument("--out", required=True, help="the sweep's folder: results.csv and runs/")
+
+    plot = commands.add_parser("plot", help="draw a sweep's results: ROC and calibration curves, metrics "
+                               "against each swept key")
+    plot.add_argument("folder", help="a sweep's --out folder, holding results.csv")
 
     emulate = commands.add_parser("emulate", help="serve an Oxford-format log as a Navtech radar on loopback "
                                   "(Colossus over TCP)")
@@ -252,6 +266,38 @@ def _log_config(args: argparse.Namespace, source: object) -> str:
     return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import parse_grid, run_sweep
+
+    if not args.grid:
+        raise ConfigError("--grid: give at least one swept key, e.g. --grid detector.pfa=1e-3,1e-6")
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds: must be a positive number of runs per configuration, got {args.seeds}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers: must be at least 1, got {args.workers}")
+    grid = parse_grid(args.grid)
+    path = locate_config(args.config)
+    config = load_config(path)
+    seed = config.data.get("seed", 0)
+    if not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: must be a non-negative integer, got {seed!r}")
+    out = Path(args.out)
+    check_writable_folder(out, "--out")
+    report = run_sweep(config, grid, seeds=range(seed, seed + args.seeds), out=out, scheduler=args.scheduler,
+                       workers=args.workers)
+    print(f"sweep     {report.ok} runs ok, {report.failed} failed, {report.skipped} done before: {report.results}",
+          flush=True)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_sweep
+
+    written = plot_sweep(Path(args.folder))
+    print("wrote     " + ", ".join(str(p) for p in written), flush=True)
+    return 0
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     from .emulator import Emulator, Fault, OxfordLog
 
@@ -300,7 +346,7 @@ def _log_resolution(path: Path) -> float | None:
 
 
 COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
-            "simulate": cmd_simulate, "emulate": cmd_emulate}
+            "simulate": cmd_simulate, "sweep": cmd_sweep, "plot": cmd_plot, "emulate": cmd_emulate}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -92,6 +92,67 @@ def uncertainty_correlation(std: np.ndarray, abs_error: np.ndarray) -> float:
     return float(stats.spearmanr(std, abs_error).statistic)
 
 
+def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """False- and true-positive rates at every distinct score threshold, from the highest down.
+
+    Returns
+    -------
+    fpr, tpr : ndarray, shape (n_thresholds + 1,)
+        Starting at (0, 0) and ending at (1, 1); the trapezoidal area under them is
+        :func:`roc_auc`. Empty arrays if one class is empty.
+    """
+    scores = np.asarray(scores, dtype=float).ravel()
+    labels = np.asarray(labels, dtype=bool).ravel()
+    n_pos = int(labels.sum())
+    n_neg = labels.size - n_pos
+    if n_pos == 0 or n_neg == 0:
+        return np.empty(0), np.empty(0)
+    order = np.argsort(-scores, kind="stable")
+    ordered, hits = scores[order], labels[order]
+    last_of_each = np.r_[np.flatnonzero(np.diff(ordered) != 0), ordered.size - 1]
+    tp = np.cumsum(hits)[last_of_each]
+    fp = (last_of_each + 1) - tp
+    return np.r_[0.0, fp / n_neg], np.r_[0.0, tp / n_pos]
+
+
+def calibration_curve(probability: np.ndarray, labels: np.ndarray,
+                      n_bins: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reliability diagram over equal-width bins of the predicted probability.
+
+    Returns
+    -------
+    predicted, observed : ndarray, shape (n_bins,)
+        Mean predicted probability and frequency of occupied cells per bin (NaN where empty).
+    count : ndarray of int, shape (n_bins,)
+    """
+    p = np.asarray(probability, dtype=float).ravel()
+    y = np.asarray(labels, dtype=float).ravel()
+    which = np.minimum((p * n_bins).astype(int), n_bins - 1)
+    count = np.bincount(which, minlength=n_bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        predicted = np.bincount(which, weights=p, minlength=n_bins) / count
+        observed = np.bincount(which, weights=y, minlength=n_bins) / count
+    return predicted, observed, count
+
+
+def curves(occupancy_map: OccupancyMap, truth: GroundTruth) -> dict[str, np.ndarray]:
+    """The ROC and calibration curves of a map over the cells :func:`evaluate` scores.
+
+    Returns
+    -------
+    dict
+        ``roc_fpr``, ``roc_tpr`` (see :func:`roc_curve`), ``calibration_predicted``,
+        ``calibration_observed``, ``calibration_count`` (see :func:`calibration_curve`).
+    """
+    truth = resample_truth(truth, occupancy_map.spec)
+    scored = (occupancy_map.observations > 0) & truth.scorable
+    p, y = occupancy_map.mean[scored], truth.occupied[scored]
+    fpr, tpr = roc_curve(p, y)
+    predicted, observed, count = calibration_curve(p, y)
+    return {"roc_fpr": fpr, "roc_tpr": tpr, "calibration_predicted": predicted,
+            "calibration_observed": observed, "calibration_count": count}
+
+
 def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth, threshold: float = 0.65) -> dict[str, float | int]:
     """Every metric of method.md section 7 for a map against ground truth.
 

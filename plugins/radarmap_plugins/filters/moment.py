@@ -94,7 +94,8 @@ def sigmoid_moments(location: np.ndarray, variance: np.ndarray) -> tuple[np.ndar
     weights = weights / weights.sum()
     x = location[:, None] + np.sqrt(variance)[:, None] * nodes
     s = special.expit(x)
-    return s @ weights, (s * s) @ weights
+    # sums, not a BLAS product: its rounding depends on the thread count, and a map must not
+    return np.sum(s * weights, axis=1), np.sum(s * s * weights, axis=1)
 
 
 class MomentFilter:

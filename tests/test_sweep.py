@@ -1,0 +1,116 @@
+"""Sweeps on a local Dask cluster: rows, identity with single runs, resumption, failures."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from radarmap import ConfigError
+from radarmap.cli import main
+from radarmap.config import apply_overrides, load_config, locate_config
+from radarmap.mapio import read_map_npz
+from radarmap.sweep import RESULTS_FILE, parse_grid, plan_runs, run_sweep
+
+SMALL = ["source.n_scans=6", "source.n_azimuths=100"]
+GRID = [("detector.pfa", ["1e-3", "1e-5"]), ("filter.type", ["binary_bayes", "moment"])]
+
+
+def base():
+    return apply_overrides(load_config(locate_config("default")), SMALL)
+
+
+def rows_of(folder):
+    with (folder / RESULTS_FILE).open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_2x2_sweep_on_two_workers_equals_the_runs_one_by_one(tmp_path, capsys):
+    said = []
+    report = run_sweep(base(), GRID, seeds=[3], out=tmp_path / "sweep", workers=2, say=said.append)
+    assert (report.planned, report.ok, report.failed, report.skipped) == (4, 4, 0, 0)
+    rows = rows_of(tmp_path / "sweep")
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    assert said[0] == "sweep     4 runs on a local cluster of 2 workers" and said[-1].startswith("[4/4] ")
+    for row in rows:
+        single = tmp_path / "single" / row["run"]
+        argv = ["run", "default", "--quiet", "--out", str(single), *(f"--set={s}" for s in SMALL),
+                f"--set=detector.pfa={row['detector.pfa']}", f"--set=filter.type={row['filter.type']}", "--set=seed=3"]
+        assert main(argv) == 0
+        metrics = json.loads((single / "run.json").read_text())["metrics"]
+        for name, value in metrics.items():
+            assert float(row[name]) == pytest.approx(value, rel=1e-12), name
+        swept = read_map_npz(tmp_path / "sweep" / row["folder"] / "map.npz")
+        np.testing.assert_array_equal(swept.mean, read_map_npz(single / "map.npz").mean)
+        curves = np.load(tmp_path / "sweep" / row["folder"] / "curves.npz")
+        assert curves["roc_fpr"][-1] == curves["roc_tpr"][-1] == 1.0
+
+
+def test_an_interrupted_sweep_skips_the_runs_done_and_a_failing_run_is_recorded(tmp_path):
+    log = tmp_path / "log"
+    assert main(["simulate", "--out", str(log), "--set", "n_scans=5", "--set", "n_azimuths=60"]) == 0
+    pngs = sorted((log / "radar").glob("*.png"))
+    good = pngs[3].read_bytes()
+    pngs[3].write_bytes(b"not a png")                       # runs that read 4 scans or more fail there
+    config = load_config(log / "log.yaml")
+    grid = [("source.max_scans", ["2", "5"]), ("detector.pfa", ["1e-3", "1e-4"])]
+    out = tmp_path / "sweep"
+    report = run_sweep(config, grid, seeds=[0], out=out, workers=2, say=lambda text: None)
+    assert (report.ok, report.failed) == (2, 2)
+    failed = [r for r in rows_of(out) if r["status"] == "failed"]
+    assert sorted(r["source.max_scans"] for r in failed) == ["5", "5"]
+    assert all(f"{pngs[3]}: cannot decode PNG" in r["error"] and r["roc_auc"] == "" for r in failed)
+
+    # started again: the two done are skipped, the two failed run again (and fail again)
+    said = []
+    report = run_sweep(config, grid, seeds=[0], out=out, workers=2, say=said.append)
+    assert (report.skipped, report.ok, report.failed) == (2, 0, 2)
+    assert said[0] == f"sweep     2 of 4 runs already done in {out / RESULTS_FILE}; running the other 2"
+    assert len(rows_of(out)) == 4
+
+    # a run cut off before its row was written is run again; the others are not
+    rows = rows_of(out)
+    with (out / RESULTS_FILE).open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(r for r in rows if not (r["status"] == "ok" and r["detector.pfa"] == "1e-4"))
+    pngs[3].write_bytes(good)                            # and the log is mended
+    report = run_sweep(config, grid, seeds=[0], out=out, workers=1, say=lambda text: None)
+    assert (report.skipped, report.ok, report.failed) == (1, 3, 0)
+    assert sorted(r["status"] for r in rows_of(out)) == ["ok"] * 4
+
+
+def test_the_plan_is_the_cartesian_product_with_every_seed():
+    runs = plan_runs(parse_grid(["detector.pfa=1e-3,1e-4", "filter.type=moment,particle,evidential"]), seeds=[0, 1])
+    assert len(runs) == 12 and len({r.run_id for r in runs}) == 12
+    assert runs[0].run_id == "detector.pfa=1e-3,filter.type=moment,seed=0"
+    assert runs[0].overrides == ["detector.pfa=1e-3", "filter.type=moment", "seed=0"]
+
+
+@pytest.mark.parametrize("grid, message", [
+    (["detector.pfa"], "expected KEY=VALUE"),
+    (["detector.pfa=1e-3,"], "--grid 'detector.pfa=1e-3,': an empty value"),
+    (["detector.pfa=1e-3,1e-3"], "a value is given twice"),
+    (["detector.pfa=1e-3", "detector.pfa=1e-4"], "--grid detector.pfa: given twice"),
+    (["seed=1,2"], "the seed is swept with --seeds N"),
+])
+def test_bad_grids(grid, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        parse_grid(grid)
+
+
+def test_a_bad_value_fails_before_any_cluster_starts(tmp_path, capsys):
+    code = main(["sweep", "default", "--grid", "detector.pfa=1e-3,2", "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert code == 1 and err.startswith("radarmap: config error: run detector.pfa=2,seed=0: detector.pfa: must be in")
+    assert not (tmp_path / "s").exists()
+
+
+def test_results_of_another_sweep_are_not_mixed_in(tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / RESULTS_FILE).write_text("run,status,error,seed,filter.type\n")
+    with pytest.raises(ConfigError, match="holds another sweep's columns"):
+        run_sweep(base(), GRID, seeds=[0], out=out, say=lambda text: None)
