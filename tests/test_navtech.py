@@ -224,3 +224,47 @@ def test_the_real_oxford_scans_round_trip(oxford_path):
         received = list(navtech(emu.port, max_scans=3))
     for got, want in zip(received, expected, strict=True):
         assert_same_scan(got, want)
+
+
+def test_a_new_configuration_mid_stream_is_adopted_and_the_stream_restarted():
+    """A radar that changes its range mid-revolution: the revolution begun is dropped, the next
+    ones come with the new bin count, and the client starts the stream again."""
+    from radarmap.formats import colossus
+    from radarmap.formats.colossus import MessageType, RadarConfiguration
+
+    def configuration(bins):
+        return colossus.encode_message(MessageType.CONFIGURATION, colossus.encode_configuration(
+            RadarConfiguration(azimuth_samples=4, bin_size_m=0.5, range_in_bins=bins, encoder_size=400,
+                               rotation_hz=4.0, packet_rate=16)))
+
+    def row(k, azimuth, bins):
+        fft = colossus.FftRow(k, azimuth, 1_700_000_000_000_000_000 + k * 62_500_000, np.full(bins, k % 200, np.uint8))
+        return colossus.encode_message(MessageType.FFT_DATA, colossus.encode_fft(fft, high_precision=False))
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    starts = []
+
+    def radar():
+        connection, _ = server.accept()
+        with connection:
+            connection.sendall(configuration(8))
+            starts.append(connection.recv(22))
+            stream = [row(k, 100 * (k % 4), 8) for k in range(6)]           # one revolution and a half
+            stream.append(configuration(5))
+            stream += [row(k, 100 * (k % 4), 5) for k in range(6, 16)]      # its other half, two whole ones
+            connection.sendall(b"".join(stream))
+            starts.append(connection.recv(22))
+            time.sleep(1.0)
+
+    thread = threading.Thread(target=radar, daemon=True)
+    thread.start()
+    try:
+        source = navtech(server.getsockname()[1], max_scans=3)
+        scans = list(source)
+    finally:
+        server.close()
+    assert [s.power.shape for s in scans] == [(4, 8), (4, 5), (4, 5)]
+    assert source.report()["revolutions_dropped"] == 2      # the half begun, and its other half
+    assert all(message[17] == MessageType.START_NON_CONTOUR_FFT_DATA for message in starts[:2])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import time
 from collections.abc import Iterator
@@ -190,9 +191,13 @@ class NavtechSource(ScanSource):
             raise DataError(f"navtech {self.address}: configuration message: {config.azimuth_samples} azimuths x "
                             f"{config.range_in_bins} bins; expected both above 0")
         previous = self.configuration
-        if previous is not None and (previous.azimuth_samples, previous.encoder_size) != (
-                config.azimuth_samples, config.encoder_size):
-            self._assembler = None
+        geometry = (config.azimuth_samples, config.encoder_size, config.range_in_bins, config.data_width_bytes)
+        if previous is not None and self._assembler is not None and geometry != (
+                previous.azimuth_samples, previous.encoder_size, previous.range_in_bins, previous.data_width_bytes):
+            # a revolution begun under the old geometry cannot be finished under the new one
+            self._assembler.abandon()
+            self._assembler = dataclasses.replace(self._assembler, azimuth_samples=config.azimuth_samples,
+                                                  encoder_size=config.encoder_size)
         self.configuration = config
         # the radar sends a float32: take the shortest decimal that it stands for (0.175, not 0.17499999701976776)
         self._bin_size_m = float(np.format_float_positional(np.float32(config.bin_size_m), unique=True))
