@@ -1,6 +1,6 @@
 # The README's detector x Pfa x filter study on the simulated car park, run with
 #   radarmap sweep configs/study.yaml --grid detector.type=ca,os,go,so \
-#     --grid detector.pfa=1e-3,1e-4,1e-5,1e-6 --grid filter.type=binary_bayes,moment,evidential \
+#     --grid detector.pfa=1e-3,1e-4,1e-5,1e-6 --grid filter.type=binary_bayes,moment \
 #     --seeds 2 --out out/study
 # The car park of experiment 2 at half the azimuths (200 per scan, 198 scans), Swerling I
 # likelihoods with misses at a 30 dB target prior; each filter at its defaults.
