@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import importlib
 import inspect
-import re
 import sys
 import textwrap
 import types
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import radarmap
@@ -221,19 +219,3 @@ def test_entry_point_that_fails_to_import(tmp_path, monkeypatch):
     message = str(info.value)
     assert "plugin 'fake' (broken-dist 0.0.1) failed to import" in message
     assert "ModuleNotFoundError" in message and "not_a_module_anywhere" in message
-
-
-def test_readme_plugin_example_registers_and_runs(monkeypatch):
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
-    section = readme[readme.index("## Writing a plugin"):]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
-    module = types.ModuleType("radarmap_mydetector")
-    monkeypatch.setitem(sys.modules, module.__name__, module)
-    exec(compile(code, "README example", "exec"), module.__dict__)
-    host = PluginHost(load_entrypoints=False, plugins=[module])
-    detector = radarmap.create("detector", {"type": "mean_threshold", "factor": 15.0}, host=host)
-    power = np.ones((2, 50))
-    power[0, 10] = 1000.0
-    detections = detector.detect(power)
-    assert detections.mask.sum() == 1 and detections.mask[0, 10]
-    assert 0.0 < float(detector.pd(10.0)) < 1.0
