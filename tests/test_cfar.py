@@ -321,3 +321,13 @@ def test_goodness_of_fit_prefers_the_true_model():
     assert fits["weibull"]["shape"] == pytest.approx(1.0, abs=4 * 0.78 / math.sqrt(20_000))
     spiky = models["weibull"].sample((50_000,), rng, scale=1.0) ** 3   # Weibull of shape 2/3
     assert models["weibull"].goodness_of_fit(spiky)["ks"] < models["exponential"].goodness_of_fit(spiky)["ks"] / 5
+
+
+def test_the_so_term_by_horners_rule_equals_the_term_by_term_sum():
+    rng = np.random.default_rng(8)
+    t = rng.uniform(0.0, 200.0, 3000)
+    n1 = rng.integers(1, 33, 3000).astype(float)
+    n2 = rng.integers(0, 33, 3000).astype(float)
+    fast, slow = theory._log_so_term(t, n1, n2), theory._log_so_term_reference(t, n1, n2)
+    assert np.array_equal(np.isneginf(fast), n2 == 0)
+    np.testing.assert_allclose(fast[n2 > 0], slow[n2 > 0], rtol=1e-12, atol=1e-12)

@@ -100,7 +100,37 @@ def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.n
 
 def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     """log E[exp(-t U) 1{U < V}] for U, V the means of n1 and n2 unit exponentials:
-    ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + t/n1 + a)^-(n1+i)`` with ``a = n2 / n1``."""
+    ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + t/n1 + a)^-(n1+i)`` with ``a = n2 / n1``.
+
+    Evaluated as ``-n1 log(1 + t/n1 + a) + log P(r)`` with ``r = a / (1 + t/n1 + a)`` in (0, 1)
+    and ``P`` the polynomial of the binomial coefficients, by Horner's rule, once per distinct
+    window (n1, n2): a scan has few, so the per-bin cost is ``n2`` multiply-adds.
+    """
+    t, n1, n2 = np.broadcast_arrays(np.asarray(t, float), np.asarray(n1, float), np.asarray(n2, float))
+    out = np.full(t.shape, -np.inf)
+    t_flat, out_flat, n1_flat, n2_flat = t.ravel(), out.reshape(-1), n1.ravel(), n2.ravel()
+    # group the bins by window with one integer sort (np.unique over pairs sorts far slower)
+    key = n1_flat.astype(np.int64) * (int(n2_flat.max(initial=0)) + 1) + n2_flat.astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1]]) if key.size else np.empty(0, int)
+    for members in np.split(order, starts[1:]) if key.size else []:
+        m1, m2 = n1_flat[members[0]], n2_flat[members[0]]
+        if m2 < 1:
+            continue
+        a = m2 / m1
+        i = np.arange(int(m2))
+        coefficients = np.exp(gammaln(m1 + i) - gammaln(i + 1) - gammaln(m1))
+        base = 1.0 + t_flat[members] / m1 + a
+        r = a / base
+        poly = np.full(members.size, coefficients[-1])
+        for c in coefficients[-2::-1]:
+            poly = poly * r + c
+        out_flat[members] = np.log(poly) - m1 * np.log(base)
+    return out
+
+
+def _log_so_term_reference(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """:func:`_log_so_term` term by term in log space; tests check one against the other."""
     t, n1, n2 = np.broadcast_arrays(np.asarray(t, float), np.asarray(n1, float), np.asarray(n2, float))
     a = n2 / n1
     base = np.log1p(t / n1 + a)
