@@ -6,14 +6,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
 from radarmap.cli import main
-from radarmap.formats import oxford
 from radarmap.mapio import read_map_npz, read_truth_npz
 
 SMALL = ["--set", "source.n_scans=6", "--set", "source.n_azimuths=120", "--set", "source.n_bins=300",

@@ -9,7 +9,7 @@ import pytest
 from scipy.special import logit
 
 import radarmap
-from radarmap import BuildContext, ConfigError, Detections, GridSpec, Likelihoods, Pose2D
+from radarmap import BuildContext, ConfigError, Detections, GridSpec, Pose2D
 from radarmap.projection import project_to_grid
 from radarmap_plugins.likelihoods.constant import inverse_model_likelihoods
 from radarmap_plugins.likelihoods.swerling1 import shadow, snr_estimate, snr_std

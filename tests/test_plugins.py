@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import inspect
-import sys
 import textwrap
 import types
 from dataclasses import dataclass
@@ -12,7 +11,6 @@ from pathlib import Path
 
 import pytest
 
-import radarmap
 from radarmap import PluginError, hookimpl, hookspecs
 from radarmap.plugin_manager import BUILTIN_PLUGINS, PluginHost, hook_names
 from radarmap.registry import KINDS, Registry

@@ -295,15 +295,17 @@ def test_inconsistent_bin_count_mid_revolution(tmp_path, context):
         list(source(fft_bag(tmp_path / "lie", radar, edit=lie), context))
 
 
+def edit(field, value, at):
+    """A message editor for fft_bag: set ``field`` of message number ``at`` to ``value``."""
+    def apply(index, msg):
+        if index == at:
+            setattr(msg, field, value)
+        return msg
+    return apply
+
+
 def test_bad_encoder_counts_and_timestamps(tmp_path, context):
     radar = synthetic_radar()
-
-    def edit(field, value, at):
-        def apply(index, msg):
-            if index == at:
-                setattr(msg, field, value)
-            return msg
-        return apply
 
     cases = [
         (edit("azimuth", ENCODER_SIZE + 1, 7), r"message 7: azimuth: encoder count 5601 is not below the encoder"),
@@ -321,13 +323,6 @@ def test_bad_encoder_counts_and_timestamps(tmp_path, context):
 
 def test_skip_drops_the_revolution_of_a_bad_message_and_goes_on(tmp_path, context):
     radar = synthetic_radar(full=4)
-
-    def edit(field, value, at):
-        def apply(index, msg):
-            if index == at:
-                setattr(msg, field, value)
-            return msg
-        return apply
 
     def shorten(index, msg):
         if index == 20:

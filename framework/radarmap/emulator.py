@@ -72,11 +72,7 @@ class OxfordLog:
         if not radar.is_dir():
             raise DataError(f"{self.path}: not an Oxford-format log (expected a radar/ folder of polar PNGs; "
                             "radarmap simulate writes one)")
-        self.files = sorted(radar.glob("*.png"), key=lambda f: (len(f.stem), f.stem))
-        bad = [f for f in self.files if not f.stem.isdigit()]
-        if bad:
-            raise DataError(f"{bad[0]}: file name is not a UNIX timestamp in microseconds "
-                            "(expected radar/<timestamp>.png)")
+        self.files = oxford.scan_files(radar)
         if not self.files:
             raise DataError(f"{radar}: holds no .png scans")
         first = oxford.decode_polar_png(self.files[0])

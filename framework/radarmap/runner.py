@@ -23,7 +23,7 @@ from .files import atomic_write, staging_directory
 from .metrics import evaluate
 from .pipeline import STAGES, Assembly
 from .plugin_manager import own_distribution
-from .types import OccupancyMap
+from .types import GroundTruth, OccupancyMap
 
 RUN_FILE = "run.json"
 #: the errors of at most this many skipped scans are listed in run.json (all are counted)
@@ -41,11 +41,14 @@ class RunReport:
     occupancy_map : OccupancyMap
     outputs : list of Path
         Files written, in the output folder.
+    truth : GroundTruth or None
+        The source's ground truth on the map's grid, where it has one (the metrics' reference).
     """
 
     record: dict[str, Any]
     occupancy_map: OccupancyMap
     outputs: list[Path]
+    truth: GroundTruth | None = None
 
 
 def _clean(value: Any) -> Any:
@@ -92,22 +95,20 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     pipeline = assembly.pipeline
     started = _now()
     checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
-    after_step = None
-    if checkpoint_every is not None:
-        if config is None:
-            raise ValueError("execute: checkpoints need the configuration the assembly was built from")
+    if checkpoint_every is not None and config is None:
+        raise ValueError("execute: checkpoints need the configuration the assembly was built from")
 
-        def after_step(step) -> None:
-            if pipeline.summary.scans_processed % checkpoint_every == 0:
-                assembly.output_dir.mkdir(parents=True, exist_ok=True)
-                write_checkpoint(checkpoint_path, pipeline, config, config_file)
+    def save_checkpoint(step) -> None:
+        if pipeline.summary.scans_processed % checkpoint_every == 0:
+            assembly.output_dir.mkdir(parents=True, exist_ok=True)
+            write_checkpoint(checkpoint_path, pipeline, config, config_file)
 
+    skip = 0
     if resume is not None:
         restore(pipeline, resume)
         skip = 0 if getattr(pipeline.source, "live", False) else resume.scans_yielded
-        summary = pipeline.run(resume=resume.summary, skip_scans=skip, after_step=after_step)
-    else:
-        summary = pipeline.run(after_step=after_step)
+    summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
+                           after_step=save_checkpoint if checkpoint_every is not None else None)
     if summary.scans_processed == 0:
         raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
     occupancy_map = pipeline.filter.map()
@@ -180,7 +181,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         raise DataError(f"{out}: cannot write outputs: {exc}") from exc
     if checkpoint_every is not None or resume is not None:
         checkpoint_path.unlink(missing_ok=True)           # the run is complete: nothing to resume
-    return RunReport(_clean(record), occupancy_map, outputs)
+    return RunReport(_clean(record), occupancy_map, outputs, truth)
 
 
 def _describe(source: Any) -> str:

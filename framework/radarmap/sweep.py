@@ -107,10 +107,8 @@ def execute_run(config: RawConfig, spec: RunSpec, folder: str) -> dict[str, Any]
     try:
         assembly = build_pipeline(apply_overrides(config, spec.overrides), output_dir=folder)
         report = execute(assembly, config_file=config.origin)
-        truth_of = getattr(assembly.pipeline.source, "ground_truth", None)
-        truth = truth_of(assembly.pipeline.grid) if truth_of is not None else None
-        if truth is not None:
-            arrays = curves(report.occupancy_map, truth)
+        if report.truth is not None:
+            arrays = curves(report.occupancy_map, report.truth)
             atomic_write(Path(folder) / CURVES_FILE, lambda tmp: _save_npz(tmp, arrays))
         row.update(report.record["metrics"] or {})
         row.update(status="ok", wall_time_s=report.record["wall_time_s"],

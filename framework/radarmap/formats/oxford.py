@@ -83,6 +83,22 @@ def read_grayscale_png(path: Path) -> np.ndarray:
     return pixels
 
 
+def scan_files(radar: Path) -> list[Path]:
+    """The ``<timestamp>.png`` scans of a log's ``radar/`` folder, in time order.
+
+    Raises
+    ------
+    DataError
+        If a ``.png`` name is not a UNIX timestamp in microseconds.
+    """
+    files = sorted(Path(radar).glob("*.png"), key=lambda f: (len(f.stem), f.stem))
+    bad = [f for f in files if not f.stem.isdigit()]
+    if bad:
+        raise DataError(f"{bad[0]}: file name is not a UNIX timestamp in microseconds "
+                        "(expected radar/<timestamp>.png)")
+    return files
+
+
 def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarImage:
     """Read and check one Oxford polar PNG.
 

@@ -15,7 +15,7 @@ from radarmap import BuildContext, DataError, Pose2D, Scan, ScanSource, SourcePa
 from radarmap.formats import colossus, oxford
 from radarmap.formats.colossus import MessageType, ProtocolError, RadarConfiguration
 
-from .revolutions import Revolution, RevolutionAssembler
+from .revolutions import Revolution, RevolutionAssembler, counts_to_power
 
 _RECEIVE_BYTES = 65536
 _MAX_BACKOFF_S = 8.0
@@ -289,12 +289,8 @@ class NavtechSource(ScanSource):
 
     def _scan(self, revolution: Revolution) -> Scan:
         p, config = self.params, self.configuration
-        if revolution.counts.dtype == np.uint8:
-            power = oxford.counts_to_power(revolution.counts, p.db_per_count)
-        else:
-            power = 10.0 ** (revolution.counts * (p.db_per_count_16bit / 10.0))
         index = self.n_scans_yielded
-        return Scan(power=power,
+        return Scan(power=counts_to_power(revolution.counts, p.db_per_count, p.db_per_count_16bit),
                     azimuths_rad=oxford.encoder_to_azimuth(revolution.encoders, config.encoder_size),
                     resolution_m=p.resolution_m if p.resolution_m is not None else self._bin_size_m,
                     timestamp_us=int(revolution.timestamps_us[0]),

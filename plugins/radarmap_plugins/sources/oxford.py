@@ -86,13 +86,9 @@ class OxfordSource(ScanSource):
                               "with radar/ and gt/radar_odometry.csv (give it with --set source.path=DIR)")
         if not radar.is_dir():
             raise ConfigError(f"source.path: {params.path} has no radar/ folder of polar PNG scans")
-        self._files = sorted(radar.glob("*.png"), key=lambda f: (len(f.stem), f.stem))
+        self._files = oxford.scan_files(radar)
         if not self._files:
             raise ConfigError(f"source.path: {radar} holds no .png scans")
-        bad = [f.name for f in self._files if not f.stem.isdigit()]
-        if bad:
-            raise DataError(f"{radar / bad[0]}: file name is not a UNIX timestamp in microseconds "
-                            "(expected radar/<timestamp>.png)")
         self._odometry_path = params.path / "gt" / "radar_odometry.csv"
         if params.poses == "odometry" and not self._odometry_path.is_file():
             raise ConfigError(f"source.poses: odometry, but {self._odometry_path} does not exist "

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from radarmap.formats import oxford
+
 
 @dataclass(frozen=True)
 class Revolution:
@@ -101,3 +103,10 @@ class RevolutionAssembler:
                           timestamps_us=np.array([rows[i][1] for i in order], dtype=np.int64),
                           counts=np.stack([rows[i][2] for i in order]),
                           missing=missing)
+
+
+def counts_to_power(counts: np.ndarray, db_per_count: float, db_per_count_16bit: float) -> np.ndarray:
+    """Sensor counts (uint8 or uint16) to linear power, ``10 ** (count * dB per count / 10)``, shape kept."""
+    if counts.dtype == np.uint8:
+        return oxford.counts_to_power(counts, db_per_count)
+    return 10.0 ** (counts * db_per_count_16bit / 10.0)

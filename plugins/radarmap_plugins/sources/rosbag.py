@@ -51,6 +51,8 @@ from rosbags.typesys.store import Typestore
 from radarmap import BuildContext, ConfigError, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
 from radarmap.formats import oxford
 
+from .revolutions import counts_to_power
+
 # The project's own .msg texts, written from the field lists of navtech-protocol.md section 11.
 # They are registered only for types whose definitions the bag does not carry.
 RADAR_FFT_DATA_MSG = """\
@@ -542,13 +544,6 @@ def assemble_revolutions(batches: Iterable[tuple[int, AzimuthRows]], *, azimuth_
             previous_encoder = encoder
     if building is not None and (revolution := close(bounded_after=False)) is not None:
         yield revolution
-
-
-def counts_to_power(counts: np.ndarray, db_per_count: float, db_per_count_16bit: float) -> np.ndarray:
-    """Sensor counts (uint8 or uint16) to linear power, ``10 ** (count * dB per count / 10)``, shape kept."""
-    if counts.dtype == np.uint8:
-        return oxford.counts_to_power(counts, db_per_count)
-    return 10.0 ** (counts * db_per_count_16bit / 10.0)
 
 
 def _listing(topics: dict[str, str | None]) -> str:
