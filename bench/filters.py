@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 import radarmap  # noqa: E402
 from radarmap import BuildContext, CellMeasurements, GridSpec  # noqa: E402
 from radarmap.config import RawConfig  # noqa: E402
-from radarmap.pipeline import STAGES, build_pipeline  # noqa: E402
+from radarmap.pipeline import build_pipeline  # noqa: E402
 
 OXFORD = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
 N_CELLS = 200_000
@@ -79,7 +79,7 @@ def pipeline_rate() -> tuple[str, int, float, dict[str, float]]:
     pipeline = build_pipeline(RawConfig(config, None, "bench")).pipeline
     steps = list(pipeline.steps())
     timed = steps[1:]                                    # the first scan compiles the kernels
-    per_stage = {stage: 1e3 * statistics.mean(s.timings_s.get(stage, 0.0) for s in timed) for stage in STAGES}
+    per_stage = {stage: 1e3 * statistics.mean(s.timings_s.get(stage, 0.0) for s in timed) for stage in timed[0].timings_s}
     return what, len(timed), 1e3 / sum(per_stage.values()), per_stage
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from radarmap.config import load_config
+import radarmap
 from radarmap.pipeline import build_pipeline
 from radarmap_plugins.filters.particle_kernels import draw_likelihoods
 
@@ -26,7 +26,7 @@ PLACES = {"near range (5 m)": 5.0, "post (47 m)": 47.1, "multipath (94 m)": 94.1
 
 
 def main() -> list[tuple[str, int, float, float]]:
-    assembly = build_pipeline(load_config(REPO / "configs" / "experiment1.yaml"), output_dir="/tmp")
+    assembly = build_pipeline(radarmap.read_config(REPO / "configs" / "experiment1.yaml"), output_dir="/tmp")
     pipeline = assembly.pipeline
     cells = np.arange(pipeline.grid.n_cells)
     ranges = (cells + 0.5) * pipeline.grid.resolution_m

@@ -21,10 +21,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from radarmap.config import apply_overrides, load_config
+import radarmap
 from radarmap.mapio import read_map_npz
 from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "experiment2.yaml"
@@ -55,8 +54,7 @@ def run_variant(label: str, cache: Path) -> tuple[dict, Path]:
     folder = cache / slug(label)
     record = folder / "run.json"
     if not record.is_file():
-        config = apply_overrides(load_config(CONFIG), VARIANTS[label])
-        execute(build_pipeline(config, output_dir=folder), config_file=str(CONFIG))
+        radarmap.run(CONFIG, overrides=VARIANTS[label], out=folder)
     return json.loads(record.read_text()), folder / "map.npz"
 
 
@@ -111,7 +109,7 @@ def main(cache: Path) -> str:
     figures = REPO / "docs" / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     maps_figure(results, figures / "experiment2_maps.png")
-    pipeline = build_pipeline(load_config(CONFIG), output_dir=tempfile.gettempdir()).pipeline
+    pipeline = build_pipeline(radarmap.read_config(CONFIG), output_dir=tempfile.gettempdir()).pipeline
     truth = pipeline.source.ground_truth(pipeline.grid)
     section_figure(results, truth, figures / "experiment2_section.png")
     lines = ["| filter and likelihoods | " + " | ".join(METRICS) + " | filter ms per scan |",

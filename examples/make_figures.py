@@ -18,10 +18,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import radarmap
-from radarmap.config import apply_overrides, load_config
 from radarmap.geometry import bin_positions
 from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = REPO / "docs" / "figures"
@@ -35,8 +33,7 @@ CARPARK_RUNS = {
 
 def run(config: Path, overrides: list[str]) -> radarmap.OccupancyMap:
     with tempfile.TemporaryDirectory() as out:
-        assembly = build_pipeline(apply_overrides(load_config(config), overrides), output_dir=out)
-        report = execute(assembly)
+        report = radarmap.run(config, overrides=overrides, out=out)
     return report.occupancy_map, report.record
 
 
@@ -57,7 +54,7 @@ def maps_auc(maps: dict) -> list[float]:
 def carpark() -> str:
     maps = {name: run(REPO / "configs" / "default.yaml", overrides) for name, overrides in CARPARK_RUNS.items()}
     (default_map, record), (clamped_map, _) = maps.values()
-    source = build_pipeline(load_config(REPO / "configs" / "default.yaml")).pipeline.source
+    source = build_pipeline(radarmap.read_config(REPO / "configs" / "default.yaml")).pipeline.source
     truth = source.ground_truth(default_map.spec)
 
     figure = Figure(figsize=(10, 12), layout="constrained")

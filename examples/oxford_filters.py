@@ -18,9 +18,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from radarmap.config import apply_overrides, load_config
-from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
+import radarmap
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
@@ -41,9 +39,8 @@ def main(path: Path = DEFAULT) -> None:
     rows = []
     for label, overrides in VARIANTS.items():
         with tempfile.TemporaryDirectory() as out:
-            config = apply_overrides(load_config(REPO / "configs" / "oxford.yaml"),
-                                     [f"source.path={path}", *COMMON, *overrides])
-            report = execute(build_pipeline(config, output_dir=out))
+            report = radarmap.run(REPO / "configs" / "oxford.yaml", overrides=[f"source.path={path}", *COMMON, *overrides],
+                                  out=out)
         rows.append((label, report.occupancy_map, report.record["timings_ms_per_scan"]))
         print(f"{label}: {sum(report.record['timings_ms_per_scan'].values()):.0f} ms per scan", file=sys.stderr)
     figure = Figure(figsize=(12, 4.2 * len(rows)), layout="constrained")

@@ -40,3 +40,11 @@ def host() -> radarmap.PluginHost:
 def context() -> radarmap.BuildContext:
     return radarmap.BuildContext(grid=radarmap.GridSpec(), rng=np.random.default_rng(0))
 
+
+
+@pytest.fixture(scope="session")
+def fresh_install(tmp_path_factory):
+    """radarmap installed by pip, without extras, with the example plugin, in a new virtual environment."""
+    from venvs import install
+
+    return install(tmp_path_factory.mktemp("fresh_install"))

@@ -10,10 +10,7 @@ from PIL import Image
 
 import radarmap
 from radarmap import ConfigError, DataError
-from radarmap.config import load_config
 from radarmap.formats import oxford
-from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
 
 from test_radiate import assert_second_scan_fails, map_one_return
 
@@ -187,6 +184,6 @@ def test_the_automatic_resolution_is_recorded_as_null(tmp_path, log):
         "source: {type: boreas, path: .}\nnoise_model: exponential\ndetector: {type: fixed, pfa: 1.0e-3}\n"
         "likelihood: fixed_pd\nfilter: binary_bayes\ngrid: {resolution_m: 0.5, size_m: [10.0, 10.0]}\n"
         "output: {exporters: [npz]}\n")
-    report = execute(build_pipeline(load_config(tmp_path / "log.yaml"), output_dir=tmp_path / "out"))
+    report = radarmap.run(tmp_path / "log.yaml", out=tmp_path / "out")
     assert report.record["config"]["source"]["resolution_m"] is None
     assert report.record["scans"]["processed"] == 3

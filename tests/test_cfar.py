@@ -15,14 +15,10 @@ from scipy.special import comb
 import radarmap
 from radarmap import ConfigError
 from radarmap_plugins.detectors import cfar_theory as theory
-from radarmap_plugins.detectors.windows import (
-    half_window_sums,
-    half_window_sums_reference,
-    ordered_statistic,
-    ordered_statistic_reference,
-    window_sizes,
-)
+from radarmap_plugins.detectors.windows import half_window_sums, ordered_statistic, window_sizes
 from radarmap_plugins.sources.radar_model import draw_power
+
+from reference.cfar import half_window_sums_reference, log_so_term_reference, ordered_statistic_reference
 
 DETECTORS = ["fixed", "ca", "os", "go", "so"]
 CFAR = ["ca", "os", "go", "so"]
@@ -328,6 +324,6 @@ def test_the_so_term_by_horners_rule_equals_the_term_by_term_sum():
     t = rng.uniform(0.0, 200.0, 3000)
     n1 = rng.integers(1, 33, 3000).astype(float)
     n2 = rng.integers(0, 33, 3000).astype(float)
-    fast, slow = theory._log_so_term(t, n1, n2), theory._log_so_term_reference(t, n1, n2)
+    fast, slow = theory._log_so_term(t, n1, n2), log_so_term_reference(t, n1, n2)
     assert np.array_equal(np.isneginf(fast), n2 == 0)
     np.testing.assert_allclose(fast[n2 > 0], slow[n2 > 0], rtol=1e-12, atol=1e-12)

@@ -11,12 +11,11 @@ import textwrap
 import numpy as np
 import pytest
 
+import radarmap
 from radarmap.checkpoint import CHECKPOINT_FILE, read_checkpoint, restore, write_checkpoint
 from radarmap.cli import main
-from radarmap.config import apply_overrides, load_config
 from radarmap.mapio import read_map_npz
 from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
 
 N_SCANS = 7
 SMALL = [f"source.n_scans={N_SCANS}", "source.n_azimuths=60", "source.n_bins=240", "grid.resolution_m=0.5",
@@ -37,15 +36,13 @@ class Interrupted(Exception):
 
 
 def config_of(overrides):
-    from importlib import resources
-    with resources.as_file(resources.files("radarmap.configs") / "default.yaml") as path:
-        return apply_overrides(load_config(path), [*SMALL, *overrides, "output.exporters=[npz]"])
+    return radarmap.read_config("default", [*SMALL, *overrides, "output.exporters=[npz]"])
 
 
 @pytest.mark.parametrize("name", FILTERS)
 def test_resuming_gives_the_map_of_an_uninterrupted_run(tmp_path, name):
     config = config_of(FILTERS[name])
-    whole = execute(build_pipeline(config, output_dir=tmp_path / "whole"))
+    whole = radarmap.run(config, out=tmp_path / "whole")
 
     # the first run saves a checkpoint after scan 3 and is stopped after scan 5
     first = build_pipeline(config, output_dir=tmp_path / "cut")
@@ -62,7 +59,7 @@ def test_resuming_gives_the_map_of_an_uninterrupted_run(tmp_path, name):
 
     checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
     assert checkpoint.scans_yielded == 3 and checkpoint.summary.scans_processed == 3
-    resumed = execute(build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed"), resume=checkpoint)
+    resumed = radarmap.run(resume=checkpoint, out=tmp_path / "resumed")
     np.testing.assert_array_equal(resumed.occupancy_map.mean, whole.occupancy_map.mean)
     np.testing.assert_array_equal(resumed.occupancy_map.variance, whole.occupancy_map.variance)
     np.testing.assert_array_equal(resumed.occupancy_map.observations, whole.occupancy_map.observations)
@@ -114,13 +111,11 @@ def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
     script.write_text(textwrap.dedent(f"""
         import sys, time
         import numpy as np
-        from importlib import resources
+        import radarmap
         from radarmap import checkpoint
-        from radarmap.config import apply_overrides, load_config
         from radarmap.pipeline import build_pipeline
 
-        with resources.as_file(resources.files("radarmap.configs") / "default.yaml") as default:
-            config = apply_overrides(load_config(default), {overrides!r})
+        config = radarmap.read_config("default", {overrides!r})
         pipeline = build_pipeline(config, output_dir={str(tmp_path)!r}).pipeline
         steps = pipeline.steps()
         next(steps)
@@ -149,8 +144,8 @@ def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
     assert len(leftovers) == 1                            # the half-written file is beside, not in place
     checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
     assert checkpoint.scans_yielded == 1
-    whole = execute(build_pipeline(config, output_dir=tmp_path / "whole"))
-    resumed = execute(build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed"), resume=checkpoint)
+    whole = radarmap.run(config, out=tmp_path / "whole")
+    resumed = radarmap.run(resume=checkpoint, out=tmp_path / "resumed")
     np.testing.assert_array_equal(resumed.occupancy_map.mean, whole.occupancy_map.mean)
 
 

@@ -79,7 +79,7 @@ def test_plugins_lists_kind_name_plugin_and_version(capsys):
     rows = {tuple(line.split()[:3]) for line in lines[1:]}
     assert ("detector", "fixed", "radarmap_plugins.detectors") in rows
     assert ("source", "oxford", "radarmap_plugins.sources") in rows
-    assert ("observer", "observers", "radarmap_plugins.observers") in rows
+    assert ("observer", "(hooks)", "radarmap_plugins.observers.progress") in rows
 
 
 def test_simulate_then_map_the_log_through_the_oxford_reader(tmp_path, capsys):
@@ -127,6 +127,7 @@ def test_the_console_script_and_module_run_from_any_directory(tmp_path):
     assert result.stderr.startswith("radarmap: config error: nonexistent: no such config file")
 
 
+@pytest.mark.slow
 def test_default_run_maps_the_car_park(tmp_path, capsys):
     """The default pipeline over the whole car park loop: every output, and a map that ranks
     occupied cells well above free ones (the figure reported in the README)."""

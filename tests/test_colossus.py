@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from radarmap.formats import colossus as c
-from radarmap.formats.colossus import (
+from radarmap_plugins.navtech import codec as c
+from radarmap_plugins.navtech.codec import (
     HEADER_SIZE,
     SIGNATURE,
     FftRow,

@@ -8,10 +8,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import json
-import os
 import re
-import shutil
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -22,13 +19,11 @@ import pytest
 import radarmap
 from radarmap import ConfigError, ParameterError, hookspecs
 
+from venvs import RUN_TIMEOUT_S, completed
+
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "radarmap-example-plugin"
 DISTRIBUTION, VERSION = "radarmap-example-plugin", "0.1.0"
-#: pip installs radarmap's dependencies (numpy, scipy, numba, ...) from the local index and cache
-PIP_TIMEOUT_S = 1200
-RUN_TIMEOUT_S = 600
-NOT_SOURCES = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "dist", "out")
 
 
 @pytest.fixture(scope="module")
@@ -200,59 +195,15 @@ def test_the_sections_code_is_the_examples_code():
     assert any(lines in code for lang, code in blocks if lang == "toml")
 
 
-# -- installed with pip into a fresh virtual environment --------------------------------------
-
-
-def copy_sources(tmp: Path) -> tuple[Path, Path]:
-    """radarmap's working tree (what its pyproject packages) and the example, copied so that
-    their builds write nothing into the checkout."""
-    project = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
-    source = tmp / "radarmap"
-    source.mkdir()
-    for name in ("pyproject.toml", project["project"]["readme"]):
-        shutil.copy2(REPO / name, source / name)
-    for folder in sorted({Path(p).parts[0] for p in project["tool"]["setuptools"]["package-dir"].values()}):
-        shutil.copytree(REPO / folder, source / folder, ignore=NOT_SOURCES)
-    example = tmp / EXAMPLE.name
-    shutil.copytree(EXAMPLE, example, ignore=NOT_SOURCES)
-    return source, example
-
-
-def fresh_virtualenv(path: Path) -> tuple[Path, list[str]]:
-    """A new virtual environment and the pip command that installs into it: this interpreter's
-    pip with ``--python`` (pip >= 22.3), which spares installing pip into it, else its own."""
-    pip_version = subprocess.run([sys.executable, "-m", "pip", "--version"], capture_output=True, text=True)
-    major_minor = tuple(int(x) for x in re.findall(r"pip (\d+)\.(\d+)", pip_version.stdout)[0]) if (
-        pip_version.returncode == 0) else (0, 0)
-    outer = major_minor >= (22, 3)
-    subprocess.run([sys.executable, "-m", "venv", *(["--without-pip"] if outer else []), str(path)],
-                   check=True, timeout=PIP_TIMEOUT_S)
-    python = path / ("Scripts" if os.name == "nt" else "bin") / "python"
-    return python.parent, ([sys.executable, "-m", "pip", "--python", str(python)] if outer
-                           else [str(python), "-m", "pip"])
-
-
-def completed(args: list[str], **kwargs) -> subprocess.CompletedProcess:
-    process = subprocess.run(args, capture_output=True, text=True, **kwargs)
-    assert process.returncode == 0, f"{' '.join(args)} exited {process.returncode}:\n{process.stdout}\n{process.stderr}"
-    return process
+# -- installed with pip into a fresh virtual environment (tests/venvs.py) ---------------------
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """A fresh virtual environment with radarmap and the example installed by pip; its bin folder
-    and the environment its commands run in (entry points loaded)."""
-    tmp = tmp_path_factory.mktemp("example_plugin")
-    source, example = copy_sources(tmp)
-    bin_dir, pip = fresh_virtualenv(tmp / "venv")
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("RADARMAP_DISABLE_PLUGIN_AUTOLOAD", "RADARMAP_LOAD_PLUGINS", "PYTHONPATH", "PYTHONHOME")}
-    # --no-compile: the modules a command imports are compiled when first imported, not all at install
-    completed([*pip, "install", "--no-compile", "--disable-pip-version-check", str(source), str(example)],
-              env=env, timeout=PIP_TIMEOUT_S)
-    return tmp, bin_dir, env
+def installed(fresh_install):
+    return fresh_install
 
 
+@pytest.mark.slow
 def test_radarmap_plugins_lists_the_example_with_its_version(installed):
     tmp, bin_dir, env = installed
     listing = completed([str(bin_dir / "radarmap"), "plugins"], env=env, cwd=tmp, timeout=RUN_TIMEOUT_S).stdout
@@ -260,6 +211,7 @@ def test_radarmap_plugins_lists_the_example_with_its_version(installed):
     assert re.search(r"^detector +os +radarmap_plugins\.detectors +radarmap ", listing, re.M), listing
 
 
+@pytest.mark.slow
 def test_radarmap_run_selects_the_example_from_yaml(installed):
     tmp, bin_dir, env = installed
     yaml_block = next(code for lang, code in code_blocks(writing_a_plugin_section()) if lang == "yaml")

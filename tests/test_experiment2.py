@@ -7,23 +7,18 @@ README's experiment-2 table lists both.
 
 from __future__ import annotations
 
-from importlib import resources
-
 import pytest
 
-from radarmap.config import apply_overrides, load_config
-from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
+import radarmap
+
+pytestmark = pytest.mark.slow
 
 PARTICLE = ["likelihood.non_detection=snr_prior", "likelihood.prior_snr_db=30", "likelihood.shadow_snr_db=null"]
 CLASSICAL = ["likelihood.type=constant", "filter.type=binary_bayes"]
 
 
 def metrics_of(overrides: list[str], out) -> dict:
-    config_file = resources.files("radarmap.configs") / "experiment2.yaml"
-    with resources.as_file(config_file) as path:
-        config = apply_overrides(load_config(path), [*overrides, "output.exporters=[npz]"])
-        report = execute(build_pipeline(config, output_dir=out))
+    report = radarmap.run("experiment2", overrides=[*overrides, "output.exporters=[npz]"], out=out)
     assert report.record["scans"]["processed"] == 198
     return report.record["metrics"]
 

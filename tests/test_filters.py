@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from filterpy.monte_carlo import resampling as filterpy_resampling
 from scipy import special, stats
 from scipy.special import expit
 
@@ -19,7 +20,10 @@ from radarmap import BuildContext, CellMeasurements, GridSpec
 from radarmap_plugins.filters.evidential import dempster, sensor_masses
 from radarmap_plugins.filters.moment import truncated_mean, truncated_variance
 from radarmap_plugins.filters.moment_kernels import digamma, trigamma
-from radarmap_plugins.filters.particle_kernels import full_update_reference, stratified_reference
+from radarmap_plugins.filters.particle_kernels import _stratified
+
+from reference.moment import moment_update_reference
+from reference.particles import full_update_reference, stratified_reference, systematic_reference
 
 N_CELLS = 2000
 
@@ -166,6 +170,75 @@ def test_stratified_resampling_avoids_the_systematic_trap():
     assert abs(mean.mean() - true_mean) < 4 * mean.std() / math.sqrt(mean.size) + 1e-3     # O(1/M) ratio bias
 
 
+def test_systematic_resampling_of_identical_rows_collapses_onto_one_likelihood_sample():
+    """The trap itself, on the references: N identical rows of M candidates laid out row by row
+    (as after the prior). Systematic resampling's comb hits the same place in every row, so all
+    N picks share one likelihood sample j; stratified resampling's do not."""
+    rng = np.random.default_rng(13)
+    n_particles, n_samples = 50, 20
+    weights = np.tile(rng.random(n_samples), n_particles)[None, :]
+    systematic = systematic_reference(weights, n_particles, rng)[0]
+    stratified = stratified_reference(weights, n_particles, rng)[0]
+    assert np.unique(systematic % n_samples).size == 1
+    assert np.unique(stratified % n_samples).size > n_samples // 2
+    assert (systematic // n_samples).tolist() == list(range(n_particles))      # one pick per row
+
+
+def _weights(kind: str, size: int, rng: np.random.Generator) -> np.ndarray:
+    """Normalised weights. ``dyadic``: counts over 2**20, so that every cumulative sum is exact
+    and the total is 1.0 (filterpy assumes it; the kernel scales by the total), with many zero
+    weights; ``float``: arbitrary positive weights divided by their sum."""
+    if kind == "dyadic":
+        return rng.multinomial(2**20, rng.dirichlet(np.full(size, 0.3))) / 2.0**20
+    weights = rng.random(size)
+    return weights / weights.sum()
+
+
+def _feed_filterpy(monkeypatch, uniforms: np.ndarray) -> None:
+    """Make filterpy's resampling draw ``uniforms``: it calls ``numpy.random.random``, imported
+    into its module by name (``random(N)`` for stratified, ``random()`` for systematic)."""
+    def random(size=None):
+        if size is None:
+            assert uniforms.size == 1
+            return float(uniforms.item())
+        assert size == uniforms.size
+        return uniforms.ravel().copy()
+    monkeypatch.setattr(filterpy_resampling, "random", random)
+
+
+@pytest.mark.parametrize("kind", ["dyadic", "float"])
+@pytest.mark.parametrize("size", [1, 7, 100, 1000])
+def test_stratified_resampling_equals_filterpys_on_the_same_uniforms(monkeypatch, kind, size):
+    for seed in range(5):
+        weights = _weights(kind, size, np.random.default_rng(100 * size + seed))
+        uniforms = np.random.default_rng(seed).random(size)
+        _feed_filterpy(monkeypatch, uniforms)
+        expected = filterpy_resampling.stratified_resample(weights)
+        # the particle filter's kernel: it draws one uniform per stratum from the generator
+        rng = np.random.default_rng(seed)
+        chosen = np.empty(size, dtype=np.int64)
+        _stratified(np.cumsum(weights), size, rng, chosen)
+        after = np.random.default_rng(seed)
+        after.random(size)
+        assert rng.random() == after.random()         # it drew exactly those uniforms
+        np.testing.assert_array_equal(chosen, expected)
+        # and the numpy reference the tests use
+        reference = stratified_reference(weights[None, :], size, np.random.default_rng(seed))[0]
+        np.testing.assert_array_equal(reference, expected)
+        assert (weights[chosen] > 0).all()
+
+
+@pytest.mark.parametrize("kind", ["dyadic", "float"])
+@pytest.mark.parametrize("size", [1, 7, 100, 1000])
+def test_systematic_reference_equals_filterpys_on_the_same_uniform(monkeypatch, kind, size):
+    for seed in range(5):
+        weights = _weights(kind, size, np.random.default_rng(100 * size + seed))
+        _feed_filterpy(monkeypatch, np.random.default_rng(seed).random((1, 1)))
+        expected = filterpy_resampling.systematic_resample(weights)
+        chosen = systematic_reference(weights[None, :], size, np.random.default_rng(seed))[0]
+        np.testing.assert_array_equal(chosen, expected)
+
+
 def test_particle_filter_is_reproducible_from_the_seed():
     steps = history(5)
     a = run(make("particle", n_cells=100, seed=3), steps)[0]
@@ -232,7 +305,7 @@ def test_moment_kernel_matches_its_numpy_reference():
         tf_std = np.where(rng.random(cells.size) < 0.5, 0.0, tf * rng.uniform(0.0, 0.5, cells.size))
         m = CellMeasurements(cells, rng.random(cells.size) < 0.4, td, td_std, tf, tf_std, np.ones(cells.size, int))
         kernel.update(m)
-        reference.update_reference(m)
+        moment_update_reference(reference, m)
     for name in ("log_odds", "mean_occupied", "var_occupied", "mean_empty", "var_empty"):
         np.testing.assert_allclose(getattr(kernel, name), getattr(reference, name), rtol=1e-9, atol=1e-9, err_msg=name)
     np.testing.assert_array_equal(kernel.observations, reference.observations)

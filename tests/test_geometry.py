@@ -113,6 +113,7 @@ def nearest_bin(point, pose, azimuths, resolution):
     return a, int(math.hypot(dx, dy) // resolution)
 
 
+@pytest.mark.slow
 @settings(deadline=None, max_examples=25)
 @given(st.floats(2.0, 160.0), angle, angle, st.tuples(st.floats(-3, 3), st.floats(-3, 3)))
 def test_a_point_target_anywhere_is_detected_in_its_cell_or_next_to_it(r, bearing, yaw, position):

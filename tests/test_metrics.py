@@ -16,6 +16,7 @@ from radarmap.metrics import (
     evaluate,
     expected_calibration_error,
     log_loss,
+    metric_names,
     rates_at,
     roc_auc,
     uncertainty_correlation,
@@ -81,6 +82,16 @@ def test_evaluate_scores_only_observed_scorable_cells():
     assert result["cells_scored"] == 2 and result["cells_occupied"] == 1     # cell 1 unscorable, 3 unobserved
     assert result["roc_auc"] == 1.0 and result["brier"] == pytest.approx((0.01 + 0.04) / 2)
     assert result["recall_at_065"] == 1.0 and result["false_positive_rate_at_065"] == 0.0
+
+
+@pytest.mark.parametrize("threshold", [0.65, 0.5, 0.9])
+def test_metric_names_are_the_keys_evaluate_returns_in_order(threshold):
+    grid = GridSpec(resolution_m=1.0, size_m=(3.0, 1.0))
+    truth = GroundTruth(grid, np.array([[True, False, False]]), np.ones((1, 3), bool))
+    mean = np.array([[0.8, 0.3, 0.6]])
+    result = evaluate(OccupancyMap(grid, mean, mean * (1 - mean), np.ones((1, 3), int), "x"), truth, threshold)
+    assert tuple(result) == metric_names(threshold)
+    assert metric_names() == metric_names(0.65) and "recall_at_065" in metric_names()
 
 
 def test_resampling_truth_keeps_thin_objects_and_handles_finer_maps():

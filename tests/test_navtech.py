@@ -16,7 +16,7 @@ import yaml
 
 from radarmap import BuildContext, DataError, GridSpec, create
 from radarmap.cli import main
-from radarmap.emulator import Emulator, Fault, OxfordLog
+from radarmap_plugins.navtech.emulator import Emulator, Fault, OxfordLog
 from radarmap.mapio import read_map_npz
 
 N_SCANS, N_AZIMUTHS = 4, 100
@@ -229,17 +229,17 @@ def test_the_real_oxford_scans_round_trip(oxford_path):
 def test_a_new_configuration_mid_stream_is_adopted_and_the_stream_restarted():
     """A radar that changes its range mid-revolution: the revolution begun is dropped, the next
     ones come with the new bin count, and the client starts the stream again."""
-    from radarmap.formats import colossus
-    from radarmap.formats.colossus import MessageType, RadarConfiguration
+    from radarmap_plugins.navtech import codec
+    from radarmap_plugins.navtech.codec import MessageType, RadarConfiguration
 
     def configuration(bins):
-        return colossus.encode_message(MessageType.CONFIGURATION, colossus.encode_configuration(
+        return codec.encode_message(MessageType.CONFIGURATION, codec.encode_configuration(
             RadarConfiguration(azimuth_samples=4, bin_size_m=0.5, range_in_bins=bins, encoder_size=400,
                                rotation_hz=4.0, packet_rate=16)))
 
     def row(k, azimuth, bins):
-        fft = colossus.FftRow(k, azimuth, 1_700_000_000_000_000_000 + k * 62_500_000, np.full(bins, k % 200, np.uint8))
-        return colossus.encode_message(MessageType.FFT_DATA, colossus.encode_fft(fft, high_precision=False))
+        fft = codec.FftRow(k, azimuth, 1_700_000_000_000_000_000 + k * 62_500_000, np.full(bins, k % 200, np.uint8))
+        return codec.encode_message(MessageType.FFT_DATA, codec.encode_fft(fft, high_precision=False))
 
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
@@ -268,3 +268,65 @@ def test_a_new_configuration_mid_stream_is_adopted_and_the_stream_restarted():
     assert [s.power.shape for s in scans] == [(4, 8), (4, 5), (4, 5)]
     assert source.report()["revolutions_dropped"] == 2      # the half begun, and its other half
     assert all(message[17] == MessageType.START_NON_CONTOUR_FFT_DATA for message in starts[:2])
+
+
+# -- the revolution assembler, shared with the rosbag source -----------------------------------
+
+
+def rows_of(encoders, n_bins=3):
+    """Rows (encoder, timestamp_us, counts) for the assembler, each stamped 10 µs after the last."""
+    return [(int(e), 1000 + 10 * k, np.full(n_bins, k % 256, np.uint8)) for k, e in enumerate(encoders)]
+
+
+def test_the_tolerant_assembler_counts_what_it_drops():
+    from radarmap_plugins.navtech.assembler import RevolutionAssembler
+
+    assembler = RevolutionAssembler(4, 400)                 # azimuths at encoder 0, 100, 200, 300
+    encoders = [200, 300,                                   # joined mid-turn: dropped
+                0, 100, 100, 200, 300,                      # whole, with a duplicate row
+                0, 200, 300,                                # one azimuth missing: dropped
+                0, 100]                                     # cut off by abandon()
+    passed = [r for row in rows_of(encoders) if (r := assembler.add(*row)) is not None]
+    assembler.abandon()
+    assert len(passed) == 1 and passed[0].missing == 0
+    assert passed[0].encoders.tolist() == [0, 100, 200, 300] and passed[0].counts[:, 0].tolist() == [2, 3, 5, 6]
+    tally = assembler.tally
+    assert tally.revolutions_dropped + tally.partial_revolutions == 3 and tally.duplicate_rows == 1
+    # with one azimuth allowed missing, the gappy revolution passes and its gap is counted
+    lenient = RevolutionAssembler(4, 400, max_missing=1)
+    passed = [r for row in rows_of(encoders) if (r := lenient.add(*row)) is not None]
+    assert [r.indices.tolist() for r in passed] == [[0, 1, 2, 3], [0, 2, 3]]
+    assert lenient.tally.azimuths_missing == 1 and passed[1].missing == 1
+
+
+def test_the_strict_assembler_names_the_message_or_skips_its_revolution():
+    from radarmap_plugins.navtech.assembler import RevolutionAssembler, RowFields
+
+    def strict(**options):
+        return RevolutionAssembler(4, 400, strict=True, fields=RowFields("azimuth", "stamp", "data"),
+                                   where=lambda message, row: f"bag.db3: message {message}", **options)
+
+    def assemble(assembler, encoders):
+        out = []
+        for message, (encoder, stamp, counts) in enumerate(rows_of(encoders)):
+            out += assembler.add_message(message, np.array([encoder]), np.array([stamp]), counts[np.newaxis])
+        return out + [r for r in [assembler.finish()] if r is not None]
+
+    encoders = [0, 100, 200, 300, 0, 100, 100, 300, 0, 100, 200, 300]
+    with pytest.raises(DataError, match=r"^bag\.db3: message 6: azimuth: encoder count 100 falls on azimuth 1, "
+                                        r"already filled by encoder count 100 \(message 5\)"):
+        assemble(strict(), encoders)
+    # on_error: the message is reported and its revolution dropped, the others pass
+    errors = []
+    passed = assemble(strict(on_error=errors.append), encoders)
+    assert [r.first_message for r in passed] == [0, 8] and len(errors) == 1 and "message 6" in str(errors[0])
+    # a revolution with a gap between two wraps is dropped and counted; the last, cut short, is partial
+    assembler = strict()
+    passed = assemble(assembler, [0, 100, 200, 300, 0, 200, 300, 0, 100])
+    tally = assembler.tally
+    assert [r.first_message for r in passed] == [0]
+    assert (tally.revolutions_dropped, tally.azimuths_missing_dropped, tally.first_dropped,
+            tally.partial_revolutions) == (1, 1, (4, 6), 1)
+    with pytest.raises(DataError, match=r"^bag\.db3: message 1: azimuth: encoder count 400 is not below the "
+                                        r"encoder size 400"):
+        assemble(strict(), [0, 400])

@@ -44,7 +44,7 @@ def test_a_pipeline_built_from_objects_without_yaml_or_plugins():
 def test_observers_see_the_run_in_order():
     calls = []
     observer = types.ModuleType("recorder")
-    observer.radarmap_run_started = hookimpl(lambda pipeline, config: calls.append(("start", config["seed"])))
+    observer.radarmap_run_started = hookimpl(lambda info: calls.append(("start", info.config["seed"])))
     observer.radarmap_scan_done = hookimpl(lambda step: calls.append(("scan", step.scan.index)))
     observer.radarmap_run_finished = hookimpl(lambda summary: calls.append(("end", summary.scans_processed)))
     host = PluginHost(load_entrypoints=False, plugins=[observer])

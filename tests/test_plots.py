@@ -18,15 +18,14 @@ from radarmap.metrics import (
     calibration_curve,
     expected_calibration_error,
     log_loss,
+    metric_names,
     rates_at,
     roc_auc,
     roc_curve,
     uncertainty_correlation,
 )
-from radarmap.plots import (
-    METRIC_COLUMNS,
-    METRICS,
-    Curves,
+from radarmap.study.plots import (
+    METRIC_LABELS,
     axis_positions,
     calibration_figure,
     configuration_label,
@@ -38,17 +37,15 @@ from radarmap.plots import (
     panels,
     plot_sweep,
     pool_calibration,
-    read_curves,
-    read_sweep,
     roc_figure,
     summary_table,
     sweep_note,
 )
+from radarmap.study.results import METRIC_COLUMNS, Curves, columns, read_curves, read_sweep, write_curves
 
 SWEPT = {"detector.type": ["ca", "os"], "detector.pfa": [1e-3, 1e-6]}
 SEEDS = (0, 1)
 FAILED = ("r_os_1e-6_1",)
-TRAILING = ("wall_time_s", "scans_per_second", "folder")
 
 
 def synthetic_run(rng: np.random.Generator, separation: float, n_cells: int = 3000) -> tuple[dict, dict]:
@@ -86,9 +83,8 @@ def write_sweep(directory: Path, swept: dict = SWEPT, seeds=SEEDS, failed=FAILED
             (directory / row["folder"]).mkdir(parents=True)
             np.savez(directory / row["folder"] / "curves.npz", **curves)
             rows.append({**row, "status": "ok", "error": "", **metrics, "wall_time_s": 1.5, "scans_per_second": 9.0})
-    columns = ["run", "status", "error", "seed", *swept, *METRIC_COLUMNS, *TRAILING]
     with open(directory / "results.csv", "w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, columns, restval="")
+        writer = csv.DictWriter(handle, columns(list(swept)), restval="")
         writer.writeheader()
         writer.writerows({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()} for row in rows)
     return rows
@@ -131,14 +127,14 @@ def test_summary_table_is_mean_and_std_over_seeds_by_hand(sweep_dir):
     rows = write_sweep(sweep_dir / "again")
     table = summary_table(sweep_dir / "again").splitlines()
     header = [c.strip() for c in table[0].strip("|").split("|")]
-    assert header == ["detector.type", "detector.pfa", "seeds", *(short for short, _ in METRICS.values())]
+    assert header == ["detector.type", "detector.pfa", "seeds", *(short for short, _ in METRIC_LABELS.values())]
     body = [[c.strip() for c in line.strip("|").split("|")] for line in table[2:]]
     # sorted by configuration: type alphabetically, then pfa by size
     assert [r[:2] for r in body] == [["ca", "1e-6"], ["ca", "1e-3"], ["os", "1e-6"], ["os", "1e-3"]]
     for cells in body:
         ok = [r for r in rows if format_value(r["detector.type"]) == cells[0]
               and format_value(r["detector.pfa"]) == cells[1] and r["status"] == "ok"]
-        for metric, cell in zip(METRICS, cells[3:]):
+        for metric, cell in zip(METRIC_LABELS, cells[3:]):
             values = [r[metric] for r in ok]
             if len(values) == 1:
                 assert cell == f"{values[0]:.3f}"
@@ -156,6 +152,7 @@ def test_a_run_without_curves_is_left_out_of_the_curves_only(sweep_dir):
                     "1 without curves (r_ca_1e-3_0)")
 
 
+@pytest.mark.slow
 def test_many_configurations_become_small_multiples(tmp_path):
     swept = {"detector.type": ["ca", "os", "so", "go"], "detector.pfa": [1e-5, 1e-3],
              "filter.type": ["bayes", "moment"]}
@@ -257,6 +254,21 @@ def test_a_corrupt_curves_file_is_a_data_error_naming_it(sweep_dir):
     bad.write_bytes(b"not a zip")
     with pytest.raises(DataError, match=rf"{bad}: not a readable .npz file"):
         plot_sweep(sweep_dir)
+
+
+def test_curves_written_by_the_sweep_read_back(tmp_path):
+    _, arrays = synthetic_run(np.random.default_rng(1), 1.0, n_cells=500)
+    read = read_curves(write_curves(tmp_path / "curves.npz", arrays))
+    for name, array in arrays.items():
+        np.testing.assert_array_equal(getattr(read, name), array)
+    assert read_curves(tmp_path / "none.npz") is None
+
+
+def test_the_schema_takes_the_metrics_from_radarmap_metrics():
+    assert METRIC_COLUMNS == metric_names()
+    assert columns(["detector.pfa"]) == ["run", "status", "error", "seed", "detector.pfa", *metric_names(),
+                                         "wall_time_s", "scans_per_second", "folder"]
+    assert set(METRIC_LABELS) <= set(METRIC_COLUMNS)
 
 
 def test_swept_values_are_parsed_as_yaml_wrote_them(sweep_dir):

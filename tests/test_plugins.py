@@ -13,7 +13,8 @@ import pytest
 
 from radarmap import PluginError, hookimpl, hookspecs
 from radarmap.plugin_manager import BUILTIN_PLUGINS, PluginHost, hook_names
-from radarmap.registry import KINDS, Registry
+from radarmap.kinds import KINDS
+from radarmap.registry import Registry
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -45,7 +46,7 @@ class GoodDetector:
 
 def test_builtins_register_through_the_hook_path(host):
     assert [p.name for p in host.plugins()] == list(BUILTIN_PLUGINS)
-    names = {kind: Registry(kind, host).names() for kind in KINDS}
+    names = {kind.name: Registry(kind.name, host).names() for kind in KINDS}
     assert names["source"] == ["boreas", "navtech", "oxford", "radiate", "rosbag", "simulator"]
     assert names["detector"] == ["ca", "fixed", "go", "os", "so"]
     assert names["noise_model"] == ["exponential", "rayleigh", "weibull"]
@@ -217,3 +218,101 @@ def test_entry_point_that_fails_to_import(tmp_path, monkeypatch):
     message = str(info.value)
     assert "plugin 'fake' (broken-dist 0.0.1) failed to import" in message
     assert "ModuleNotFoundError" in message and "not_a_module_anywhere" in message
+
+
+# -- optional libraries, plugin commands, configured observers --------------------------------
+
+
+def test_an_unavailable_component_says_what_to_install(capsys, tmp_path, monkeypatch):
+    import radarmap
+    import radarmap.cli
+    from radarmap.cli import main
+
+    missing = plugin_module("needs_lib", radarmap_sources=lambda: [radarmap.Unavailable("lidar_bag", "pylidar", "lidar")])
+    host = PluginHost(load_entrypoints=False, plugins=[missing])
+    registry = Registry("source", host)
+    assert "lidar_bag" not in registry.names()
+    with pytest.raises(radarmap.MissingExtra) as error:
+        registry.get("lidar_bag", "source.type")
+    assert str(error.value) == ("source.type: lidar_bag needs the optional package pylidar: "
+                                "pip install 'radarmap[lidar]'")
+    # the command line prints it as the one line, without a kind of error before it
+    monkeypatch.setattr(radarmap.cli, "PluginHost", lambda: host)
+    assert main(["run", "--set", "source.type=lidar_bag", "--out", str(tmp_path / "o")]) == 1
+    assert capsys.readouterr().err == ("radarmap: source.type: lidar_bag needs the optional package pylidar: "
+                                       "pip install 'radarmap[lidar]'\n")
+    assert not (tmp_path / "o").exists()
+
+
+def test_quiet_blocks_the_progress_plugin_by_name():
+    from radarmap.cli import PROGRESS_PLUGIN
+
+    host = PluginHost(load_entrypoints=False)
+    assert PROGRESS_PLUGIN in host.info and host.pm.has_plugin(PROGRESS_PLUGIN)
+    host.block(PROGRESS_PLUGIN)
+    assert not host.pm.has_plugin(PROGRESS_PLUGIN) and host.pm.is_blocked(PROGRESS_PLUGIN)
+    assert all(impl.plugin_name != PROGRESS_PLUGIN for impl in host.pm.hook.radarmap_scan_done.get_hookimpls())
+
+
+def test_a_plugin_adds_a_command(capsys):
+    from radarmap import cli
+
+    def add(subparsers):
+        parser = subparsers.add_parser("hello", help="say hello")
+        parser.add_argument("--name", default="radar")
+        parser.set_defaults(handler=lambda args: print(f"hello {args.name}") or 0)
+
+    host = PluginHost(load_entrypoints=False, plugins=[plugin_module("greeter", radarmap_commands=add)])
+    args = cli._parser(host).parse_args(["hello", "--name", "navtech"])
+    assert args.handler(args) == 0
+    assert capsys.readouterr().out == "hello navtech\n"
+
+
+def test_a_plugin_command_without_handler_or_taking_a_name_is_a_plugin_error():
+    from radarmap import cli
+
+    nameless = plugin_module("nameless", radarmap_commands=lambda subparsers: subparsers.add_parser("x"))
+    with pytest.raises(PluginError, match=r"plugin 'nameless' .*command 'x' has no handler"):
+        cli._parser(PluginHost(load_entrypoints=False, plugins=[nameless]))
+    taken = plugin_module("taker", radarmap_commands=lambda subparsers: subparsers.add_parser("run"))
+    with pytest.raises(PluginError, match=r"plugin 'taker' .*radarmap_commands: .*run"):
+        cli._parser(PluginHost(load_entrypoints=False, plugins=[taken]))
+
+
+class Recorder:
+    """An observer component, configured in YAML like any other."""
+
+    name = "recorder"
+
+    @dataclass(frozen=True)
+    class Params:
+        label: str = "r"
+
+    events: list = []
+
+    def __init__(self, params, *, context):
+        self.params = params
+
+    def run_started(self, info):
+        Recorder.events.append(("start", self.params.label, info.components["detector"], info.expected_scans))
+
+    def scan_done(self, step):
+        Recorder.events.append(("scan", step.scan.index))
+
+    def run_finished(self, summary):
+        Recorder.events.append(("end", summary.scans_processed))
+
+
+def test_configured_observers_see_the_run_and_are_in_the_effective_config(tmp_path):
+    import radarmap
+
+    Recorder.events = []
+    host = PluginHost(load_entrypoints=False, plugins=[plugin_module("rec", radarmap_observers=lambda: [Recorder])])
+    report = radarmap.run("default", overrides=["source.max_scans=2", "output.exporters=[npz]",
+                                                "observers=[{type: recorder, label: a}]"],
+                          out=tmp_path, host=host)
+    assert Recorder.events == [("start", "a", "fixed", 2), ("scan", 0), ("scan", 1), ("end", 2)]
+    assert report.record["config"]["observers"] == [{"type": "recorder", "label": "a"}]
+    with pytest.raises(radarmap.ConfigError, match=r"observers\[0\].type: unknown observer 'recordr' "
+                                                   r"\(did you mean 'recorder'\?\)"):
+        radarmap.run("default", overrides=["observers=[recordr]"], out=tmp_path / "x", host=host)

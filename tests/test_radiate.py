@@ -11,9 +11,6 @@ from PIL import Image
 import radarmap
 from radarmap import ConfigError, DataError
 from radarmap.cli import main
-from radarmap.config import apply_overrides, load_config
-from radarmap.pipeline import build_pipeline
-from radarmap.runner import execute
 
 from conftest import REAL_DATA, REPO, require
 
@@ -78,8 +75,7 @@ def map_one_return(tmp_path, source_type, range_m):
         "filter: {type: binary_bayes, clamp_min: null, clamp_max: null}\n"
         f"grid: {{resolution_m: 0.5, size_m: [{3 * range_m}, {3 * range_m}]}}\n"
         "output: {exporters: [npz]}\n")
-    config = apply_overrides(load_config(tmp_path / "log.yaml"), ["source.resolution_m=0.5"])
-    report = execute(build_pipeline(config, output_dir=tmp_path / "out"))
+    report = radarmap.run(tmp_path / "log.yaml", overrides=["source.resolution_m=0.5"], out=tmp_path / "out")
     assert report.record["config"]["source"]["path"] == str((tmp_path / "log").resolve())
     assert (tmp_path / "out" / "map.npz").is_file()
     occupancy = report.occupancy_map
@@ -280,8 +276,7 @@ def test_the_real_sample():
 
 def test_the_real_sample_config_maps_it(tmp_path):
     require(RADIATE / "Navtech_Polar")
-    config = load_config(REPO / "configs" / "radiate.yaml")
-    report = execute(build_pipeline(config, output_dir=tmp_path))
+    report = radarmap.run(REPO / "configs" / "radiate.yaml", out=tmp_path)
     assert report.record["scans"]["processed"] == 18
     # the radar reaches 100 m around a sensor held at the origin: the disc is observed
     observed_area = (report.occupancy_map.observations > 0).sum() * report.occupancy_map.spec.resolution_m ** 2

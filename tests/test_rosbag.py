@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import sqlite3
+import subprocess
+import sys
+import textwrap
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,8 +18,10 @@ from rosbags import rosbag1, rosbag2  # noqa: E402
 
 from radarmap import ConfigError, DataError  # noqa: E402
 from radarmap.formats import oxford  # noqa: E402
-from radarmap_plugins.sources import rosbag  # noqa: E402
-from radarmap_plugins.sources.rosbag import RosbagSource  # noqa: E402
+from radarmap_plugins.navtech.counts import counts_to_power  # noqa: E402
+from radarmap_plugins.rosbag.decoding import Geometry  # noqa: E402
+from radarmap_plugins.rosbag.messages import message_typestore  # noqa: E402
+from radarmap_plugins.rosbag.source import RosbagSource  # noqa: E402
 
 ENCODER_SIZE = 5600
 AZIMUTHS = 8
@@ -65,7 +71,7 @@ def stamp(store, ns: int, ros2: bool):
 
 def write_bag(path, topics: dict[str, str], messages: list[tuple[str, int, object]], *, ros2: bool):
     """Write ``messages`` (topic, receive time in ns, message) with the source's own definitions."""
-    store = rosbag.message_typestore(ros2=ros2)
+    store = message_typestore(ros2=ros2)
     writer = rosbag2.Writer(path, version=9) if ros2 else rosbag1.Writer(path)
     with writer:
         connections = {topic: writer.add_connection(topic, msgtype, typestore=store)
@@ -139,7 +145,7 @@ def drop_definitions(bag, prefix: str) -> None:
 @pytest.mark.parametrize("bin_size, resolution_m", [(438.0, 0.0438), (0.043809514, 0.043809514)])
 def test_ros2_fft_messages(tmp_path, context, definitions, bin_size, resolution_m):
     radar = synthetic_radar()
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     chatter = store.types["std_msgs/msg/String"](data="hello")
     messages = ([("/radar_data/configuration_data", 1, navtech_config(store, bin_size=bin_size)),
                  ("/chatter", 2, chatter)]
@@ -154,12 +160,12 @@ def test_ros2_fft_messages(tmp_path, context, definitions, bin_size, resolution_
     assert_scans(scans, radar, resolution_m=resolution_m)
     assert reader.n_scans_yielded == 3 and reader.missing_azimuths == 0
     assert reader.report()["discarded_partial_revolutions"] == 2
-    assert reader.geometry == rosbag.Geometry(AZIMUTHS, ENCODER_SIZE, resolution_m)
+    assert reader.geometry == Geometry(AZIMUTHS, ENCODER_SIZE, resolution_m)
 
 
 def test_ros2_byte_array_fft_messages(tmp_path, context):
     radar = synthetic_radar(first=0, last=1)
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     config = store.types[CONFIG_BYTES](header=stamp(store, 0, True), azimuth_samples=be(AZIMUTHS, 2),
                                        encoder_size=be(ENCODER_SIZE, 2),
                                        bin_size=np.frombuffer(np.float64(596.0).tobytes(), np.uint8),
@@ -175,7 +181,7 @@ def test_ros2_byte_array_fft_messages(tmp_path, context):
 
 def test_ros2_b_scan_images(tmp_path, context):
     radar = synthetic_radar(first=0, last=0, n_bins=5, bits=16)
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     messages = []
     for rows in radar.revolutions:
         counts = radar.counts[rows]
@@ -191,13 +197,13 @@ def test_ros2_b_scan_images(tmp_path, context):
     reader = source(bag, context, encoder_size=ENCODER_SIZE, resolution_m=0.25, db_per_count_16bit=0.5 / 256)
     assert reader.geometry.azimuth_samples is None       # taken from the image height
     assert_scans(list(reader), radar, resolution_m=0.25, db_per_count=0.5 / 256)
-    assert rosbag.counts_to_power(np.array([5120], np.uint16), 0.5, 0.5 / 256)[0] == 10.0   # 5120/256 x 0.5 dB
+    assert counts_to_power(np.array([5120], np.uint16), 0.5, 0.5 / 256)[0] == 10.0   # 5120/256 x 0.5 dB
 
 
 @pytest.mark.parametrize("msgtype, bits, db", [(ROS1_FFT, 8, 0.5), (ROS1_FFT16, 16, 0.002)])
 def test_ros1_fft_messages(tmp_path, context, msgtype, bits, db):
     radar = synthetic_radar(bits=bits)
-    store = rosbag.message_typestore(ros2=False)
+    store = message_typestore(ros2=False)
     messages = ([("/Navtech/Configuration_Topic", 1, nav_msg(store))]
                 + stream("/Navtech/FFTData", fft_messages(store, radar, msgtype, ros2=False), radar))
     bag = write_bag(tmp_path / "radar.bag", {"/Navtech/FFTData": msgtype, "/Navtech/Configuration_Topic": NAV_MSG},
@@ -207,7 +213,7 @@ def test_ros1_fft_messages(tmp_path, context, msgtype, bits, db):
 
 
 def test_ros1_polar_image_in_oxford_layout(tmp_path, context):
-    store = rosbag.message_typestore(ros2=False)
+    store = message_typestore(ros2=False)
     messages = [("/Navtech/Configuration_Topic", 1, nav_msg(store)),
                 ("/camera", 2, store.types[IMAGE](header=stamp(store, 0, False), height=1, width=1, encoding="rgb8",
                                                   is_bigendian=0, step=3, data=np.zeros(3, np.uint8)))]
@@ -237,7 +243,7 @@ def test_ros1_polar_image_in_oxford_layout(tmp_path, context):
 
 def fft_bag(path, radar: Radar, *, topics=("/fft",), edit=None, config: bool = True):
     """A ROS 2 bag of navtech FFT messages on ``topics``; ``edit(index, msg)`` may alter messages."""
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     messages = [("/config", 1, navtech_config(store))] if config else []
     for topic in topics:
         msgs = fft_messages(store, radar, FFT, ros2=True)
@@ -348,7 +354,7 @@ def test_skip_drops_the_revolution_of_a_bad_message_and_goes_on(tmp_path, contex
 
 def test_configuration_change_within_a_bag(tmp_path, context):
     radar = synthetic_radar()
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     messages = ([("/config", 1, navtech_config(store))]
                 + stream("/fft", fft_messages(store, radar, FFT, ros2=True), radar)
                 + [("/config", int(radar.time_ns[10]), navtech_config(store, azimuth_samples=16))])
@@ -373,7 +379,7 @@ def test_topic_choice_and_missing_geometry(tmp_path, context):
                                           r"RadarConfigurationMsg, which the rosbag source does not read"):
         source(two, context, topic="/config")
 
-    store = rosbag.message_typestore(ros2=True)
+    store = message_typestore(ros2=True)
     none = write_bag(tmp_path / "none", {"/chatter": "std_msgs/msg/String"},
                      [("/chatter", 1, store.types["std_msgs/msg/String"](data="hi"))], ros2=True)
     with pytest.raises(DataError, match=r"none: no topic of a type the rosbag source reads \(.*\); its topics: "
@@ -394,7 +400,7 @@ def test_topic_choice_and_missing_geometry(tmp_path, context):
 
 def test_files_that_are_not_bags(tmp_path, context):
     radar = synthetic_radar()
-    store = rosbag.message_typestore(ros2=False)
+    store = message_typestore(ros2=False)
     good = write_bag(tmp_path / "good.bag", {"/Navtech/FFTData": ROS1_FFT},
                      stream("/Navtech/FFTData", fft_messages(store, radar, ROS1_FFT, ros2=False), radar), ros2=False)
     assert len(list(source(good, context, resolution_m=0.1, encoder_size=ENCODER_SIZE, azimuth_samples=AZIMUTHS))) == 3
@@ -415,3 +421,26 @@ def test_files_that_are_not_bags(tmp_path, context):
         source(ros2, context)
     with pytest.raises(ConfigError, match=r"source\.path: .*absent\.bag does not exist"):
         source(tmp_path / "absent.bag", context)
+
+
+def test_without_rosbags_the_source_is_unavailable_and_says_what_to_install():
+    """In a fresh interpreter where ``import rosbags`` fails, the plugin registers
+    ``radarmap.Unavailable`` in place of the source and imports nothing else of rosbags."""
+    script = textwrap.dedent("""
+        import sys
+        sys.modules["rosbags"] = None                  # makes `import rosbags` raise ImportError
+        import radarmap
+        import radarmap_plugins.rosbag as plugin
+        print(plugin.radarmap_sources() == [radarmap.Unavailable("rosbag", "rosbags", "ros")])
+        print(sorted(name for name in sys.modules if name.startswith(("rosbags.", "radarmap_plugins.rosbag."))))
+        try:
+            radarmap.create("source", {"type": "rosbag", "path": "radar.bag"})
+        except radarmap.MissingExtra as exc:
+            print(exc)
+        print(len(list(radarmap.create("source", {"type": "simulator", "n_scans": 1, "n_azimuths": 8}))))
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "RADARMAP_DISABLE_PLUGIN_AUTOLOAD": "1"})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines() == [
+        "True", "[]", "source.type: rosbag needs the optional package rosbags: pip install 'radarmap[ros]'", "1"]

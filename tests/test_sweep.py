@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from radarmap import ConfigError
+from radarmap import ConfigError, MissingExtra
 from radarmap.cli import main
 from radarmap.config import apply_overrides, load_config, locate_config
 from radarmap.mapio import read_map_npz
-from radarmap.sweep import RESULTS_FILE, parse_grid, plan_runs, run_sweep
+from radarmap.study.results import RESULTS_FILE, columns
+from radarmap.study.sweep import parse_grid, plan_runs, run_sweep
 
 SMALL = ["source.n_scans=6", "source.n_azimuths=100"]
 GRID = [("detector.pfa", ["1e-3", "1e-5"]), ("filter.type", ["binary_bayes", "moment"])]
@@ -27,11 +30,13 @@ def rows_of(folder):
         return list(csv.DictReader(handle))
 
 
+@pytest.mark.slow
 def test_a_2x2_sweep_on_two_workers_equals_the_runs_one_by_one(tmp_path, capsys):
     said = []
     report = run_sweep(base(), GRID, seeds=[3], out=tmp_path / "sweep", workers=2, say=said.append)
     assert (report.planned, report.ok, report.failed, report.skipped) == (4, 4, 0, 0)
     rows = rows_of(tmp_path / "sweep")
+    assert list(rows[0]) == columns(["detector.pfa", "filter.type"])
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     assert said[0] == "sweep     4 runs on a local cluster of 2 workers" and said[-1].startswith("[4/4] ")
     for row in rows:
@@ -48,6 +53,7 @@ def test_a_2x2_sweep_on_two_workers_equals_the_runs_one_by_one(tmp_path, capsys)
         assert curves["roc_fpr"][-1] == curves["roc_tpr"][-1] == 1.0
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_skips_the_runs_done_and_a_failing_run_is_recorded(tmp_path):
     log = tmp_path / "log"
     assert main(["simulate", "--out", str(log), "--set", "n_scans=5", "--set", "n_azimuths=60"]) == 0
@@ -114,3 +120,29 @@ def test_results_of_another_sweep_are_not_mixed_in(tmp_path):
     (out / RESULTS_FILE).write_text("run,status,error,seed,filter.type\n")
     with pytest.raises(ConfigError, match="holds another sweep's columns"):
         run_sweep(base(), GRID, seeds=[0], out=out, say=lambda text: None)
+
+
+@pytest.fixture
+def without_dask(monkeypatch):
+    """Make dask and distributed look uninstalled."""
+    for name in ("dask", "distributed", "dask.distributed"):
+        monkeypatch.setitem(sys.modules, name, None)
+
+
+def test_the_sweep_module_imports_without_dask():
+    code = "\n".join([*(f"sys.modules[{name!r}] = None" for name in ("dask", "distributed", "dask.distributed")),
+                      "import radarmap.cli, radarmap.study.sweep",
+                      f"print(len(radarmap.study.sweep.plan_runs({GRID!r}, [0])))"])
+    done = subprocess.run([sys.executable, "-c", "import sys\n" + code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["4"]
+
+
+def test_without_dask_a_sweep_says_which_extra_to_install(tmp_path, capsys, without_dask):
+    message = "radarmap sweep needs the optional package dask: pip install 'radarmap[dask]'"
+    with pytest.raises(MissingExtra) as caught:
+        run_sweep(base(), GRID, seeds=[0], out=tmp_path / "s", say=lambda text: None)
+    assert str(caught.value) == message
+    assert main(["sweep", "default", "--grid", "detector.pfa=1e-3", "--out", str(tmp_path / "s")]) == 1
+    assert capsys.readouterr().err == f"radarmap: {message}\n"
+    assert not (tmp_path / "s").exists()

@@ -14,10 +14,29 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError, DataError, ParameterError, PluginError, RadarmapError
+from . import components
+from .components import (
+    Checkpointable,
+    Closes,
+    CountsScans,
+    Describes,
+    EstimatesNoise,
+    HasGroundTruth,
+    KnowsPdSlope,
+    LearnsFromMap,
+    LiveSource,
+    Reports,
+    SkipsBadScans,
+    Validates,
+)
+from .config import packaged_configs, split_override
+from .errors import ConfigError, DataError, MissingExtra, ParameterError, PluginError, RadarmapError
+from .kinds import component_rng
 from .markers import PROJECT_NAME, hookimpl
 from .params import SourceParams, check_range
 from .plugin_manager import PluginHost
+from .registry import Unavailable
+from .run import RunReport, check, read_config, run
 from .sources import ScanSource
 from .types import (
     BuildContext,
@@ -29,15 +48,19 @@ from .types import (
     OccupancyMap,
     Pose2D,
     Scan,
+    RunInfo,
+    RunSummary,
     StepResult,
 )
 
 __all__ = [
-    "PROJECT_NAME", "hookimpl", "create",
-    "RadarmapError", "ConfigError", "PluginError", "DataError", "ParameterError",
-    "SourceParams", "check_range", "ScanSource", "PluginHost",
+    "PROJECT_NAME", "hookimpl", "create", "run", "check", "read_config", "packaged_configs", "split_override", "RunReport", "component_rng",
+    "RadarmapError", "ConfigError", "PluginError", "DataError", "ParameterError", "MissingExtra",
+    "SourceParams", "check_range", "ScanSource", "PluginHost", "Unavailable",
     "BuildContext", "CellMeasurements", "Detections", "GridSpec", "GroundTruth", "Likelihoods",
-    "OccupancyMap", "Pose2D", "Scan", "StepResult",
+    "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
+    "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",
+    "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "Checkpointable",
 ]
 
 
@@ -48,7 +71,8 @@ def create(kind: str, mapping: Mapping[str, Any] | str, *, context: BuildContext
     Parameters
     ----------
     kind : str
-        ``source``, ``noise_model``, ``detector``, ``likelihood``, ``filter`` or ``exporter``.
+        A kind's name in :data:`radarmap.kinds.KINDS`: ``source``, ``noise_model``,
+        ``detector``, ``likelihood``, ``filter``, ``exporter`` or ``observer``.
     mapping : mapping or str
         For example ``{"type": "fixed", "pfa": 1e-6}``; a bare name uses the defaults.
     context : BuildContext or None
@@ -56,13 +80,19 @@ def create(kind: str, mapping: Mapping[str, Any] | str, *, context: BuildContext
     host : PluginHost or None
         Defaults to the installed plugins.
 
+    Returns
+    -------
+    object
+        The component.
+
     Examples
     --------
     >>> detector = radarmap.create("detector", {"type": "fixed", "pfa": 1e-4})
     """
-    from .registry import KINDS, Registry
+    from .kinds import BY_NAME
+    from .registry import Registry
 
-    if kind not in KINDS:
-        raise ConfigError(f"{kind}: unknown component kind; kinds: {', '.join(KINDS)}")
+    if kind not in BY_NAME:
+        raise ConfigError(f"{kind}: unknown component kind; kinds: {', '.join(BY_NAME)}")
     context = context or BuildContext(grid=GridSpec(), rng=np.random.default_rng(0))
     return Registry(kind, host or PluginHost()).create(mapping, kind, context)

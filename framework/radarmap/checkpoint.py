@@ -5,11 +5,12 @@ it, how many scans the source had yielded, the run's counters, and the state of 
 model, detector, likelihood estimator and filter: every attribute that is an array, a number,
 a string, a list of those, or a ``numpy.random.Generator`` (its bit generator's state). Other
 attributes are caches a component rebuilds, or its parameters. A component whose state lives
-elsewhere defines ``checkpoint_state() -> dict`` and ``restore_state(state)`` over such values.
+elsewhere is :class:`radarmap.Checkpointable`: ``checkpoint_state() -> dict`` and
+``restore_state(state)`` over such values.
 
 Resuming rebuilds the pipeline from the saved configuration, reads the source again up to
 where the checkpoint was taken (a file or simulated source gives the same scans again; a live
-source, ``live = True``, is not fast-forwarded), restores every state and goes on, so that the
+source, :class:`radarmap.LiveSource`, is not fast-forwarded), restores every state and goes on, so that the
 map is the one an uninterrupted run with the same seed makes.
 """
 
@@ -23,14 +24,18 @@ from typing import Any
 
 import numpy as np
 
+from .components import Checkpointable
 from .config import RawConfig
 from .errors import ConfigError, DataError
 from .files import atomic_write
-from .pipeline import Pipeline, RunSummary
+from .kinds import SINGLE
+from .pipeline import Pipeline
+from .types import RunSummary
 
 CHECKPOINT_FILE = "checkpoint.npz"
 FORMAT = 1
-SLOTS = ("noise_model", "detector", "likelihood", "filter")
+#: The config keys of the components whose state a checkpoint holds.
+SLOTS = tuple(kind.key for kind in SINGLE if kind.checkpointed)
 _SKIPPED = frozenset({"params", "spec", "context"})
 _META = "__meta__"
 
@@ -64,9 +69,8 @@ class Checkpoint:
 
 def component_state(component: Any) -> dict[str, Any]:
     """The saved state of one component: its plain attributes, or its own ``checkpoint_state()``."""
-    own = getattr(component, "checkpoint_state", None)
-    if callable(own):
-        return dict(own())
+    if isinstance(component, Checkpointable):
+        return dict(component.checkpoint_state())
     state = {}
     for name, value in vars(component).items():
         if name in _SKIPPED or callable(value):
@@ -80,9 +84,8 @@ def component_state(component: Any) -> dict[str, Any]:
 
 def restore_component(component: Any, state: dict[str, Any]) -> None:
     """Put a state from :func:`component_state` back into a freshly built component."""
-    own = getattr(component, "restore_state", None)
-    if callable(own):
-        own(state)
+    if isinstance(component, Checkpointable):
+        component.restore_state(state)
         return
     for name, value in state.items():
         if isinstance(value, dict) and "__generator__" in value:
@@ -104,7 +107,7 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         "origin": config.origin,
         "config_file": config_file,
         "effective_config": json.loads(json.dumps(pipeline.config, default=str)),
-        "scans_yielded": int(getattr(pipeline.source, "n_scans_yielded", pipeline.summary.scans_processed)),
+        "scans_yielded": int(pipeline.source.n_scans_yielded),
         "summary": {k: v for k, v in asdict(pipeline.summary).items() if k != "error"},
         "states": {},
     }

@@ -1,7 +1,7 @@
 """Reading pipeline configurations: YAML with safe semantics, overrides, packaged configs.
 
-A configuration is a mapping with the fixed top-level keys of :data:`TOP_LEVEL_KEYS`. Each
-component slot names its component with ``type:``; its other keys are that component's
+A configuration is a mapping with the fixed top-level keys of
+:data:`radarmap.kinds.TOP_LEVEL_KEYS`. Each component slot names its component with ``type:``; its other keys are that component's
 ``Params`` fields. Configs never name code to import: YAML tags that would construct Python
 objects are refused, and components are chosen from the registered names only.
 """
@@ -19,11 +19,11 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError
-from .registry import suggest
-from .typecheck import CommandLineValue
+from .kinds import SINGLE, TOP_LEVEL_KEYS
+from .typecheck import CommandLineValue, suggest
 
-COMPONENT_SLOTS = ("source", "noise_model", "detector", "likelihood", "filter")
-TOP_LEVEL_KEYS = ("seed", *COMPONENT_SLOTS, "grid", "output")
+#: The config keys of the kinds with one component each (``source``, ``detector``, ...).
+COMPONENT_SLOTS = tuple(kind.key for kind in SINGLE)
 
 
 class ConfigLoader(yaml.SafeLoader):

@@ -35,3 +35,26 @@ class ParameterError(ValueError):
         super().__init__(f"{field}: {message}")
         self.field = field
         self.message = message
+
+
+class MissingExtra(RadarmapError):
+    """A component or command needs an optional package that is not installed.
+
+    The message is the one line the user needs, e.g. ``source.type: rosbag needs the optional
+    package rosbags: pip install 'radarmap[ros]'``.
+
+    Parameters
+    ----------
+    what : str
+        What needs it: ``source.type: rosbag``, ``radarmap sweep``.
+    package : str
+        The missing distribution(s), as the user would install them.
+    extra : str
+        radarmap's extra that brings it.
+    """
+
+    def __init__(self, what: str, package: str, extra: str) -> None:
+        super().__init__(f"{what} needs the optional package {package}: pip install 'radarmap[{extra}]'")
+        self.what = what
+        self.package = package
+        self.extra = extra

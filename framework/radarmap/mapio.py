@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,26 @@ def _spec_from(arrays: dict[str, np.ndarray], shape: tuple[int, int], path: Path
     return GridSpec(resolution_m=resolution, size_m=(shape[1] * resolution, shape[0] * resolution), origin_m=origin)
 
 
-def _load(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+def read_arrays(path: str | Path, required: Iterable[str] = ()) -> dict[str, np.ndarray]:
+    """Every array of an ``.npz`` file, checking that the ``required`` ones are there.
+
+    Parameters
+    ----------
+    path : str or Path
+    required : iterable of str
+        Names of arrays the file must hold.
+
+    Returns
+    -------
+    dict of str to ndarray
+        All the file's arrays, by name, loaded into memory (no pickled objects).
+
+    Raises
+    ------
+    DataError
+        A missing or unreadable file, or a required array missing (naming the file).
+    """
+    path, required = Path(path), tuple(required)
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
@@ -63,7 +83,7 @@ def write_map_npz(path: str | Path, occupancy_map: OccupancyMap) -> Path:
 def read_map_npz(path: str | Path) -> OccupancyMap:
     """Read a map written by :func:`write_map_npz`."""
     path = Path(path)
-    arrays = _load(path, ("mean", "variance", "observations", "resolution_m", "origin_m"))
+    arrays = read_arrays(path, ("mean", "variance", "observations", "resolution_m", "origin_m"))
     mean = arrays["mean"].astype(float)
     if mean.ndim != 2:
         raise DataError(f"{path}: mean has shape {mean.shape}, expected a 2-D grid")
@@ -90,7 +110,7 @@ def write_truth_npz(path: str | Path, truth: GroundTruth) -> Path:
 def read_truth_npz(path: str | Path) -> GroundTruth:
     """Read a ground truth; ``scorable`` defaults to every cell when the file lacks it."""
     path = Path(path)
-    arrays = _load(path, ("occupied", "resolution_m", "origin_m"))
+    arrays = read_arrays(path, ("occupied", "resolution_m", "origin_m"))
     occupied = arrays["occupied"].astype(bool)
     if occupied.ndim != 2:
         raise DataError(f"{path}: occupied has shape {occupied.shape}, expected a 2-D grid")

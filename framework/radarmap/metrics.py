@@ -16,6 +16,8 @@ from .mapio import resample_truth
 from .types import GroundTruth, OccupancyMap
 
 LOG_LOSS_EPS = 1e-6
+#: nav2's occupied threshold: :func:`evaluate` reports recall and false-positive rate there by default
+OCCUPIED_THRESHOLD = 0.65
 
 
 def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
@@ -153,7 +155,34 @@ def curves(occupancy_map: OccupancyMap, truth: GroundTruth) -> dict[str, np.ndar
             "calibration_observed": observed, "calibration_count": count}
 
 
-def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth, threshold: float = 0.65) -> dict[str, float | int]:
+def metric_names(threshold: float = OCCUPIED_THRESHOLD) -> tuple[str, ...]:
+    """The names of the metrics :func:`evaluate` returns for ``threshold``, in its order.
+
+    Parameters
+    ----------
+    threshold : float
+        The occupancy probability above which a cell is called occupied; it names the recall
+        and false-positive-rate metrics (``recall_at_065`` for 0.65).
+
+    Returns
+    -------
+    tuple of str
+        ``cells_scored``, ``cells_occupied``, ``roc_auc``, ``average_precision``, ``brier``,
+        ``log_loss``, ``ece``, ``recall_at_<tag>``, ``false_positive_rate_at_<tag>``,
+        ``std_error_spearman``.
+
+    Examples
+    --------
+    >>> metric_names()[7:9]
+    ('recall_at_065', 'false_positive_rate_at_065')
+    """
+    tag = f"{threshold:.2f}".replace("0.", "0")
+    return ("cells_scored", "cells_occupied", "roc_auc", "average_precision", "brier", "log_loss", "ece",
+            f"recall_at_{tag}", f"false_positive_rate_at_{tag}", "std_error_spearman")
+
+
+def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth,
+             threshold: float = OCCUPIED_THRESHOLD) -> dict[str, float | int]:
     """Every metric of method.md section 7 for a map against ground truth.
 
     Truth on a different grid is resampled to the map's (see :func:`radarmap.mapio.resample_truth`).
@@ -161,30 +190,27 @@ def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth, threshold: float =
     Returns
     -------
     dict
-        ``cells_scored``, ``cells_occupied``, ``roc_auc``, ``average_precision``, ``brier``,
-        ``log_loss``, ``ece``, ``recall_at_065``, ``false_positive_rate_at_065`` (named for the
-        threshold), ``std_error_spearman``.
+        The metrics named by :func:`metric_names` for ``threshold``, in that order.
     """
     truth = resample_truth(truth, occupancy_map.spec)
     scored = (occupancy_map.observations > 0) & truth.scorable
     p = occupancy_map.mean[scored]
     y = truth.occupied[scored]
     recall, fpr = rates_at(p, y, threshold)
-    tag = f"{threshold:.2f}".replace("0.", "0")
     std = np.sqrt(np.maximum(occupancy_map.variance[scored], 0.0))
-    result: dict[str, float | int] = {
-        "cells_scored": int(scored.sum()),
-        "cells_occupied": int(y.sum()),
-        "roc_auc": roc_auc(p, y),
-        "average_precision": average_precision(p, y),
-        "brier": brier_score(p, y) if p.size else math.nan,
-        "log_loss": log_loss(p, y) if p.size else math.nan,
-        "ece": expected_calibration_error(p, y) if p.size else math.nan,
-        f"recall_at_{tag}": recall,
-        f"false_positive_rate_at_{tag}": fpr,
-        "std_error_spearman": uncertainty_correlation(std, np.abs(p - y)),
-    }
-    return result
+    values = (
+        int(scored.sum()),
+        int(y.sum()),
+        roc_auc(p, y),
+        average_precision(p, y),
+        brier_score(p, y) if p.size else math.nan,
+        log_loss(p, y) if p.size else math.nan,
+        expected_calibration_error(p, y) if p.size else math.nan,
+        recall,
+        fpr,
+        uncertainty_correlation(std, np.abs(p - y)),
+    )
+    return dict(zip(metric_names(threshold), values, strict=True))
 
 
 def alignment_distance(points_a: np.ndarray, points_b: np.ndarray) -> float:

@@ -2,63 +2,32 @@
 
 A :class:`Pipeline` can be built from component objects directly (tests, notebooks) or from a
 configuration by :func:`build_pipeline`, which validates the whole configuration and constructs
-every component before any data is read.
+every component (one per kind of :mod:`radarmap.kinds`) before any data is read.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import COMPONENT_SLOTS, OutputParams, RawConfig, check_top_level
+from .components import Closes, CountsScans, Describes, LearnsFromMap, Validates
+from .config import OutputParams, RawConfig, check_top_level
 from .errors import ConfigError, DataError, PluginError, RadarmapError
-from .projection import project_to_grid
+from .kinds import LISTS, SINGLE, Kind, component_rng
 from .plugin_manager import PluginHost
+from .projection import project_to_grid
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
-from .types import BuildContext, GridSpec, Scan, StepResult
+from .types import BuildContext, GridSpec, RunInfo, RunSummary, Scan, StepResult
 
-STAGES = ("source", "noise_model", "detector", "likelihood", "projection", "filter")
-
-
-@dataclass
-class RunSummary:
-    """What a run did.
-
-    Attributes
-    ----------
-    scans_processed : int
-        Scans that updated the map.
-    scans_yielded : int
-        Scans the source says it yielded.
-    timings_s : dict of str to float
-        Total wall time per stage.
-    wall_time_s : float
-        Wall time of the whole loop.
-    detections : int
-        Detected bins over all scans.
-    cell_updates : int
-        Cell measurements passed to the filter over all scans.
-    bins_inside_grid, bins_outside_grid : int
-        Informative bins that fell inside and outside the grid (enlarge ``grid.size_m`` to map more).
-    error : str or None
-        The message of the error that stopped the run.
-    """
-
-    scans_processed: int = 0
-    scans_yielded: int = 0
-    timings_s: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
-    wall_time_s: float = 0.0
-    detections: int = 0
-    cell_updates: int = 0
-    bins_inside_grid: int = 0
-    bins_outside_grid: int = 0
-    error: str | None = None
+#: The events observers are told of, in the order a run calls them, and the name of the
+#: argument (besides ``info``) that the event's hook ``radarmap_<event>`` receives.
+OBSERVER_ARGUMENTS = {"run_started": "info", "scan_done": "step", "run_finished": "summary"}
 
 
 class Pipeline:
@@ -67,17 +36,22 @@ class Pipeline:
     Parameters
     ----------
     source, noise_model, detector, likelihood, filter
-        The components (see :mod:`radarmap.hookspecs` for what each provides).
+        The components (see :mod:`radarmap.components` for what each provides).
     grid : GridSpec
         The map grid; the filter must have been built for it.
     host : PluginHost or None
         Plugins whose observer hooks are called; None calls none.
     config : mapping
         The effective configuration, passed to observers.
+    observers : iterable
+        Observer components (:class:`radarmap.components.Observer`), called after the hooks.
+    output_dir : Path or None
+        Where the run's outputs go, for the observers.
     """
 
     def __init__(self, source: Any, noise_model: Any, detector: Any, likelihood: Any, filter: Any,
-                 grid: GridSpec, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None) -> None:
+                 grid: GridSpec, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
+                 observers: Iterable[Any] = (), output_dir: Path | None = None) -> None:
         self.source = source
         self.noise_model = noise_model
         self.detector = detector
@@ -86,9 +60,26 @@ class Pipeline:
         self.grid = grid
         self.host = host
         self.config = dict(config or {})
+        self.observers = list(observers)
+        self.output_dir = output_dir
         self.summary = RunSummary()
-        feedback = getattr(likelihood, "feedback", None)
-        self._feedback = feedback if callable(feedback) else None
+        self._info: RunInfo | None = None
+
+    def components(self) -> dict[str, Any]:
+        """The pipeline's components by config key, in pipeline order."""
+        return {kind.key: getattr(self, kind.key) for kind in SINGLE}
+
+    def info(self) -> RunInfo:
+        """What the observers are told when the run starts."""
+        source = self.source
+        return RunInfo(
+            config=self.config,
+            grid=self.grid,
+            components={key: getattr(c, "name", type(c).__name__) for key, c in self.components().items()},
+            source=source.describe() if isinstance(source, Describes) else getattr(source, "name", type(source).__name__),
+            expected_scans=source.expected_scans if isinstance(source, CountsScans) else None,
+            output_dir=self.output_dir,
+        )
 
     def steps(self, *, skip_scans: int = 0) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
@@ -100,6 +91,7 @@ class Pipeline:
             if self._stage("source", {}, None, next, scans, None) is None:
                 raise DataError(f"source {getattr(self.source, 'name', '')!r} yielded {done} scans, but the "
                                 f"checkpoint was taken after {skip_scans}; is it the same log?")
+        feedback = self.likelihood.feedback if isinstance(self.likelihood, LearnsFromMap) else None
         while True:
             timings: dict[str, float] = {}
             scan = self._stage("source", timings, None, next, scans, None)
@@ -116,15 +108,15 @@ class Pipeline:
             measurements = self._stage("projection", timings, scan, project_to_grid,
                                        scan, detections, likelihoods, self.grid)
             # feedback: an estimator that learns from the map sees its belief before this scan
-            if self._feedback is not None:
-                self._stage("likelihood", timings, scan, self._feedback, measurements,
+            if feedback is not None:
+                self._stage("likelihood", timings, scan, feedback, measurements,
                             self.filter.mean_at(measurements.cells))
             # update the occupancy filter
             self._stage("filter", timings, scan, self.filter.update, measurements)
 
             self._count(detections.mask, measurements)
             step = StepResult(scan, detections, likelihoods, measurements, timings)
-            self.notify("radarmap_scan_done", pipeline=self, step=step)
+            self.notify("scan_done", step)
             yield step
 
     def run(self, *, resume: RunSummary | None = None, skip_scans: int = 0,
@@ -142,7 +134,8 @@ class Pipeline:
         """
         self.summary = resume if resume is not None else RunSummary()
         earlier_s = self.summary.wall_time_s
-        self.notify("radarmap_run_started", pipeline=self, config=self.config)
+        self._info = self.info()
+        self.notify("run_started")
         start = time.perf_counter()
         try:
             for step in self.steps(skip_scans=skip_scans):
@@ -153,11 +146,10 @@ class Pipeline:
             raise
         finally:
             self.summary.wall_time_s = earlier_s + time.perf_counter() - start
-            self.summary.scans_yielded = int(getattr(self.source, "n_scans_yielded", self.summary.scans_processed))
-            close = getattr(self.source, "close", None)
-            if close is not None:
-                close()
-            self.notify("radarmap_run_finished", pipeline=self, summary=self.summary)
+            self.summary.scans_yielded = int(self.source.n_scans_yielded)
+            if isinstance(self.source, Closes):
+                self.source.close()
+            self.notify("run_finished", self.summary)
         return self.summary
 
     def _stage(self, stage: str, timings: dict[str, float], scan: Scan | None,
@@ -184,16 +176,34 @@ class Pipeline:
         self.summary.bins_inside_grid += measurements.n_bins_inside
         self.summary.bins_outside_grid += measurements.n_bins_outside
 
-    def notify(self, hook_name: str, **kwargs: Any) -> None:
-        """Call an observer hook; an observer that raises stops the run with its plugin named."""
-        if self.host is None:
-            return
-        for impl in reversed(getattr(self.host.pm.hook, hook_name).get_hookimpls()):
+    def notify(self, event: str, value: Any = None) -> None:
+        """Tell the observers of ``event``: the plugins' hooks, then the observer components.
+
+        Parameters
+        ----------
+        event : str
+            ``run_started``, ``scan_done`` (``value`` is the :class:`StepResult`) or
+            ``run_finished`` (``value`` is the :class:`RunSummary`).
+        value : StepResult, RunSummary or None
+
+        An observer that raises stops the run with its plugin (or its name) in the message.
+        """
+        info = self._info if self._info is not None else self.info()
+        if self.host is not None:
+            arguments = {OBSERVER_ARGUMENTS[event]: value, "info": info}
+            hook = f"radarmap_{event}"
+            for impl in reversed(getattr(self.host.pm.hook, hook).get_hookimpls()):
+                try:
+                    impl.function(**{name: arguments[name] for name in impl.argnames})
+                except Exception as exc:
+                    raise PluginError(f"{self.host.plugin_of(impl.plugin_name)}: observer {hook} raised "
+                                      f"{type(exc).__name__}: {exc}") from exc
+        for observer in self.observers:
             try:
-                impl.function(**{name: kwargs[name] for name in impl.argnames})
+                getattr(observer, event)(info if value is None else value)
             except Exception as exc:
-                raise PluginError(f"{self.host.plugin_of(impl.plugin_name)}: observer {hook_name} raised "
-                                  f"{type(exc).__name__}: {exc}") from exc
+                name = getattr(observer, "name", type(observer).__name__)
+                raise PluginError(f"observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
 
 
 @dataclass
@@ -209,7 +219,7 @@ class Assembly:
     effective_config : dict
         The configuration with every default filled in.
     components : dict of str to ComponentEntry
-        The registry entry of each slot's component (``exporter:NAME`` for exporters).
+        The registry entry of each slot's component (``exporter:NAME`` for a list's members).
     host : PluginHost
     """
 
@@ -222,17 +232,19 @@ class Assembly:
 
 
 def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
-                   output_dir: str | Path | None = None) -> Assembly:
+                   output_dir: str | Path | None = None, observers: Iterable[Any] = ()) -> Assembly:
     """Validate ``config`` completely and construct every component. Reads no scan data.
 
     Parameters
     ----------
     config : RawConfig
-        As returned by :func:`radarmap.config.load_config` (and ``apply_overrides``).
+        As returned by :func:`radarmap.read_config`.
     host : PluginHost or None
         The plugins to use; None loads them (entry points as the environment says).
     output_dir : str or Path or None
         Overrides ``output.dir``.
+    observers : iterable
+        Further observer objects for the run, after the config's.
 
     Raises
     ------
@@ -246,42 +258,54 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
         raise ConfigError(f"seed: must be a non-negative integer, got {seed}")
     grid = params_from_mapping(GridSpec, _section(data, "grid"), "grid")
     output = params_from_mapping(OutputParams, _section(data, "output"), "output")
+    registries = {kind.name: Registry(kind.name, host) for kind in SINGLE + LISTS}
 
-    # one random stream per slot, in a fixed order, so adding a component shifts no other's numbers
-    seeds = np.random.SeedSequence(seed).spawn(len(COMPONENT_SLOTS) + 1)
+    def context_for(key: str) -> BuildContext:
+        # each component's random stream comes from the seed and its config key, not its position
+        def create(kind_name: str, mapping: Any) -> Any:
+            return registries[kind_name].create(mapping, f"{key} ({kind_name})", context)
+        context = BuildContext(grid=grid, rng=component_rng(seed, key), create=create)
+        return context
+
     parts: dict[str, Any] = {}
     entries: dict[str, ComponentEntry] = {}
     effective: dict[str, Any] = {"seed": seed}
-    for slot, seed in zip(COMPONENT_SLOTS, seeds):
-        registry = Registry(slot, host)
-        entry, params = registry.params(data[slot], slot, base_dir=config.base_dir)
-        context = BuildContext(grid=grid, rng=np.random.default_rng(seed))
-        parts[slot] = construct(entry, params, slot, context)
-        entries[slot] = entry
-        effective[slot] = {"type": entry.name, **to_plain(params)}
+    for kind in SINGLE:
+        entry, params = registries[kind.name].params(data[kind.key], kind.key, base_dir=config.base_dir)
+        parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
+        entries[kind.key] = entry
+        effective[kind.key] = {"type": entry.name, **to_plain(params)}
 
-    exporter_registry = Registry("exporter", host)
-    exporter_seeds = seeds[-1].spawn(max(1, len(output.exporters)))
-    exporters, exporter_sections = [], []
-    for i, (section, seed) in enumerate(zip(output.exporters, exporter_seeds)):
-        where = f"output.exporters[{i}]"
-        entry, params = exporter_registry.params(section, where, base_dir=config.base_dir)
-        if f"exporter:{entry.name}" in entries:
-            raise ConfigError(f"{where}: exporter {entry.name!r} is listed twice")
-        exporters.append(construct(entry, params, where, BuildContext(grid=grid, rng=np.random.default_rng(seed))))
-        entries[f"exporter:{entry.name}"] = entry
-        exporter_sections.append({"type": entry.name, **to_plain(params)})
+    built: dict[str, list[Any]] = {}
+    plain: dict[str, list[dict[str, Any]]] = {}
+    for kind in LISTS:
+        built[kind.name], plain[kind.name] = [], []
+        for i, section in enumerate(_members(kind, data, output)):
+            where = f"{kind.key}[{i}]"
+            entry, params = registries[kind.name].params(section, where, base_dir=config.base_dir)
+            if f"{kind.name}:{entry.name}" in entries:
+                raise ConfigError(f"{where}: {kind.name} {entry.name!r} is listed twice")
+            component = construct(entry, params, where, context_for(f"{kind.key}.{entry.name}"))
+            built[kind.name].append(component)
+            entries[f"{kind.name}:{entry.name}"] = entry
+            plain[kind.name].append({"type": entry.name, **to_plain(params)})
 
     out = Path(output_dir if output_dir is not None else output.dir)
     effective["grid"] = to_plain(grid)
-    effective["output"] = {"dir": str(out), "exporters": exporter_sections}
-    pipeline = Pipeline(grid=grid, host=host, config=effective, **parts)
+    effective["output"] = {"dir": str(out)}
+    for kind in LISTS:
+        section, _, field = kind.key.rpartition(".")
+        if section:
+            effective[section][field] = plain[kind.name]
+        elif plain[kind.name]:
+            effective[kind.key] = plain[kind.name]
+    pipeline = Pipeline(grid=grid, host=host, config=effective, observers=[*built["observer"], *observers],
+                        output_dir=out, **parts)
     # components that depend on one another check the pairing now, before any data is read
-    for slot in COMPONENT_SLOTS:
-        validate = getattr(parts[slot], "validate", None)
-        if callable(validate):
-            validate(pipeline)
-    return Assembly(pipeline, exporters, out, effective, entries, host)
+    for component in [*parts.values(), *(c for kind in LISTS for c in built[kind.name])]:
+        if isinstance(component, Validates):
+            component.validate(pipeline)
+    return Assembly(pipeline, built["exporter"], out, effective, entries, host)
 
 
 def _section(data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
@@ -290,3 +314,12 @@ def _section(data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
         raise ConfigError(f"{key}: expected a mapping, got {section!r}")
     return section
 
+
+def _members(kind: Kind, data: Mapping[str, Any], output: OutputParams) -> list[Any]:
+    """The configured members of a list kind: a top-level list, or a field of ``output``."""
+    section, _, field = kind.key.rpartition(".")
+    value = getattr(output, field) if section else data.get(kind.key) or []
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{kind.key}: expected a list of {kind.name} names or of mappings with a "
+                          f"'type', got {value!r}")
+    return list(value)

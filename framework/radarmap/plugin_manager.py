@@ -22,12 +22,14 @@ from .markers import PROJECT_NAME
 
 BUILTIN_PLUGINS = (
     "radarmap_plugins.sources",
+    "radarmap_plugins.navtech",
+    "radarmap_plugins.rosbag",
     "radarmap_plugins.noise_models",
     "radarmap_plugins.detectors",
     "radarmap_plugins.likelihoods",
     "radarmap_plugins.filters",
     "radarmap_plugins.exporters",
-    "radarmap_plugins.observers",
+    "radarmap_plugins.observers.progress",
 )
 
 ENV_DISABLE_AUTOLOAD = "RADARMAP_DISABLE_PLUGIN_AUTOLOAD"
@@ -133,6 +135,13 @@ class PluginHost:
             except Exception as exc:
                 raise PluginError(f"{info} failed to import ({ep.value}): {type(exc).__name__}: {exc}") from exc
             self._register(plugin, info)
+
+    def block(self, name: str) -> None:
+        """Unregister the plugin called ``name`` and refuse it from now on (pluggy's ``set_blocked``).
+
+        ``radarmap run --quiet`` blocks the progress display this way.
+        """
+        self.pm.set_blocked(name)
 
     def plugin_of(self, plugin_name: str) -> PluginInfo:
         """The origin of the plugin registered under ``plugin_name``."""

@@ -1,30 +1,25 @@
-"""Component registries: name -> class for each component kind, validated when built."""
+"""Component registries: name -> class for each kind of :mod:`radarmap.kinds`, checked when built.
+
+Each class a registration hook returns is checked against its kind's Protocol
+(:mod:`radarmap.components`) when it is registered, and each built component again once
+constructed (attributes set in ``__init__``, such as a detector's ``pfa``, exist only then).
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
+import inspect
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError, PluginError, RadarmapError
-from .params import SourceParams
+from .errors import ConfigError, MissingExtra, PluginError, RadarmapError
+from .kinds import BY_NAME, Kind
 from .plugin_manager import PluginHost, PluginInfo
-from .typecheck import params_from_mapping
+from .typecheck import params_from_mapping, suggest
 from .types import BuildContext
-
-#: Component kind -> (registration hook, methods every class of that kind must have).
-KINDS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "source": ("radarmap_sources", ("__iter__",)),
-    "noise_model": ("radarmap_noise_models", ("whiten",)),
-    "detector": ("radarmap_detectors", ("detect", "pd")),
-    "likelihood": ("radarmap_likelihoods", ("estimate",)),
-    "filter": ("radarmap_filters", ("update", "mean_at", "map")),
-    "exporter": ("radarmap_exporters", ("export",)),
-}
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
@@ -39,21 +34,55 @@ class ComponentEntry:
     plugin: PluginInfo
 
 
-def suggest(name: object, choices: list[str]) -> str:
-    """Return ``" (did you mean 'x'?)"`` for the closest choice, or ``""``."""
-    close = difflib.get_close_matches(str(name), choices, n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+@dataclass(frozen=True)
+class Unavailable:
+    """Returned by a registration hook in place of a class whose optional library is missing.
+
+    The component is not registered; a config that asks for it gets one line saying what to
+    install (``source.type: rosbag needs the optional package rosbags: pip install
+    'radarmap[ros]'``), and ``radarmap plugins`` lists it as unavailable.
+
+    Attributes
+    ----------
+    name : str
+        The component's config ``type``.
+    package : str
+        The missing distribution.
+    extra : str
+        radarmap's extra that installs it.
+    """
+
+    name: str
+    package: str
+    extra: str
 
 
-def _check_class(kind: str, cls: object, plugin: PluginInfo) -> ComponentEntry:
-    hook = KINDS[kind][0]
+def protocol_members(protocol: type) -> tuple[list[str], list[str]]:
+    """The methods and the data attributes a Protocol declares (in its own class body).
+
+    Parameters
+    ----------
+    protocol : type
+        A :class:`typing.Protocol` of :mod:`radarmap.components`.
+
+    Returns
+    -------
+    methods, attributes : list of str
+    """
+    methods = [name for name, value in vars(protocol).items()
+               if callable(value) and (not name.startswith("_") or name == "__iter__")]
+    attributes = [name for name in vars(protocol).get("__annotations__", {}) if not name.startswith("_")]
+    return methods, attributes
+
+
+def _check_class(kind: Kind, cls: object, plugin: PluginInfo) -> ComponentEntry:
     if not isinstance(cls, type):
-        raise PluginError(f"{plugin}: hook {hook} returned {cls!r}, expected a class (not an instance)")
-    where = f"{plugin}: {kind} class {cls.__module__}.{cls.__qualname__}"
+        raise PluginError(f"{plugin}: hook {kind.hook} returned {cls!r}, expected a class (not an instance)")
+    where = f"{plugin}: {kind.name} class {cls.__module__}.{cls.__qualname__}"
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not _NAME.match(name):
         raise PluginError(f"{where} needs a class attribute `name`, a lowercase identifier such as "
-                          f"'my_{kind}', got {name!r}")
+                          f"'my_{kind.name}', got {name!r}")
     params = getattr(cls, "Params", None)
     if not (isinstance(params, type) and dataclasses.is_dataclass(params)):
         raise PluginError(f"{where} needs a nested dataclass `Params` (use @dataclass(frozen=True))")
@@ -61,13 +90,21 @@ def _check_class(kind: str, cls: object, plugin: PluginInfo) -> ComponentEntry:
         raise PluginError(f"{where}: `Params` must be a frozen dataclass (@dataclass(frozen=True))")
     if "type" in {f.name for f in dataclasses.fields(params)}:
         raise PluginError(f"{where}: `Params` may not have a field named 'type' (it selects the component)")
-    if kind == "source" and not issubclass(params, SourceParams):
-        raise PluginError(f"{where}: a source's `Params` must inherit from radarmap.SourceParams "
-                          "so that every source takes `max_scans`")
-    missing = [m for m in KINDS[kind][1] if not callable(getattr(cls, m, None))]
+    if kind.params_base is not None and not issubclass(params, kind.params_base):
+        raise PluginError(f"{where}: a {kind.name}'s `Params` must inherit from radarmap."
+                          f"{kind.params_base.__name__}")
+    try:
+        accepted = inspect.signature(cls).parameters.values()
+    except (TypeError, ValueError):
+        accepted = None
+    if accepted is not None and not any(p.name == "context" or p.kind is p.VAR_KEYWORD for p in accepted):
+        raise PluginError(f"{where} needs `__init__(self, params, *, context)`")
+    methods, _ = protocol_members(kind.protocol)
+    missing = [m for m in methods if not callable(getattr(cls, m, None))]
     if missing:
-        raise PluginError(f"{where} lacks the method(s) {', '.join(missing)} that every {kind} has")
-    return ComponentEntry(kind, name, cls, plugin)
+        raise PluginError(f"{where} lacks the method(s) {', '.join(missing)} that every {kind.name} has "
+                          f"(radarmap.components.{kind.protocol.__name__})")
+    return ComponentEntry(kind.name, name, cls, plugin)
 
 
 class Registry:
@@ -83,24 +120,29 @@ class Registry:
 
     def __init__(self, kind: str, host: PluginHost) -> None:
         self.kind = kind
+        self.spec = BY_NAME[kind]
         self.entries: dict[str, ComponentEntry] = {}
-        hook = getattr(host.pm.hook, KINDS[kind][0])
+        self.unavailable: dict[str, tuple[Unavailable, PluginInfo]] = {}
+        hook = getattr(host.pm.hook, self.spec.hook)
         # Calling each implementation ourselves tells which plugin returned which class.
         for impl in reversed(hook.get_hookimpls()):
             plugin = host.plugin_of(impl.plugin_name)
             try:
                 classes = impl.function()
             except Exception as exc:
-                raise PluginError(f"{plugin}: hook {KINDS[kind][0]} raised {type(exc).__name__}: {exc}") from exc
+                raise PluginError(f"{plugin}: hook {self.spec.hook} raised {type(exc).__name__}: {exc}") from exc
             if classes is None:
                 continue
             try:
                 classes = list(classes)
             except TypeError:
-                raise PluginError(f"{plugin}: hook {KINDS[kind][0]} returned {classes!r}, "
+                raise PluginError(f"{plugin}: hook {self.spec.hook} returned {classes!r}, "
                                   "expected a list of classes") from None
             for cls in classes:
-                entry = _check_class(kind, cls, plugin)
+                if isinstance(cls, Unavailable):
+                    self.unavailable[cls.name] = (cls, plugin)
+                    continue
+                entry = _check_class(self.spec, cls, plugin)
                 if entry.name in self.entries:
                     other = self.entries[entry.name]
                     raise PluginError(
@@ -115,6 +157,9 @@ class Registry:
 
     def get(self, name: object, where: str) -> ComponentEntry:
         """Return the entry called ``name``; ``where`` is the key path for the error message."""
+        if isinstance(name, str) and name not in self.entries and name in self.unavailable:
+            missing = self.unavailable[name][0]
+            raise MissingExtra(f"{where}: {name}", missing.package, missing.extra)
         if not isinstance(name, str) or name not in self.entries:
             shown = "(missing)" if name is None else repr(name)
             raise ConfigError(f"{where}: unknown {self.kind} {shown}{suggest(name, self.names())}; "
@@ -152,9 +197,12 @@ class Registry:
 
 
 def construct(entry: ComponentEntry, params: Any, where: str, context: BuildContext) -> Any:
-    """Call the component's constructor; its errors become config or plugin errors."""
+    """Call the component's constructor; its errors become config or plugin errors.
+
+    The built component is checked against its kind's Protocol (attributes included).
+    """
     try:
-        return entry.cls(params, context=context)
+        component = entry.cls(params, context=context)
     except RadarmapError:
         raise
     except (ValueError, TypeError) as exc:
@@ -162,3 +210,10 @@ def construct(entry: ComponentEntry, params: Any, where: str, context: BuildCont
     except Exception as exc:
         raise PluginError(f"{entry.plugin}: {entry.kind} {entry.name!r} failed to initialise: "
                           f"{type(exc).__name__}: {exc}") from exc
+    protocol = BY_NAME[entry.kind].protocol
+    if not isinstance(component, protocol):
+        methods, attributes = protocol_members(protocol)
+        missing = [m for m in methods + attributes if not hasattr(component, m)]
+        raise PluginError(f"{entry.plugin}: {entry.kind} {entry.name!r} has no {', '.join(missing)} once "
+                          f"built, which every {entry.kind} has (radarmap.components.{protocol.__name__})")
+    return component

@@ -18,8 +18,9 @@ class CommandLineValue(str):
     """A string given with ``--set``: a relative path in it is relative to the working directory."""
 
 
-def _suggestion(key: str, choices: list[str]) -> str:
-    close = difflib.get_close_matches(key, choices, n=1, cutoff=0.6)
+def suggest(name: object, choices: Collection[str]) -> str:
+    """Return ``" (did you mean 'x'?)"`` for the choice closest to ``name``, or ``""``."""
+    close = difflib.get_close_matches(str(name), list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -68,7 +69,7 @@ def convert(value: Any, tp: Any, where: str, base_dir: Path | None) -> Any:
         if value in args:
             return value
         names = [str(a) for a in args]
-        raise ConfigError(f"{where}: unknown value {value!r}{_suggestion(str(value), names)}; "
+        raise ConfigError(f"{where}: unknown value {value!r}{suggest(str(value), names)}; "
                           f"expected one of {', '.join(names)}")
     if tp is bool:
         if isinstance(value, bool):
@@ -154,7 +155,7 @@ def params_from_mapping(
     kwargs = {}
     for key, value in mapping.items():
         if key not in fields:
-            raise ConfigError(f"{where}.{key}: unknown parameter{_suggestion(str(key), list(fields))}; "
+            raise ConfigError(f"{where}.{key}: unknown parameter{suggest(str(key), list(fields))}; "
                               f"accepted: {', '.join(sorted(fields)) or '(none)'}")
         kwargs[key] = convert(value, hints[key], f"{where}.{key}", base_dir)
     missing = [n for n, f in fields.items() if n not in kwargs

@@ -9,8 +9,10 @@ broadcast. Grids are indexed ``[iy, ix]`` with row 0 at the lowest y.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -430,7 +432,7 @@ class GroundTruth:
 
 @dataclass(frozen=True, slots=True)
 class StepResult:
-    """What one scan produced, passed to the ``radarmap_scan_done`` observers.
+    """What one scan produced, passed to the observers after each scan.
 
     Attributes
     ----------
@@ -448,6 +450,70 @@ class StepResult:
 
 
 @dataclass(frozen=True, slots=True)
+class RunInfo:
+    """What observers are told when a run starts.
+
+    Attributes
+    ----------
+    config : mapping
+        The effective configuration, every default filled in (empty for a pipeline built
+        from objects rather than a config).
+    grid : GridSpec
+        The map grid.
+    components : mapping of str to str
+        Config key -> component name, e.g. ``{"detector": "os", ...}``.
+    source : str
+        The source's one-line description.
+    expected_scans : int or None
+        Scans the source says it will yield, where it knows.
+    output_dir : Path or None
+        Where the run's outputs go (None for a pipeline run without outputs).
+    """
+
+    config: Mapping[str, Any]
+    grid: GridSpec
+    components: Mapping[str, str]
+    source: str
+    expected_scans: int | None = None
+    output_dir: Path | None = None
+
+
+@dataclass
+class RunSummary:
+    """What a run did; its counters go into ``run.json`` and checkpoints.
+
+    Attributes
+    ----------
+    scans_processed : int
+        Scans that updated the map.
+    scans_yielded : int
+        Scans the source says it yielded.
+    timings_s : dict of str to float
+        Total wall time per stage.
+    wall_time_s : float
+        Wall time of the whole loop.
+    detections : int
+        Detected bins over all scans.
+    cell_updates : int
+        Cell measurements passed to the filter over all scans.
+    bins_inside_grid, bins_outside_grid : int
+        Informative bins that fell inside and outside the grid (enlarge ``grid.size_m`` to map more).
+    error : str or None
+        The message of the error that stopped the run.
+    """
+
+    scans_processed: int = 0
+    scans_yielded: int = 0
+    timings_s: dict[str, float] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    detections: int = 0
+    cell_updates: int = 0
+    bins_inside_grid: int = 0
+    bins_outside_grid: int = 0
+    error: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class BuildContext:
     """What a component may use from the run it belongs to.
 
@@ -456,8 +522,14 @@ class BuildContext:
     grid : GridSpec
         The map grid.
     rng : numpy.random.Generator
-        The component's own random stream, spawned from the run's seed.
+        The component's own random stream, derived from the run's seed and the component's
+        config key (:func:`radarmap.kinds.component_rng`).
+    create : callable or None
+        ``create(kind, mapping)`` builds another component from the run's own plugins (a
+        simulator's clutter model, say); None outside a run, where :func:`radarmap.create`
+        serves.
     """
 
     grid: GridSpec
     rng: np.random.Generator
+    create: Callable[[str, Any], Any] | None = None

@@ -27,6 +27,8 @@ from ..types import Scan
 
 METADATA_COLUMNS = 11
 ENCODER_SIZE = 5600
+#: Range bin size of the Oxford recordings, metres: the Oxford SDK's (the dataset paper quotes 0.0438 m).
+RANGE_RESOLUTION_M = 0.0432
 VALID = 255
 ODOMETRY_COLUMNS = ("source_timestamp", "destination_timestamp", "x", "y", "z", "roll", "pitch", "yaw",
                     "source_radar_timestamp", "destination_radar_timestamp")

@@ -8,4 +8,10 @@ from .fixed import FixedThresholdDetector
 
 @hookimpl
 def radarmap_detectors():
+    """The built-in detector classes.
+
+    Returns
+    -------
+    list of type
+    """
     return [FixedThresholdDetector, CellAveragingCFAR, OrderedStatisticCFAR, GreatestOfCFAR, SmallestOfCFAR]

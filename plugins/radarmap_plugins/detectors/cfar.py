@@ -1,6 +1,10 @@
 """CFAR detectors along range: cell averaging (CA), ordered statistic (OS), smallest-of (SO)
 and greatest-of (GO). method.md section 3 gives the mathematics.
 
+The threshold factor, ``factor`` throughout this package (method.md's ``alpha`` for CA and
+``T`` for OS, SO and GO; the ``threshold_factor`` parameter), is the dimensionless multiplier of
+a detector's statistic: a bin is detected where its power exceeds ``factor * statistic``.
+
 Every bin's threshold factor is computed for the reference cells that bin actually has, so the
 design Pfa holds at the ends of the scan too. The noise estimate reported per bin is an
 unbiased estimate of the mean noise power (the detector's statistic divided by its mean in unit
@@ -36,7 +40,8 @@ class WindowGeometry:
     leading, lagging, n_reference : ndarray of int, shape (n_bins,)
     tested : ndarray of bool, shape (n_bins,)
     factor : ndarray, shape (n_bins,)
-        Multiplier of the detector's statistic.
+        Threshold factor: the dimensionless multiplier of the detector's statistic (inf where
+        a bin has no reference cell).
     mean_of_statistic : ndarray, shape (n_bins,)
         ``E[statistic] / mu`` in noise: divides the statistic into a noise-power estimate.
     pfa : ndarray, shape (n_bins,)
@@ -131,13 +136,41 @@ class CFARDetector:
         return np.zeros(n_reference.shape, dtype=np.int64)
 
     def noise_relative_variance(self, detections: Detections | None = None) -> np.ndarray:
-        """``Var(mu_hat) / mu^2`` of the noise estimate at every bin (the full window if None)."""
+        """``Var(mu_hat) / mu^2`` of the noise estimate at every bin (the full window if None).
+
+        Parameters
+        ----------
+        detections : Detections or None
+            A scan this detector detected on, for its bins' own windows; None for the full
+            window of ``2 n_train`` cells.
+
+        Returns
+        -------
+        ndarray, shape (n_bins,), or (1,) for None
+            Relative variance of the noise estimate, dimensionless, > 0.
+        """
         raise NotImplementedError
 
     # -- the shared part -------------------------------------------------------------------
 
     def geometry(self, n_bins: int) -> WindowGeometry:
-        """Window sizes and factors for scans of ``n_bins`` bins (computed once per length)."""
+        """Window sizes and threshold factors for scans of ``n_bins`` bins (computed once per length).
+
+        Parameters
+        ----------
+        n_bins : int
+            Range bins per azimuth.
+
+        Returns
+        -------
+        WindowGeometry
+            Per-bin arrays of shape (n_bins,).
+
+        Raises
+        ------
+        ConfigError
+            If the window of ``2 (n_train + n_guard) + 1`` bins is longer than the scan.
+        """
         if n_bins not in self._geometries:
             p = self.params
             if 2 * (p.n_train + p.n_guard) + 1 > n_bins:
@@ -168,7 +201,21 @@ class CFARDetector:
         return values[inverse.ravel()]
 
     def detect(self, power: np.ndarray) -> Detections:
-        """Detect on whitened power of shape (n_azimuths, n_bins)."""
+        """Detect on whitened power.
+
+        Parameters
+        ----------
+        power : ndarray, shape (n_azimuths, n_bins)
+            Whitened power (unit-scale exponential in noise), linear (not dB).
+
+        Returns
+        -------
+        Detections
+            ``mask``, ``threshold`` and ``noise_estimate`` of shape (n_azimuths, n_bins), the
+            last two in whitened power; ``n_reference``, ``tested`` and ``n_leading`` of shape
+            (n_bins,); ``pfa`` the design value, or per bin (n_bins,) with a custom
+            ``threshold_factor``.
+        """
         g = self.geometry(power.shape[1])
         noise = self._statistic(power, g)
         noise /= g.mean_of_statistic
@@ -195,7 +242,14 @@ class CFARDetector:
         )
 
     def report(self) -> dict[str, object]:
-        """What the run's ``run.json`` says about this detector."""
+        """What the run's ``run.json`` says about this detector.
+
+        Returns
+        -------
+        dict
+            ``bins_floored`` (int, tested bins raised to the noise floor so far) and
+            ``noise_floor`` (the parameter).
+        """
         return {"bins_floored": self.n_floored, "noise_floor": self.params.noise_floor}
 
     def _floor(self, power: np.ndarray) -> float | None:
@@ -210,16 +264,46 @@ class CFARDetector:
         return self._full_window if detections is None else self.geometry(detections.mask.shape[-1])
 
     def pd(self, snr: np.ndarray, detections: Detections | None = None) -> np.ndarray:
-        """Swerling I probability of detection at mean SNR ``snr`` (linear): per bin of the
-        scan ``detections`` came from (``snr`` broadcast to its shape; 0 where not tested), or
-        for the full window when ``detections`` is None."""
+        """Swerling I probability of detection at mean SNR ``snr``: per bin of the scan
+        ``detections`` came from (0 where not tested), or for the full window when
+        ``detections`` is None.
+
+        Parameters
+        ----------
+        snr : ndarray
+            Mean signal-to-noise ratio, linear (not dB), >= 0; broadcastable to
+            (n_azimuths, n_bins) with ``detections``, any shape without.
+        detections : Detections or None
+            A scan this detector detected on, for its bins' own windows; None for the full
+            window of ``2 n_train`` cells.
+
+        Returns
+        -------
+        ndarray, the broadcast shape of ``snr`` and (n_bins,), or of ``snr`` and (1,)
+            Probability of detection, in [0, 1].
+        """
         g = self._window_of(detections)
         pd = self._pfa(g.factor / (1.0 + np.asarray(snr, dtype=float)), g)
         return np.where(g.tested, pd, 0.0)
 
     def pd_slope(self, snr: np.ndarray, detections: Detections | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``pd`` and its derivative in ``snr``: with ``x = T / (1 + S)``,
-        ``dPd/dS = -F'(x) x / (1 + S)``."""
+        """``pd`` and its derivative in ``snr``: with ``x = factor / (1 + S)`` and ``F`` the
+        false-alarm curve, ``dPd/dS = -F'(x) x / (1 + S)``.
+
+        Parameters
+        ----------
+        snr : ndarray
+            Mean signal-to-noise ratio, linear (not dB), >= 0; as :meth:`pd` takes it.
+        detections : Detections or None
+            As :meth:`pd` takes it.
+
+        Returns
+        -------
+        pd : ndarray, the shape :meth:`pd` returns
+            Probability of detection, in [0, 1] (0 where not tested).
+        slope : ndarray, the same shape
+            ``dPd / dS`` per unit of linear SNR, >= 0 (0 where not tested).
+        """
         g = self._window_of(detections)
         one_plus = 1.0 + np.asarray(snr, dtype=float)
         x = g.factor / one_plus
@@ -228,7 +312,7 @@ class CFARDetector:
 
 
 class CellAveragingCFAR(CFARDetector):
-    """CA-CFAR: threshold ``alpha * mean(reference cells)``, ``alpha = N (Pfa^(-1/N) - 1)``."""
+    """CA-CFAR: threshold ``factor * mean(reference cells)``, ``factor = N (Pfa^(-1/N) - 1)``."""
 
     name: ClassVar[str] = "ca"
     Params = CFARDetector.Params
@@ -257,10 +341,10 @@ class CellAveragingCFAR(CFARDetector):
 
 
 class OrderedStatisticCFAR(CFARDetector):
-    """OS-CFAR (Rohling 1983): threshold ``T * x_(k)``, the ``k``-th smallest reference cell.
+    """OS-CFAR (Rohling 1983): threshold ``factor * x_(k)``, the ``k``-th smallest reference cell.
 
     At the ends of the scan, where fewer than ``N = 2 n_train`` cells exist, the rank is scaled
-    with the count, ``round(k n / N)`` (at least 1), and ``T`` solved for that ``(n, k)``.
+    with the count, ``round(k n / N)`` (at least 1), and ``factor`` solved for that ``(n, k)``.
     """
 
     name: ClassVar[str] = "os"
@@ -283,6 +367,8 @@ class OrderedStatisticCFAR(CFARDetector):
 
     @property
     def rank(self) -> int:
+        """The 1-based rank ``k`` in the full window of ``2 n_train`` cells (``params.rank``,
+        or ``round(0.75 N)`` when that is None)."""
         n = 2 * self.params.n_train
         return self.params.rank if self.params.rank is not None else max(1, round(0.75 * n))
 

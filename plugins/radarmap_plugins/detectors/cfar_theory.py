@@ -4,6 +4,12 @@ Noise power is exponential; a Swerling I target of mean SNR ``S`` makes the cell
 exponential with mean ``mu (1 + S)``, so every detection probability is the false-alarm
 probability with the threshold factor divided by ``1 + S``.
 
+The threshold factor, called ``factor`` throughout this package, is the dimensionless
+multiplier of a detector's statistic: a bin is a detection where its power exceeds
+``factor * statistic``. It is method.md's ``alpha`` for CA and its ``T`` for OS, SO and GO,
+and what the detectors' ``threshold_factor`` parameter sets instead of deriving it from
+``pfa``.
+
 Conventions: CA multiplies the *mean* of its ``n`` reference cells; OS the ``k``-th smallest
 (1-based) of ``n``; SO and GO the smaller / larger of the two half-window **means**, of
 ``n1`` leading and ``n2`` lagging cells (method.md tabulates GO/SO factors on half-sums,
@@ -20,25 +26,70 @@ import numpy as np
 from scipy import optimize
 from scipy.special import gammaln, logsumexp
 
-T_MAX = 1e12
+#: The largest threshold factor :func:`solve_factor` searches before it gives up.
+FACTOR_MAX = 1e12
 
 
-def ca_pfa(alpha: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """CA-CFAR false-alarm probability ``(1 + alpha / n) ** -n``."""
-    alpha, n = np.asarray(alpha, dtype=float), np.asarray(n, dtype=float)
-    return np.exp(-n * np.log1p(alpha / n))
+def ca_pfa(factor: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """CA-CFAR false-alarm probability ``(1 + factor / n) ** -n``.
+
+    Parameters
+    ----------
+    factor : ndarray
+        Threshold factor on the mean of the reference cells, dimensionless, >= 0; any shape
+        broadcastable against ``n``.
+    n : ndarray
+        Number of reference cells, > 0.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``factor`` and ``n``
+        False-alarm probability, in (0, 1].
+    """
+    factor, n = np.asarray(factor, dtype=float), np.asarray(n, dtype=float)
+    return np.exp(-n * np.log1p(factor / n))
 
 
 def ca_factor(pfa: float, n: np.ndarray) -> np.ndarray:
-    """CA-CFAR factor on the reference mean: ``alpha = n (pfa ** (-1/n) - 1)``; inf for n = 0."""
+    """CA-CFAR threshold factor on the reference mean: ``factor = n (pfa ** (-1/n) - 1)``.
+
+    Parameters
+    ----------
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+    n : ndarray of int, any shape
+        Number of reference cells, >= 0.
+
+    Returns
+    -------
+    ndarray, shape of ``n``
+        Threshold factor, dimensionless; inf where ``n`` is 0.
+    """
     n = np.asarray(n, dtype=float)
     with np.errstate(divide="ignore"):
         return np.where(n > 0, n * np.expm1(-math.log(pfa) / np.where(n > 0, n, 1.0)), np.inf)
 
 
 def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """log of the OS-CFAR false-alarm probability (Rohling 1983),
-    ``sum_{i=0}^{k-1} log((n - i) / (n - i + T))``, broadcasting over all arguments."""
+    """Log of the OS-CFAR false-alarm probability (Rohling 1983),
+    ``sum_{i=0}^{k-1} log((n - i) / (n - i + factor))``.
+
+    Parameters
+    ----------
+    factor : ndarray
+        Threshold factor on the ``k``-th smallest reference cell, dimensionless, >= 0.
+    n : ndarray
+        Number of reference cells, > 0.
+    k : ndarray of int
+        1-based rank, in [1, n].
+
+    All three broadcast against each other.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of the arguments
+        Natural logarithm of the false-alarm probability, <= 0.
+    """
     factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
     total = np.zeros(factor.shape)
     for i in range(int(k.max(initial=0))):
@@ -46,22 +97,6 @@ def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
         remaining = np.where(use, n - i, 1.0)
         total += np.where(use, np.log(remaining) - np.log(remaining + factor), 0.0)
     return total
-
-
-def os_pfa_slope_reference(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The OS false-alarm curve ``F(T) = prod_{i<k} (n-i)/(n-i+T)`` and its derivative
-    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, in numpy, one pass per rank; :func:`os_pfa_slope`
-    computes the same in one pass over the bins."""
-    factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
-    value = np.ones(factor.shape)
-    rate = np.zeros(factor.shape)
-    for i in range(int(k.max(initial=0))):
-        use = i < k
-        remaining = np.where(use, n - i, 1.0)
-        inverse = 1.0 / (remaining + factor)
-        value = np.where(use, value * remaining * inverse, value)
-        rate = np.where(use, rate + inverse, rate)
-    return value, -value * rate
 
 
 @numba.njit(cache=True, nogil=True)
@@ -87,8 +122,27 @@ def _os_pfa_slope_rows(factor, n, k, value, slope):
 
 
 def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The OS false-alarm curve ``F(T) = prod_{i<k} (n-i)/(n-i+T)`` and its derivative
-    ``F'(T) = -F(T) sum_{i<k} 1/(n-i+T)``, broadcasting over all arguments."""
+    """The OS false-alarm curve ``F(factor) = prod_{i<k} (n-i)/(n-i+factor)`` and its derivative
+    ``F'(factor) = -F(factor) sum_{i<k} 1/(n-i+factor)``, in one compiled pass over the bins.
+
+    Parameters
+    ----------
+    factor : ndarray
+        Threshold factor on the ``k``-th smallest reference cell, dimensionless, >= 0.
+    n : ndarray
+        Number of reference cells, > 0.
+    k : ndarray of int
+        1-based rank, in [1, n].
+
+    All three broadcast against each other.
+
+    Returns
+    -------
+    pfa : ndarray, the broadcast shape of the arguments
+        ``F(factor)``, in (0, 1].
+    slope : ndarray, the same shape
+        ``dF / dfactor``, <= 0.
+    """
     shape = np.broadcast_shapes(np.shape(factor), np.shape(n), np.shape(k))
     factor, n, k = (np.broadcast_to(np.asarray(x, dtype), shape) for x, dtype in
                     ((factor, np.float64), (n, np.float64), (k, np.int64)))
@@ -98,17 +152,18 @@ def os_pfa_slope(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> tuple[np.n
     return value, slope
 
 
-def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
-    """log E[exp(-t U) 1{U < V}] for U, V the means of n1 and n2 unit exponentials:
-    ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + t/n1 + a)^-(n1+i)`` with ``a = n2 / n1``.
+def _log_so_term(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """log E[exp(-factor U) 1{U < V}] for U, V the means of n1 and n2 unit exponentials:
+    ``log sum_{i<n2} C(n1-1+i, i) a^i (1 + factor/n1 + a)^-(n1+i)`` with ``a = n2 / n1``.
 
-    Evaluated as ``-n1 log(1 + t/n1 + a) + log P(r)`` with ``r = a / (1 + t/n1 + a)`` in (0, 1)
-    and ``P`` the polynomial of the binomial coefficients, by Horner's rule, once per distinct
-    window (n1, n2): a scan has few, so the per-bin cost is ``n2`` multiply-adds.
+    Evaluated as ``-n1 log(1 + factor/n1 + a) + log P(r)`` with ``r = a / (1 + factor/n1 + a)``
+    in (0, 1) and ``P`` the polynomial of the binomial coefficients, by Horner's rule, once per
+    distinct window (n1, n2): a scan has few, so the per-bin cost is ``n2`` multiply-adds.
+    ``-inf`` where ``n2`` is 0.
     """
-    t, n1, n2 = np.broadcast_arrays(np.asarray(t, float), np.asarray(n1, float), np.asarray(n2, float))
-    out = np.full(t.shape, -np.inf)
-    t_flat, out_flat, n1_flat, n2_flat = t.ravel(), out.reshape(-1), n1.ravel(), n2.ravel()
+    factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
+    out = np.full(factor.shape, -np.inf)
+    factor_flat, out_flat, n1_flat, n2_flat = factor.ravel(), out.reshape(-1), n1.ravel(), n2.ravel()
     # group the bins by window with one integer sort (np.unique over pairs sorts far slower)
     key = n1_flat.astype(np.int64) * (int(n2_flat.max(initial=0)) + 1) + n2_flat.astype(np.int64)
     order = np.argsort(key, kind="stable")
@@ -120,7 +175,7 @@ def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
         a = m2 / m1
         i = np.arange(int(m2))
         coefficients = np.exp(gammaln(m1 + i) - gammaln(i + 1) - gammaln(m1))
-        base = 1.0 + t_flat[members] / m1 + a
+        base = 1.0 + factor_flat[members] / m1 + a
         r = a / base
         poly = np.full(members.size, coefficients[-1])
         for c in coefficients[-2::-1]:
@@ -129,24 +184,26 @@ def _log_so_term(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     return out
 
 
-def _log_so_term_reference(t: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
-    """:func:`_log_so_term` term by term in log space; tests check one against the other."""
-    t, n1, n2 = np.broadcast_arrays(np.asarray(t, float), np.asarray(n1, float), np.asarray(n2, float))
-    a = n2 / n1
-    base = np.log1p(t / n1 + a)
-    terms = []
-    for i in range(int(n2.max(initial=0))):
-        log_term = gammaln(n1 + i) - gammaln(i + 1) - gammaln(n1) + i * np.log(a) - (n1 + i) * base
-        terms.append(np.where(i < n2, log_term, -np.inf))
-    return logsumexp(np.stack(terms), axis=0) if terms else np.full(t.shape, -np.inf)
-
-
 def so_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     """SO-CFAR false-alarm probability, threshold ``factor * min(mean_lead, mean_lag)``.
 
-    For ``n1 = n2 = n`` and ``factor = n T`` it equals method.md's
-    ``2 sum_{j<n} C(n-1+j, j) (2+T)^-(n+j)``. With one half empty the detector uses the other
-    half alone, a CA-CFAR of that half.
+    For ``n1 = n2 = n`` it equals method.md's ``2 sum_{j<n} C(n-1+j, j) (2+T)^-(n+j)`` with
+    method.md's factor on half-sums ``T = factor / n``. With one half empty the detector uses
+    the other half alone, a CA-CFAR of that half.
+
+    Parameters
+    ----------
+    factor : ndarray
+        Threshold factor on the smaller half-window mean, dimensionless, >= 0.
+    n1, n2 : ndarray of int
+        Number of leading and of lagging reference cells, >= 0, not both 0.
+
+    All three broadcast against each other.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of the arguments
+        False-alarm probability, in (0, 1].
     """
     factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
     single = np.where(n1 > 0, n1, n2)
@@ -158,7 +215,24 @@ def so_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
 
 def go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     """GO-CFAR false-alarm probability, threshold ``factor * max(mean_lead, mean_lag)``:
-    ``(1 + T/n1)^-n1 + (1 + T/n2)^-n2 - Pfa_SO`` (one half empty: that of the other half)."""
+    ``(1 + factor/n1)^-n1 + (1 + factor/n2)^-n2 - Pfa_SO`` (one half empty: that of the other
+    half).
+
+    Parameters
+    ----------
+    factor : ndarray
+        Threshold factor on the larger half-window mean, dimensionless, >= 0.
+    n1, n2 : ndarray of int
+        Number of leading and of lagging reference cells, >= 0, not both 0.
+
+    All three broadcast against each other.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of the arguments
+        False-alarm probability, in [0, 1] up to rounding (the difference cancels far in the
+        tail).
+    """
     factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
     both = (n1 > 0) & (n2 > 0)
     safe1, safe2 = np.where(both, n1, 1.0), np.where(both, n2, 1.0)
@@ -167,47 +241,142 @@ def go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
 
 
 def solve_factor(log_pfa_of_factor, pfa: float) -> float:
-    """The factor ``T > 0`` at which a monotone decreasing false-alarm curve equals ``pfa``.
+    """The threshold factor ``> 0`` at which a monotone decreasing false-alarm curve equals ``pfa``.
 
     Solved on ``log Pfa`` with a bracketing root finder (``scipy.optimize.brentq``); the bracket
     is widened geometrically until it holds the root.
+
+    Parameters
+    ----------
+    log_pfa_of_factor : callable
+        ``log_pfa_of_factor(factor: float) -> float``, the natural log of the false-alarm
+        probability at a threshold factor, decreasing.
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+
+    Returns
+    -------
+    float
+        The threshold factor, dimensionless.
+
+    Raises
+    ------
+    ValueError
+        If no factor below :data:`FACTOR_MAX` reaches ``pfa``.
     """
     target = math.log(pfa)
     low, high = 1e-12, 1.0
     while log_pfa_of_factor(high) > target:
         high *= 4.0
-        if high > T_MAX:
-            raise ValueError(f"no threshold factor below {T_MAX:g} reaches pfa {pfa:g}")
-    return optimize.brentq(lambda t: log_pfa_of_factor(t) - target, low, high, xtol=1e-14, rtol=1e-13,
+        if high > FACTOR_MAX:
+            raise ValueError(f"no threshold factor below {FACTOR_MAX:g} reaches pfa {pfa:g}")
+    return optimize.brentq(lambda factor: log_pfa_of_factor(factor) - target, low, high, xtol=1e-14, rtol=1e-13,
                            maxiter=500)
 
 
 def os_factor(pfa: float, n: int, k: int) -> float:
-    """OS-CFAR factor for the ``k``-th smallest of ``n`` reference cells."""
-    return solve_factor(lambda t: float(os_log_pfa(t, n, k)), pfa)
+    """OS-CFAR threshold factor for the ``k``-th smallest of ``n`` reference cells.
+
+    Parameters
+    ----------
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+    n : int
+        Number of reference cells, > 0.
+    k : int
+        1-based rank, in [1, n].
+
+    Returns
+    -------
+    float
+        The threshold factor on the ``k``-th smallest cell, dimensionless.
+    """
+    return solve_factor(lambda factor: float(os_log_pfa(factor, n, k)), pfa)
 
 
 def so_factor(pfa: float, n1: int, n2: int) -> float:
-    """SO-CFAR factor on the smaller half-window mean."""
-    return solve_factor(lambda t: math.log(float(so_pfa(t, n1, n2))), pfa)
+    """SO-CFAR threshold factor on the smaller half-window mean.
+
+    Parameters
+    ----------
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+    n1, n2 : int
+        Number of leading and of lagging reference cells, >= 0, not both 0.
+
+    Returns
+    -------
+    float
+        The threshold factor on the half-window mean (method.md's factor on half-sums is this
+        divided by ``n`` for ``n1 = n2 = n``), dimensionless.
+    """
+    return solve_factor(lambda factor: math.log(float(so_pfa(factor, n1, n2))), pfa)
 
 
 def go_factor(pfa: float, n1: int, n2: int) -> float:
-    """GO-CFAR factor on the larger half-window mean."""
-    def log_pfa(t: float) -> float:
-        value = float(go_pfa(t, n1, n2))
+    """GO-CFAR threshold factor on the larger half-window mean.
+
+    Parameters
+    ----------
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+    n1, n2 : int
+        Number of leading and of lagging reference cells, >= 0, not both 0.
+
+    Returns
+    -------
+    float
+        The threshold factor on the half-window mean (method.md's factor on half-sums is this
+        divided by ``n`` for ``n1 = n2 = n``), dimensionless.
+    """
+    def log_pfa(factor: float) -> float:
+        value = float(go_pfa(factor, n1, n2))
         # far in the tail the difference cancels; use its leading term there
-        return math.log(value) if value > 1e-300 else float(np.log(ca_pfa(t, min(n1, n2) or max(n1, n2))))
+        return math.log(value) if value > 1e-300 else float(np.log(ca_pfa(factor, min(n1, n2) or max(n1, n2))))
     return solve_factor(log_pfa, pfa)
 
 
 def swerling1_pd(pfa_function, factor: np.ndarray, snr: np.ndarray, *args: np.ndarray) -> np.ndarray:
-    """Swerling I probability of detection: the false-alarm curve at ``factor / (1 + snr)``."""
+    """Swerling I probability of detection: the false-alarm curve at ``factor / (1 + snr)``.
+
+    Parameters
+    ----------
+    pfa_function : callable
+        A false-alarm curve of this module, ``pfa_function(factor, *args)``: :func:`ca_pfa`,
+        :func:`so_pfa`, :func:`go_pfa`, or ``exp`` of :func:`os_log_pfa`.
+    factor : ndarray
+        Threshold factor, dimensionless.
+    snr : ndarray
+        Mean signal-to-noise ratio of the target, linear (not dB), >= 0; broadcastable against
+        ``factor``.
+    *args : ndarray
+        The curve's window sizes (``n``; ``n, k``; ``n1, n2``).
+
+    Returns
+    -------
+    ndarray, the broadcast shape of the arguments
+        Probability of detection, in [0, 1].
+    """
     return pfa_function(np.asarray(factor, float) / (1.0 + np.asarray(snr, float)), *args)
 
 
 def kanter_required_snr(pd: float, pfa: float, n: int) -> float:
-    """Mean SNR a CA-CFAR of ``n`` cells needs for ``pd`` on a Swerling I target (Kanter 1978)."""
+    """Mean SNR a CA-CFAR of ``n`` cells needs for ``pd`` on a Swerling I target (Kanter 1978).
+
+    Parameters
+    ----------
+    pd : float
+        Required probability of detection, in (pfa, 1).
+    pfa : float
+        Design probability of false alarm, in (0, 1).
+    n : int
+        Number of reference cells, > 0.
+
+    Returns
+    -------
+    float
+        Mean signal-to-noise ratio, linear (not dB).
+    """
     return ((pd / pfa) ** (1.0 / n) - 1.0) / (1.0 - pd ** (1.0 / n))
 
 
@@ -215,13 +384,37 @@ def kanter_required_snr(pd: float, pfa: float, n: int) -> float:
 
 
 def ca_noise_relative_variance(n: np.ndarray) -> np.ndarray:
-    """The mean of ``n`` exponentials: ``1 / n``."""
+    """The mean of ``n`` exponentials: ``1 / n``.
+
+    Parameters
+    ----------
+    n : ndarray of int, any shape
+        Number of reference cells, > 0.
+
+    Returns
+    -------
+    ndarray, shape of ``n``
+        ``Var(mu_hat) / mu^2``, dimensionless.
+    """
     return 1.0 / np.asarray(n, dtype=float)
 
 
 def os_noise_relative_variance(n: np.ndarray, k: np.ndarray) -> np.ndarray:
     """The ``k``-th of ``n`` exponential order statistics (Renyi): the ratio of
-    ``sum_{i<k} 1/(n-i)^2`` to ``(sum_{i<k} 1/(n-i))^2`` (method.md 4)."""
+    ``sum_{i<k} 1/(n-i)^2`` to ``(sum_{i<k} 1/(n-i))^2`` (method.md 4).
+
+    Parameters
+    ----------
+    n : ndarray of int
+        Number of reference cells, > 0.
+    k : ndarray of int
+        1-based rank, in [1, n]; broadcastable against ``n``.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``n`` and ``k``
+        ``Var(x_(k)) / E[x_(k)]^2``, dimensionless.
+    """
     n, k = np.broadcast_arrays(np.asarray(n, float), np.asarray(k, int))
     first, second = np.zeros(n.shape), np.zeros(n.shape)
     for i in range(int(k.max(initial=0))):
@@ -232,7 +425,20 @@ def os_noise_relative_variance(n: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def min_of_means_moment(m: int, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
-    """E[min(U, V)^m] for U, V the means of n1 and n2 > 0 unit exponentials."""
+    """E[min(U, V)^m] for U, V the means of n1 and n2 > 0 unit exponentials.
+
+    Parameters
+    ----------
+    m : int
+        Order of the moment, >= 1.
+    n1, n2 : ndarray of int
+        Number of leading and of lagging reference cells, > 0; broadcastable against each other.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``n1`` and ``n2``
+        The moment, in units of ``mu^m`` (unit noise power).
+    """
     n1, n2 = np.broadcast_arrays(np.asarray(n1, float), np.asarray(n2, float))
     def part(p: np.ndarray, q: np.ndarray) -> np.ndarray:
         # E[U^m 1{U < V}] = sum_{i<q} p^p q^i (m+p-1+i)! / ((p-1)! i! (p+q)^(m+p+i))
@@ -251,6 +457,18 @@ def so_go_noise_relative_variance(n1: np.ndarray, n2: np.ndarray, greatest: bool
     From the exact moments of the minimum of two independent gamma means; the maximum's follow
     from ``E[max^m] = E[U^m] + E[V^m] - E[min^m]`` with ``E[U] = 1``, ``E[U^2] = 1 + 1/n``.
     With one half empty, it is the other half's ``1 / n``.
+
+    Parameters
+    ----------
+    n1, n2 : ndarray of int
+        Number of leading and of lagging reference cells, >= 0; broadcastable against each other.
+    greatest : bool
+        True for GO (the maximum), False for SO (the minimum).
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``n1`` and ``n2``
+        ``Var(statistic) / E[statistic]^2``, dimensionless.
     """
     n1, n2 = np.broadcast_arrays(np.asarray(n1, float), np.asarray(n2, float))
     both = (n1 > 0) & (n2 > 0)

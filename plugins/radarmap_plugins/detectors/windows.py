@@ -6,19 +6,31 @@ windows are truncated to the cells that exist (method.md 3.3), never padded or w
 
 The kernels are compiled with numba: window sums run along the row and are re-summed every
 ``RESUM`` bins (a cumulative sum over the whole row would lose the small values behind a strong
-return), and the ordered statistic keeps the two half windows sorted as they slide.
-``*_reference`` are plain numpy versions the tests compare against.
+return), and the ordered statistic keeps the two half windows sorted as they slide. The tests
+compare them with plain numpy versions (``tests/reference/cfar.py``) and with brute force.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 
 def window_sizes(n_bins: int, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
-    """Number of leading and lagging reference cells of every bin, each shape (n_bins,)."""
+    """Number of leading and lagging reference cells of every bin.
+
+    Parameters
+    ----------
+    n_bins : int
+        Range bins per azimuth.
+    n_train, n_guard : int
+        Reference and guard cells on each side of the cell under test.
+
+    Returns
+    -------
+    leading, lagging : ndarray of int, shape (n_bins,)
+        Cells before and after the cell under test, in [0, n_train].
+    """
     k = np.arange(n_bins)
     leading = np.clip(k - n_guard, 0, n_train)
     lagging = np.clip(n_bins - 1 - k - n_guard, 0, n_train)
@@ -67,26 +79,20 @@ def half_window_sums(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.
     Parameters
     ----------
     power : ndarray, shape (n_azimuths, n_bins)
-        Whitened power.
+        Whitened power, >= 0.
+    n_train, n_guard : int
+        Reference and guard cells on each side of the cell under test.
 
     Returns
     -------
-    leading, lagging : ndarray, shape (n_azimuths, n_bins)
+    leading, lagging : ndarray of float64, shape (n_azimuths, n_bins)
+        Sums (not means) over the cells that exist, in the units of ``power``; 0 where a
+        side has no cell.
     """
     power = np.ascontiguousarray(power, dtype=np.float64)
     leading, lagging = np.empty_like(power), np.empty_like(power)
     _half_sums(power, n_train, n_guard, leading, lagging)
     return leading, lagging
-
-
-def half_window_sums_reference(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`half_window_sums` by cumulative sums, for tests (exact on moderate dynamic range)."""
-    n_bins = power.shape[1]
-    c = np.concatenate([np.zeros((power.shape[0], 1)), np.cumsum(power, axis=1)], axis=1)
-    k = np.arange(n_bins)
-    lead = c[:, np.maximum(k - n_guard, 0)] - c[:, np.maximum(k - n_guard - n_train, 0)]
-    lag = c[:, np.minimum(k + n_guard + n_train + 1, n_bins)] - c[:, np.minimum(k + n_guard + 1, n_bins)]
-    return lead, lag
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -181,25 +187,19 @@ def ordered_statistic(power: np.ndarray, n_train: int, n_guard: int, rank_index:
     Parameters
     ----------
     power : ndarray, shape (n_azimuths, n_bins)
+        Whitened power.
+    n_train, n_guard : int
+        Reference and guard cells on each side of the cell under test.
     rank_index : ndarray of int, shape (n_bins,)
         0-based rank per bin, below that bin's number of reference cells.
 
     Returns
     -------
-    ndarray, shape (n_azimuths, n_bins)
+    ndarray of float64, shape (n_azimuths, n_bins)
+        The ranked reference cell of every bin, in the units of ``power``.
     """
     power = np.ascontiguousarray(power, dtype=np.float64)
     out = np.empty_like(power)
     _ordered(power, n_train, n_guard, np.ascontiguousarray(rank_index, dtype=np.int64), out)
     return out
 
-
-def ordered_statistic_reference(power: np.ndarray, n_train: int, n_guard: int, rank_index: np.ndarray) -> np.ndarray:
-    """:func:`ordered_statistic` by sorting every window (NaN-padded at the ends), for tests."""
-    n_az, n_bins = power.shape
-    pad = n_guard + n_train
-    padded = np.pad(power.astype(float), ((0, 0), (pad, pad)), constant_values=np.nan)
-    windows = sliding_window_view(padded, 2 * pad + 1, axis=1)
-    reference = np.concatenate([windows[..., :n_train], windows[..., n_train + 2 * n_guard + 1:]], axis=-1)
-    ordered = np.sort(reference, axis=-1)          # NaN (missing cells) sort last
-    return np.take_along_axis(ordered, np.broadcast_to(rank_index, (n_az, n_bins))[..., None], axis=-1)[..., 0]

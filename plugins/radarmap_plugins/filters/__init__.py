@@ -10,4 +10,10 @@ from .particle import ParticleFilter
 
 @hookimpl
 def radarmap_filters():
+    """The built-in filter classes.
+
+    Returns
+    -------
+    list of type
+    """
     return [BinaryBayesFilter, ParticleFilter, MomentFilter, EvidentialFilter]

@@ -18,8 +18,14 @@ def log_likelihood_ratio(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np
     Parameters
     ----------
     detected : ndarray of bool, shape (n,)
+        The decisions.
     theta_d, theta_fa : ndarray, shape (n,)
         Probabilities of detection given occupied and given empty, in (0, 1).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Log-odds increments (natural log).
     """
     hit = np.log(theta_d) - np.log(theta_fa)
     miss = np.log1p(-theta_d) - np.log1p(-theta_fa)
@@ -72,17 +78,47 @@ class BinaryBayesFilter:
         self._high = np.inf if params.clamp_max is None else logit(params.clamp_max)
 
     def update(self, measurements: CellMeasurements) -> None:
-        """Add each observed cell's log-likelihood ratio, then clamp."""
+        """Add each observed cell's log-likelihood ratio, then clamp.
+
+        Parameters
+        ----------
+        measurements : CellMeasurements
+            One scan's decisions and mean likelihoods per observed cell, shape (n,) each, the
+            cells distinct.
+
+        Returns
+        -------
+        None
+        """
         cells = measurements.cells
         llr = log_likelihood_ratio(measurements.detected, measurements.theta_d, measurements.theta_fa)
         self.log_odds[cells] = np.clip(self.log_odds[cells] + llr, self._low, self._high)
         self.observations[cells] += 1
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
-        """Current occupancy probability of the given flat cells."""
+        """Current occupancy probability of the given flat cells.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            In [0, 1].
+        """
         return expit(self.log_odds[cells])
 
     def map(self) -> OccupancyMap:
+        """The map as it stands.
+
+        Returns
+        -------
+        OccupancyMap
+            ``mean``, the Bernoulli ``variance`` ``p (1 - p)`` and the ``log_odds`` layer, of the
+            grid's shape.
+        """
         mean = expit(self.log_odds).reshape(self.spec.shape)
         return OccupancyMap(
             spec=self.spec,

@@ -17,6 +17,18 @@ def sensor_masses(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarra
 
     On a detection the likelihoods are ``theta_d`` (occupied) and ``theta_fa`` (empty); on a miss
     ``1 - theta_d`` and ``1 - theta_fa``.
+
+    Parameters
+    ----------
+    detected : ndarray of bool, shape (n,)
+        The decisions.
+    theta_d, theta_fa : ndarray, shape (n,)
+        Probabilities of detection given occupied and given empty, in [0, 1].
+
+    Returns
+    -------
+    m_occupied, m_empty, m_ignorance : ndarray, shape (n,)
+        Masses in [0, 1] summing to 1; one of the first two is 0.
     """
     l_occupied = np.where(detected, theta_d, 1.0 - theta_d)
     l_empty = np.where(detected, theta_fa, 1.0 - theta_fa)
@@ -30,7 +42,20 @@ def sensor_masses(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarra
 def dempster(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]):
     """Dempster's rule on the frame {O, E}: ``(m(O), m(E), m(Theta), K)`` with the conflict
     ``K = a_O b_E + a_E b_O`` normalised away. Where ``K = 1`` (total conflict) the first
-    argument's masses are kept."""
+    argument's masses are kept.
+
+    Parameters
+    ----------
+    a, b : tuple of three ndarray, each shape (n,)
+        Masses ``(m(O), m(E), m(Theta))``, each triple summing to 1.
+
+    Returns
+    -------
+    m_occupied, m_empty, m_ignorance : ndarray, shape (n,)
+        The combined masses, summing to 1.
+    conflict : ndarray, shape (n,)
+        ``K``, in [0, 1].
+    """
     a_o, a_e, a_t = a
     b_o, b_e, b_t = b
     conflict = a_o * b_e + a_e * b_o
@@ -74,6 +99,18 @@ class EvidentialFilter:
         self.observations = np.zeros(n, dtype=np.int32)
 
     def update(self, measurements: CellMeasurements) -> None:
+        """Combine each observed cell's masses with the masses of its decision (Dempster's rule).
+
+        Parameters
+        ----------
+        measurements : CellMeasurements
+            One scan's decisions and mean likelihoods per observed cell, shape (n,) each (the
+            likelihoods may be scalars, broadcast), the cells distinct.
+
+        Returns
+        -------
+        None
+        """
         m = measurements
         c = m.cells
         sensor = sensor_masses(m.detected, np.broadcast_to(m.theta_d, c.shape), np.broadcast_to(m.theta_fa, c.shape))
@@ -83,9 +120,29 @@ class EvidentialFilter:
         self.observations[c] += 1
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        """Pignistic probability of occupancy ``m(O) + m(Theta) / 2`` of flat cells.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            In [0, 1].
+        """
         return self.m_occupied[cells] + 0.5 * self.m_ignorance[cells]
 
     def map(self) -> OccupancyMap:
+        """The map as it stands.
+
+        Returns
+        -------
+        OccupancyMap
+            ``mean`` (pignistic), ``variance`` ``m(Theta)^2 / 12`` and the layers ``m_occupied``,
+            ``m_empty``, ``m_ignorance`` and ``conflict``, of the grid's shape.
+        """
         shape = self.spec.shape
         return OccupancyMap(
             spec=self.spec,

@@ -16,6 +16,10 @@ cell: the cost of a log-odds filter.
 Approximations, beside the Gaussian log-odds: the moments of ``log(theta_d)`` from a fourth-order
 series around the truncated Gaussian's mean and variance; ``theta_fa``'s Beta moments are exact
 (digamma, trigamma).
+
+The update runs as one numba pass (:mod:`.moment_kernels`); the functions below are the same
+formulas in numpy, from which the tests' reference update (``tests/reference/moment.py``) is
+built.
 """
 
 from __future__ import annotations
@@ -37,7 +41,20 @@ HERMITE_NODES = 24
 def truncated_mean(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
     """Mean of a Gaussian truncated to [0, 1] (``mean`` itself where ``std`` is 0):
     ``m + s (phi(a) - phi(b)) / (Phi(b) - Phi(a))`` with ``a = -m/s``, ``b = (1 - m)/s``; for
-    ``m`` in [0, 1] the interval holds the mode, so the ratio is well conditioned."""
+    ``m`` in [0, 1] the interval holds the mode, so the ratio is well conditioned.
+
+    Parameters
+    ----------
+    mean : ndarray
+        Mean of the Gaussian before truncation, clipped to [0, 1].
+    std : ndarray
+        Its standard deviation, >= 0; broadcastable against ``mean``.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``mean`` and ``std``
+        The truncated distribution's mean, in [0, 1].
+    """
     mean, std = np.broadcast_arrays(np.clip(np.asarray(mean, float), 0.0, 1.0), np.asarray(std, float))
     safe = np.where(std > 0, std, 1.0)
     a, b = -mean / safe, (1.0 - mean) / safe
@@ -48,7 +65,20 @@ def truncated_mean(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
 
 
 def truncated_variance(mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """Variance of a Gaussian truncated to [0, 1] (0 where ``std`` is 0)."""
+    """Variance of a Gaussian truncated to [0, 1] (0 where ``std`` is 0).
+
+    Parameters
+    ----------
+    mean : ndarray
+        Mean of the Gaussian before truncation, clipped to [0, 1].
+    std : ndarray
+        Its standard deviation, >= 0; broadcastable against ``mean``.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of ``mean`` and ``std``
+        The truncated distribution's variance, >= 0.
+    """
     mean, std = np.broadcast_arrays(np.clip(np.asarray(mean, float), 0.0, 1.0), np.asarray(std, float))
     safe = np.where(std > 0, std, 1.0)
     a, b = -mean / safe, (1.0 - mean) / safe
@@ -67,6 +97,20 @@ def log_moments_gaussian(m: np.ndarray, s2: np.ndarray, tilted: bool) -> tuple[n
     ``log(1 + e)`` to fourth order gives ``E = log m - c^2/2 - 3c^4/4`` and
     ``Var = c^2 + 5c^4/2`` (the first-order delta method alone underestimates the variance by a
     quarter at ``c = 0.3``). ``c`` is capped at 0.5, where the series stops being useful.
+
+    Parameters
+    ----------
+    m : ndarray
+        Mean of ``X``, a probability; floored at ``TINY``.
+    s2 : ndarray
+        Variance of ``X``, >= 0; the shape of ``m``.
+    tilted : bool
+        Take the moments of ``X`` tilted by itself.
+
+    Returns
+    -------
+    mean, variance : ndarray, shape of ``m``
+        Of ``log X`` (natural log).
     """
     m = np.maximum(m, TINY)
     if tilted:
@@ -77,7 +121,22 @@ def log_moments_gaussian(m: np.ndarray, s2: np.ndarray, tilted: bool) -> tuple[n
 
 def log_moments_beta(mean: np.ndarray, std: np.ndarray, tilted: bool) -> tuple[np.ndarray, np.ndarray]:
     """Mean and variance of ``log Y`` for ``Y ~ Beta`` of that mean and std (exact), or tilted
-    by itself (``Beta(a + 1, b)``); a fixed ``Y`` where ``std`` is 0."""
+    by itself (``Beta(a + 1, b)``); a fixed ``Y`` where ``std`` is 0.
+
+    Parameters
+    ----------
+    mean : ndarray
+        Mean of ``Y``, in (0, 1).
+    std : ndarray
+        Its standard deviation, >= 0; broadcastable against ``mean``.
+    tilted : bool
+        Take the moments of ``Y`` tilted by itself.
+
+    Returns
+    -------
+    mean, variance : ndarray, the broadcast shape of ``mean`` and ``std``
+        Of ``log Y`` (natural log).
+    """
     mean, std = np.broadcast_arrays(np.asarray(mean, float), np.asarray(std, float))
     uncertain = std > 0
     safe = np.where(uncertain, std, 1.0)
@@ -89,7 +148,20 @@ def log_moments_beta(mean: np.ndarray, std: np.ndarray, tilted: bool) -> tuple[n
 
 
 def sigmoid_moments(location: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``E[sigma(X)]`` and ``E[sigma(X)^2]`` for ``X ~ N(location, variance)``, by Gauss-Hermite."""
+    """``E[sigma(X)]`` and ``E[sigma(X)^2]`` for ``X ~ N(location, variance)``, by Gauss-Hermite.
+
+    Parameters
+    ----------
+    location : ndarray, shape (n,)
+        Mean of the log-odds ``X``.
+    variance : ndarray, shape (n,)
+        Its variance, >= 0.
+
+    Returns
+    -------
+    first, second : ndarray, shape (n,)
+        ``E[sigma(X)]`` and ``E[sigma(X)^2]``, in [0, 1].
+    """
     nodes, weights = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
     weights = weights / weights.sum()
     x = location[:, None] + np.sqrt(variance)[:, None] * nodes
@@ -122,6 +194,18 @@ class MomentFilter:
         self.observations = np.zeros(n, dtype=np.int32)
 
     def update(self, measurements: CellMeasurements) -> None:
+        """Add one scan's terms to the observed cells' sums.
+
+        Parameters
+        ----------
+        measurements : CellMeasurements
+            One scan's decisions and likelihoods per observed cell, shape (n,) each, the cells
+            distinct.
+
+        Returns
+        -------
+        None
+        """
         m = measurements
         shape = m.cells.shape
         moment_update(self.log_odds, self.mean_occupied, self.var_occupied, self.mean_empty, self.var_empty,
@@ -130,35 +214,36 @@ class MomentFilter:
                       *(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), shape))
                         for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)))
 
-    def update_reference(self, measurements: CellMeasurements) -> None:
-        """:meth:`update` in numpy, from the functions above; tests check one against the other."""
-        m = measurements
-        cells, hit = m.cells, m.detected
-        td = np.broadcast_to(m.theta_d, cells.shape)
-        td_std = np.broadcast_to(m.theta_d_std, cells.shape)
-        tf, tf_std = np.broadcast_to(m.theta_fa, cells.shape), np.broadcast_to(m.theta_fa_std, cells.shape)
-        # L1 = X with X = theta_d on a detection, 1 - theta_d on a miss; L0 = Y likewise
-        expected_d = truncated_mean(td, td_std)
-        td_var = truncated_variance(td, td_std)
-        x_mean = np.where(hit, expected_d, 1.0 - expected_d)
-        y_mean = np.where(hit, tf, 1.0 - tf)
-        # exact: the Bayes update with the mean likelihoods
-        self.log_odds[cells] += np.log(np.maximum(x_mean, TINY)) - np.log(np.maximum(y_mean, TINY))
-        x_occ = log_moments_gaussian(x_mean, td_var, tilted=True)
-        x_emp = log_moments_gaussian(x_mean, td_var, tilted=False)
-        y_occ = log_moments_beta(y_mean, tf_std, tilted=False)
-        y_emp = log_moments_beta(y_mean, tf_std, tilted=True)
-        self.mean_occupied[cells] += x_occ[0] - y_occ[0]
-        self.var_occupied[cells] += x_occ[1] + y_occ[1]
-        self.mean_empty[cells] += x_emp[0] - y_emp[0]
-        self.var_empty[cells] += x_emp[1] + y_emp[1]
-        self.observations[cells] += 1
-
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        """Current occupancy probability of flat cells.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The exact posterior mean, in [0, 1].
+        """
         return special.expit(self.log_odds[cells])
 
     def moments(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and variance of the given flat cells."""
+        """Mean and variance of the given flat cells.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        mean : ndarray, shape (n,)
+            Occupancy probability, in [0, 1].
+        variance : ndarray, shape (n,)
+            Variance of P(occupied) over the likelihood draws, >= 0.
+        """
         mean = special.expit(self.log_odds[cells])
         e_occ, e2_occ = sigmoid_moments(self.mean_occupied[cells], self.var_occupied[cells])
         e_emp, e2_emp = sigmoid_moments(self.mean_empty[cells], self.var_empty[cells])
@@ -167,6 +252,13 @@ class MomentFilter:
         return mean, np.maximum(variance, 0.0)
 
     def map(self) -> OccupancyMap:
+        """The map as it stands.
+
+        Returns
+        -------
+        OccupancyMap
+            ``mean`` and ``variance`` of the grid's shape (0.5 and 0 where never observed).
+        """
         mean = np.full(self.spec.n_cells, 0.5)
         variance = np.zeros(self.spec.n_cells)
         seen = np.flatnonzero(self.observations)

@@ -1,4 +1,5 @@
-"""The moment filter's cell update as one numba pass; :mod:`.moment` holds the numpy reference.
+"""The moment filter's cell update as one numba pass; :mod:`.moment` holds the same formulas in
+numpy (the tests' reference update, ``tests/reference/moment.py``, is built from them).
 
 Per cell it needs the truncated Gaussian's mean and variance (two ``erfc``, two ``exp``), two
 logarithms, and, only where ``theta_fa`` is uncertain, digamma and trigamma, which ``math``
@@ -19,7 +20,18 @@ _SQRT2PI = math.sqrt(2.0 * math.pi)
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def digamma(x):
-    """psi(x) for x > 0."""
+    """The digamma function psi(x).
+
+    Parameters
+    ----------
+    x : float
+        > 0.
+
+    Returns
+    -------
+    float
+        psi(x), to about 1e-12 (see the module docstring).
+    """
     shift = 0.0
     while x < 10.0:
         shift -= 1.0 / x
@@ -31,7 +43,18 @@ def digamma(x):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def trigamma(x):
-    """psi'(x) for x > 0."""
+    """The trigamma function psi'(x).
+
+    Parameters
+    ----------
+    x : float
+        > 0.
+
+    Returns
+    -------
+    float
+        psi'(x), to about 1e-12 (see the module docstring).
+    """
     shift = 0.0
     while x < 10.0:
         shift += 1.0 / (x * x)
@@ -88,8 +111,28 @@ def _lower_cdf(a):
 @numba.njit(cache=True, nogil=True)
 def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, observations,
                   cells, detected, theta_d, theta_d_std, theta_fa, theta_fa_std):
-    """Add one scan's terms to the per-cell sums in place; ``cells`` (n,) distinct flat indices,
-    the rest (n,) arrays (broadcast by the caller)."""
+    """Add one scan's terms to the per-cell sums in place.
+
+    Parameters
+    ----------
+    log_odds, mean_occupied, var_occupied, mean_empty, var_empty : ndarray of float64, shape (n_cells,)
+        The filter's per-cell sums (:class:`.moment.MomentFilter`), updated in place.
+    observations : ndarray of int, shape (n_cells,)
+        Updates per cell, incremented in place.
+    cells : ndarray of int64, shape (n,)
+        Distinct flat indices of the observed cells.
+    detected : ndarray of bool, shape (n,)
+        The cells' decisions.
+    theta_d, theta_d_std : ndarray of float64, shape (n,)
+        Mean and standard deviation of the Gaussian of theta_d (truncated to [0, 1]), broadcast
+        by the caller.
+    theta_fa, theta_fa_std : ndarray of float64, shape (n,)
+        Mean and standard deviation of the Beta of theta_fa.
+
+    Returns
+    -------
+    None
+    """
     for k in range(cells.size):
         c = cells[k]
         hit = detected[k]

@@ -89,6 +89,19 @@ class ParticleFilter:
         return self.slots[cells]
 
     def update(self, measurements: CellMeasurements) -> None:
+        """Pass the observed cells' particles through one scan's decisions, with likelihoods
+        drawn from the measurements' distributions.
+
+        Parameters
+        ----------
+        measurements : CellMeasurements
+            One scan's decisions and likelihoods per observed cell, shape (n,) each (the
+            likelihoods may be scalars, broadcast), the cells distinct.
+
+        Returns
+        -------
+        None
+        """
         m = measurements
         rows = self._rows(m.cells)
         arrays = [np.ascontiguousarray(np.broadcast_to(v, m.cells.shape), dtype=np.float64)
@@ -101,7 +114,20 @@ class ParticleFilter:
         self.observations[m.cells] += 1
 
     def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Particles and weights of observed cells, each (n, N); NaN rows for cells never observed."""
+        """Particles and weights of flat cells; NaN rows for cells never observed.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        particles : ndarray of float64, shape (n, n_particles)
+            Occupancy probabilities, in [0, 1].
+        weights : ndarray of float32, shape (n, n_particles)
+            Their weights; each observed row sums to 1.
+        """
         rows = self.slots[cells]
         particles = np.full((cells.size, self.params.n_particles), np.nan)
         weights = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
@@ -118,6 +144,18 @@ class ParticleFilter:
         return mean, variance
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
+        """Current occupancy probability of flat cells: the weighted mean of their particles.
+
+        Parameters
+        ----------
+        cells : ndarray of int, shape (n,)
+            Flat cell indices.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            In [0, 1]; 0.5 for cells never observed.
+        """
         rows = self.slots[cells]
         mean = np.full(cells.size, 0.5)
         seen = rows >= 0
@@ -125,6 +163,14 @@ class ParticleFilter:
         return mean
 
     def map(self) -> OccupancyMap:
+        """The map as it stands.
+
+        Returns
+        -------
+        OccupancyMap
+            ``mean`` and ``variance`` (weighted, of the particles) of the grid's shape; 0.5 and
+            the prior's variance (0, or 1/12 for ``prior: uniform``) where never observed.
+        """
         n_cells = self.spec.n_cells
         mean = np.full(n_cells, 0.5)
         variance = np.full(n_cells, 1.0 / 12.0 if self.params.prior == "uniform" else 0.0)

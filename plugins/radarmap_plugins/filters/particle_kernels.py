@@ -1,4 +1,5 @@
-"""The particle filter's cell updates (method.md 5.2): numba kernels and a plain numpy reference.
+"""The particle filter's cell updates (method.md 5.2): numba kernels, and the storage encoding
+of particles and a scipy sampler of the likelihoods in numpy.
 
 Each observed cell holds ``N`` particles ``p_i`` (an occupancy probability given that particle's
 history of likelihood draws) with weights ``w_i``. An update draws measurement likelihoods
@@ -14,9 +15,10 @@ cell that some detections made certain would round to ``p = 1`` exactly, and no 
 misses could bring it back.
 
 ``theta_d`` is Gaussian truncated to [0, 1] (drawn by its inverse distribution function);
-``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling is stratified: one uniform draw per
-stratum, so that candidates laid out row by row cannot collapse onto one likelihood sample
-(method.md 5.2's trap of systematic resampling).
+``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling
+is stratified: one uniform draw per stratum, so that candidates laid out row by row cannot
+collapse onto one likelihood sample (method.md 5.2's trap of systematic resampling). The tests
+compare the kernels with plain numpy versions in ``tests/reference/particles.py``.
 """
 
 from __future__ import annotations
@@ -128,8 +130,31 @@ def _stratified(cumulative, n, rng, out):
 def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
                   resample_below, rng):
     """Each particle draws its own likelihoods (M = 1); a cell is resampled when its effective
-    sample size falls below ``resample_below * N``. Arrays: particles (cells, N) float64, weights
-    (cells, N) float32, rows (n,) int, the rest (n,)."""
+    sample size falls below ``resample_below * N``. Updates ``particles`` and ``weights`` in place.
+
+    Parameters
+    ----------
+    particles : ndarray of float64, shape (n_rows, N)
+        Stored particles (see the module docstring), one row per cell.
+    weights : ndarray of float32, shape (n_rows, N)
+        Their weights; each row sums to 1.
+    rows : ndarray of int, shape (n,)
+        The row of every observed cell, distinct.
+    detected : ndarray of bool, shape (n,)
+        The cells' decisions.
+    theta_d, theta_d_std : ndarray of float64, shape (n,)
+        Mean and standard deviation of the Gaussian of theta_d (truncated to [0, 1]).
+    theta_fa, theta_fa_std : ndarray of float64, shape (n,)
+        Mean and standard deviation of the Beta of theta_fa (a fixed value where the std is 0).
+    resample_below : float
+        Fraction of ``N``, in [0, 1].
+    rng : numpy.random.Generator
+        The only source of randomness.
+
+    Returns
+    -------
+    None
+    """
     n_particles = particles.shape[1]
     p_new = np.empty(n_particles)
     w_new = np.empty(n_particles)
@@ -171,7 +196,22 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
 def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
                 n_samples, rng):
     """The paper's mixing: M likelihood samples, all N x M pairs through the Bayes step with
-    weights ``w_i gamma_ij / M``, stratified resampling back to N equal weights."""
+    weights ``w_i gamma_ij / M``, stratified resampling back to N equal weights. Updates
+    ``particles`` and ``weights`` in place.
+
+    Parameters
+    ----------
+    particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std
+        As :func:`paired_update` takes them.
+    n_samples : int
+        M, the likelihood samples per cell, >= 1.
+    rng : numpy.random.Generator
+        The only source of randomness.
+
+    Returns
+    -------
+    None
+    """
     n_particles = particles.shape[1]
     candidates = np.empty(n_particles * n_samples)
     cumulative = np.empty(n_particles * n_samples)
@@ -203,22 +243,63 @@ def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_
             weights[r, i] = 1.0 / n_particles
 
 
-# -- the plain numpy reference, for tests ------------------------------------------------------
+# -- in numpy: the storage encoding of whole arrays, and likelihood samples by scipy -----------
 
 
 def decode(stored: np.ndarray) -> np.ndarray:
-    """Occupancy probabilities of stored particles (see the module docstring)."""
+    """Occupancy probabilities of stored particles (see the module docstring).
+
+    Parameters
+    ----------
+    stored : ndarray, any shape
+        Stored particles: ``p`` where ``p <= 0.5``, else ``-(1 - p)``.
+
+    Returns
+    -------
+    ndarray, shape of ``stored``
+        Occupancy probabilities ``p``, in [0, 1].
+    """
     return np.where(np.signbit(stored), 1.0 + stored, stored)
 
 
 def encode(p: np.ndarray) -> np.ndarray:
-    """Stored particles of occupancy probabilities ``p``."""
+    """Stored particles of occupancy probabilities ``p``.
+
+    Parameters
+    ----------
+    p : ndarray, any shape
+        Occupancy probabilities, in [0, 1].
+
+    Returns
+    -------
+    ndarray of float64, shape of ``p``
+        Stored particles: ``p`` where ``p <= 0.5``, else ``-(1 - p)``.
+    """
     p = np.asarray(p, dtype=np.float64)
     return np.where(p <= 0.5, p, -(1.0 - p))
 
 
 def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
-    """Likelihood samples by scipy: ``theta_d`` truncated normal, ``theta_fa`` Beta; shape (n, size)."""
+    """Likelihood samples by scipy: ``theta_d`` truncated normal, ``theta_fa`` Beta.
+
+    The distributions the kernels draw from, for figures (``examples/experiment1.py``) and for
+    the numpy reference of the tests.
+
+    Parameters
+    ----------
+    theta_d, theta_d_std : array_like, shape (n,)
+        Mean and standard deviation of the Gaussian of theta_d, truncated to [0, 1].
+    theta_fa, theta_fa_std : array_like, shape (n,)
+        Mean and standard deviation of the Beta of theta_fa (the mean itself where the std is 0).
+    size : int
+        Samples per bin or cell.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    theta_d, theta_fa : ndarray, shape (n, size)
+        The samples, probabilities in [0, 1].
+    """
     theta_d, theta_d_std = np.asarray(theta_d, float)[:, None], np.asarray(theta_d_std, float)[:, None]
     theta_fa, theta_fa_std = np.asarray(theta_fa, float)[:, None], np.asarray(theta_fa_std, float)[:, None]
     shape = (theta_d.shape[0], size)
@@ -232,26 +313,3 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
     tf = np.where(theta_fa_std > 0, stats.beta.rvs(a, b, size=shape, random_state=rng), theta_fa)
     return td, tf
 
-
-def stratified_reference(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Stratified resampling of every row of ``weights`` (rows, K) to ``n`` indices each."""
-    cumulative = np.cumsum(weights, axis=1)
-    cumulative /= cumulative[:, -1:]
-    u = (np.arange(n) + rng.random((weights.shape[0], n))) / n
-    # one searchsorted over rows laid end to end: row r's values are offset by r
-    rows = np.arange(weights.shape[0])[:, None]
-    flat = np.searchsorted((cumulative + rows).ravel(), (np.minimum(u, 1.0 - 1e-12) + rows).ravel(), side="left")
-    return (flat.reshape(u.shape) - rows * weights.shape[1]).clip(0, weights.shape[1] - 1)
-
-
-def full_update_reference(particles, detected, theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng):
-    """:func:`full_update` for equal-weight particles (cells, N), vectorised over cells."""
-    td, tf = draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng)
-    hit = np.asarray(detected, bool)[:, None]
-    l1 = np.where(hit, td, 1.0 - td)[:, None, :]
-    l0 = np.where(hit, tf, 1.0 - tf)[:, None, :]
-    p = particles.astype(float)[:, :, None]
-    gamma = l1 * p + l0 * (1.0 - p)
-    candidates = (l1 * p / gamma).reshape(p.shape[0], -1)
-    chosen = stratified_reference(gamma.reshape(p.shape[0], -1), particles.shape[1], rng)
-    return np.take_along_axis(candidates, chosen, axis=1)

@@ -9,4 +9,10 @@ from .swerling1 import Swerling1Likelihood
 
 @hookimpl
 def radarmap_likelihoods():
+    """The built-in likelihood estimator classes.
+
+    Returns
+    -------
+    list of type
+    """
     return [Swerling1Likelihood, ConstantLikelihood, FixedPdLikelihood]

@@ -18,6 +18,18 @@ def inverse_model_likelihoods(p_hit: float, p_miss: float) -> tuple[float, float
     the likelihoods solving ``theta_d / theta_fa = r1`` and ``(1 - theta_d) / (1 - theta_fa) = r0``
     are ``theta_fa = (1 - r0) / (r1 - r0)`` and ``theta_d = r1 theta_fa`` (0.4667 and 0.2 for
     OctoMap's 0.7 and 0.4).
+
+    Parameters
+    ----------
+    p_hit : float
+        Occupancy probability after one detection from the 0.5 prior, in (0.5, 1).
+    p_miss : float
+        Occupancy probability after one miss from the 0.5 prior, in (0, 0.5).
+
+    Returns
+    -------
+    theta_d, theta_fa : float
+        Probabilities of detection given occupied and given empty, ``0 < theta_fa < theta_d < 1``.
     """
     r1, r0 = p_hit / (1.0 - p_hit), p_miss / (1.0 - p_miss)
     theta_fa = (1.0 - r0) / (r1 - r0)
@@ -55,5 +67,22 @@ class ConstantLikelihood:
         self.theta_d, self.theta_fa = inverse_model_likelihoods(params.p_hit, params.p_miss)
 
     def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
+        """The same likelihoods for every cell, whatever the signal.
+
+        Parameters
+        ----------
+        power : ndarray, shape (n_azimuths, n_bins)
+            Whitened power (unused).
+        detections : Detections
+            The detector's output on the scan: its ``tested``.
+        detector : Detector
+            Unused.
+
+        Returns
+        -------
+        Likelihoods
+            Scalar ``theta_d`` and ``theta_fa`` (standard deviations 0), per cell
+            (``per_cell=True``); ``informative`` the detections' ``tested``.
+        """
         return Likelihoods(np.float64(self.theta_d), np.float64(0.0), np.float64(self.theta_fa), np.float64(0.0),
                            detections.tested, per_cell=True)

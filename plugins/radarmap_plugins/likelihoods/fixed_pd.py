@@ -43,11 +43,47 @@ class FixedPdLikelihood:
                               f"{np.max(pfa):g}, so a detection would not be evidence of occupancy")
 
     def validate(self, pipeline: object) -> None:
-        """Check ``pd`` against the detector's design Pfa when the pipeline is built."""
-        self._check(np.asarray(getattr(pipeline.detector, "pfa", 0.0), dtype=float))
+        """Check ``pd`` against the detector's design Pfa when the pipeline is built.
+
+        Parameters
+        ----------
+        pipeline : radarmap.pipeline.Pipeline
+            The assembled pipeline; its ``detector`` has ``pfa`` (every detector has).
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        ConfigError
+            If ``pd`` is not above the detector's Pfa.
+        """
+        self._check(np.asarray(pipeline.detector.pfa, dtype=float))
 
     def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
-        """Likelihoods of every bin of a scan of shape (n_azimuths, n_bins)."""
+        """Likelihoods of every bin of a scan.
+
+        Parameters
+        ----------
+        power : ndarray, shape (n_azimuths, n_bins)
+            Whitened power (unused).
+        detections : Detections
+            The detector's output on the scan: its ``pfa`` and ``tested``.
+        detector : Detector
+            Unused.
+
+        Returns
+        -------
+        Likelihoods
+            ``theta_d`` the scalar ``pd``; ``theta_fa`` the detections' ``pfa`` (a scalar or per
+            bin); both standard deviations 0; ``informative`` the detections' ``tested``.
+
+        Raises
+        ------
+        ConfigError
+            If ``pd`` is not above the detections' Pfa.
+        """
         pfa = np.asarray(detections.pfa, dtype=float)
         self._check(pfa)
         return Likelihoods(

@@ -8,27 +8,79 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from radarmap import BuildContext, CellMeasurements, Detections, Likelihoods, ParameterError, check_range
+from radarmap import (
+    BuildContext,
+    CellMeasurements,
+    Detections,
+    EstimatesNoise,
+    KnowsPdSlope,
+    Likelihoods,
+    ParameterError,
+    check_range,
+)
 
 #: With no detection to learn the targets' SNR from, the snr_prior mode assumes this (dB).
 FALLBACK_PRIOR_SNR_DB = 13.0
 
 
 def snr_estimate(power: np.ndarray, noise: np.ndarray) -> np.ndarray:
-    """Mean-SNR estimate of every bin, ``S_hat = max(0, (s - mu_hat) / mu_hat)`` (paper eq. 16)."""
+    """Mean-SNR estimate of every bin, ``S_hat = max(0, (s - mu_hat) / mu_hat)`` (paper eq. 16).
+
+    Parameters
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+        Whitened power ``s``, linear (not dB).
+    noise : ndarray, broadcastable to the shape of ``power``
+        The detector's noise estimate ``mu_hat``, in the units of ``power``, > 0.
+
+    Returns
+    -------
+    ndarray, shape (n_azimuths, n_bins)
+        Mean SNR estimate, linear (not dB), >= 0.
+    """
     return np.maximum(power / noise - 1.0, 0.0)
 
 
 def snr_std(snr: np.ndarray, noise_relative_variance: np.ndarray) -> np.ndarray:
     """Standard deviation of the SNR estimate of one exponential sample over a noise estimate,
-    ``(1 + S_hat) sqrt(1 + c_mu)`` with ``c_mu = Var(mu_hat) / mu^2`` (method.md 4)."""
+    ``(1 + S_hat) sqrt(1 + c_mu)`` with ``c_mu = Var(mu_hat) / mu^2`` (method.md 4).
+
+    Parameters
+    ----------
+    snr : ndarray, any shape
+        The SNR estimate ``S_hat``, linear (not dB), >= 0.
+    noise_relative_variance : ndarray or float
+        ``c_mu``, dimensionless, >= 0; broadcastable against ``snr``.
+
+    Returns
+    -------
+    ndarray, the broadcast shape of the arguments
+        Standard deviation of ``S_hat``, linear.
+    """
     return (1.0 + snr) * np.sqrt(1.0 + np.asarray(noise_relative_variance))
 
 
 def pd_and_slope(detector: object, snr: np.ndarray, detections: Detections) -> tuple[np.ndarray, np.ndarray]:
     """The detector's Swerling I Pd at ``snr`` and ``dPd/dS``, by a central difference when the
-    detector does not give its slope."""
-    if hasattr(detector, "pd_slope"):
+    detector does not give its slope (is not :class:`radarmap.KnowsPdSlope`).
+
+    Parameters
+    ----------
+    detector : Detector
+        The detector the decisions came from.
+    snr : ndarray, shape (n_azimuths, n_bins)
+        Mean SNR, linear (not dB), >= 0.
+    detections : Detections
+        The scan's detections, for the bins' own windows.
+
+    Returns
+    -------
+    pd : ndarray, shape (n_azimuths, n_bins)
+        Probability of detection, in [0, 1].
+    slope : ndarray, shape (n_azimuths, n_bins)
+        ``dPd / dS`` per unit of linear SNR.
+    """
+    if isinstance(detector, KnowsPdSlope):
         return detector.pd_slope(snr, detections)
     step = 1e-4 * (1.0 + snr)
     low = np.maximum(snr - step, 0.0)
@@ -37,14 +89,42 @@ def pd_and_slope(detector: object, snr: np.ndarray, detections: Detections) -> t
 
 
 def shadow(mask: np.ndarray, snr: np.ndarray, strong: float) -> np.ndarray:
-    """Bins behind the first detection of SNR at least ``strong`` on their azimuth, shape (n_az, n_bins)."""
+    """Bins behind the first detection of SNR at least ``strong`` on their azimuth.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (n_azimuths, n_bins)
+        Detections.
+    snr : ndarray, shape (n_azimuths, n_bins)
+        SNR estimate, linear (not dB).
+    strong : float
+        SNR of a strong detection, linear (not dB).
+
+    Returns
+    -------
+    ndarray of bool, shape (n_azimuths, n_bins)
+        True beyond (not at) the first strong detection of each azimuth.
+    """
     hit = mask & (snr >= strong)
     first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), hit.shape[1])
     return np.arange(hit.shape[1]) > first[:, None]
 
 
 def beta_std(mean: np.ndarray, relative: float) -> np.ndarray:
-    """``relative * mean``, kept below the largest a Beta of that mean can have, ``sqrt(m (1 - m))``."""
+    """``relative * mean``, kept below the largest a Beta of that mean can have, ``sqrt(m (1 - m))``.
+
+    Parameters
+    ----------
+    mean : ndarray, any shape
+        Means of the Beta, in (0, 1).
+    relative : float
+        Standard deviation relative to the mean, > 0.
+
+    Returns
+    -------
+    ndarray, shape of ``mean``
+        Standard deviation, below ``sqrt(mean (1 - mean))``.
+    """
     return np.minimum(relative * mean, 0.999 * np.sqrt(mean * (1.0 - mean)))
 
 
@@ -119,11 +199,29 @@ class Swerling1Likelihood:
         return mean, np.sqrt(a * b / ((a + b) ** 2 * (a + b + 1.0)))
 
     def estimate(self, power: np.ndarray, detections: Detections, detector: object) -> Likelihoods:
-        """Likelihoods of every bin of a whitened scan, shape (n_azimuths, n_bins)."""
+        """Likelihoods of every bin of a whitened scan.
+
+        Parameters
+        ----------
+        power : ndarray, shape (n_azimuths, n_bins)
+            Whitened power the detector decided on, linear (not dB).
+        detections : Detections
+            The detector's output on ``power``.
+        detector : Detector
+            The detector: its Swerling I curve (and slope, :class:`radarmap.KnowsPdSlope`) and,
+            when it is :class:`radarmap.EstimatesNoise`, the spread of its noise estimate.
+
+        Returns
+        -------
+        Likelihoods
+            ``theta_d``, ``theta_d_std`` and ``informative`` of shape (n_azimuths, n_bins);
+            ``theta_fa`` and ``theta_fa_std`` of the shape of ``detections.pfa`` (a scalar, or
+            per bin).
+        """
         p = self.params
         snr = snr_estimate(power, detections.noise_estimate)
         theta_d, slope = pd_and_slope(detector, snr, detections)
-        relative = detector.noise_relative_variance(detections) if hasattr(detector, "noise_relative_variance") else 0.0
+        relative = detector.noise_relative_variance(detections) if isinstance(detector, EstimatesNoise) else 0.0
         theta_d_std = np.abs(slope) * snr_std(snr, relative)
         informative = np.broadcast_to(detections.tested, snr.shape)
         if p.non_detection == "snr_prior":
@@ -146,12 +244,28 @@ class Swerling1Likelihood:
         return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
 
     def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
-        """Count false alarms in the cells the map believed empty before this scan (adapt_pfa)."""
+        """Count false alarms in the cells the map believed empty before this scan (adapt_pfa).
+
+        Parameters
+        ----------
+        measurements : CellMeasurements
+            The scan's cell measurements, shape (n,) each.
+        prior_mean : ndarray, shape (n,)
+            Occupancy of ``measurements.cells`` before this scan.
+        """
         empty = prior_mean < self.params.empty_below
         self.false_alarms += float(np.count_nonzero(measurements.detected[empty]))
         self.trials += float(measurements.n_bins[empty].sum())
 
     def report(self) -> dict[str, object]:
+        """What the run's ``run.json`` says about this estimator.
+
+        Returns
+        -------
+        dict
+            ``non_detection``; ``prior_snr_db_mean`` (dB) in the snr_prior mode;
+            ``false_alarms_counted``, ``bins_counted`` and ``empirical_pfa`` with ``adapt_pfa``.
+        """
         out: dict[str, object] = {"non_detection": self.params.non_detection}
         if self.prior_snr_used:
             out["prior_snr_db_mean"] = float(np.mean(self.prior_snr_used))

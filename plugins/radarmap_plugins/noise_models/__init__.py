@@ -9,4 +9,10 @@ from .weibull import WeibullNoise
 
 @hookimpl
 def radarmap_noise_models():
+    """The built-in noise model classes.
+
+    Returns
+    -------
+    list of type
+    """
     return [ExponentialNoise, RayleighNoise, WeibullNoise]

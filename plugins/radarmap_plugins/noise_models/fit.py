@@ -17,6 +17,7 @@ def goodness_of_fit(values: np.ndarray, distribution: stats.rv_continuous) -> di
     values : ndarray
         The region's values, any shape.
     distribution : frozen scipy.stats distribution
+        The model fitted to them.
 
     Returns
     -------

@@ -20,6 +20,19 @@ def fit_shape(values: np.ndarray) -> tuple[float, float]:
     """Maximum-likelihood shape and scale of a Weibull with location 0 (``weibull_min.fit``).
 
     Zeros (clipped values) have no likelihood under a Weibull and are left out.
+
+    Parameters
+    ----------
+    values : ndarray, any shape
+        Envelope (or power) values, linear (not dB); at most :data:`FIT_SAMPLE` of the positive
+        ones, taken evenly, are used.
+
+    Returns
+    -------
+    shape : float
+        Weibull shape ``c``, dimensionless.
+    scale : float
+        Weibull scale ``b``, in the units of ``values``.
     """
     values = np.asarray(values, dtype=float).ravel()
     values = values[values > 0]
@@ -67,7 +80,18 @@ class WeibullNoise:
         self.fitted_shapes: list[float] = []
 
     def shape_for(self, values: np.ndarray) -> float:
-        """The shape to use for ``values``: the configured one, or a fit."""
+        """The shape to use for ``values``: the configured one, or a fit.
+
+        Parameters
+        ----------
+        values : ndarray, any shape
+            Values of the measured quantity, linear (not dB).
+
+        Returns
+        -------
+        float
+            Weibull shape ``c``.
+        """
         if self.params.shape is not None:
             return self.params.shape
         return fit_shape(values)[0]
@@ -78,8 +102,19 @@ class WeibullNoise:
         Parameters
         ----------
         values : ndarray, shape (n_azimuths, n_bins)
+            The scan's values of the measured quantity, linear (not dB), >= 0.
         ranges_m : ndarray, shape (n_bins,)
-            Bin centre ranges.
+            Bin centre ranges in metres.
+
+        Returns
+        -------
+        ndarray, shape (n_azimuths, n_bins)
+            Exponential power ``x^c``.
+
+        Raises
+        ------
+        DataError
+            If the shape is fitted and no bin lies in the fit window.
         """
         shape = self.params.shape
         if shape is None:
@@ -93,7 +128,18 @@ class WeibullNoise:
         return np.power(values, shape)
 
     def distribution(self, values: np.ndarray) -> stats.rv_continuous:
-        """The fitted Weibull (shape as configured, or fitted too)."""
+        """The fitted Weibull (shape as configured, or fitted too).
+
+        Parameters
+        ----------
+        values : ndarray, any shape
+            Values of the measured quantity, linear (not dB).
+
+        Returns
+        -------
+        frozen scipy.stats distribution
+            ``weibull_min(c, scale=b)``.
+        """
         if self.params.shape is None:
             shape, scale = fit_shape(values)
         else:
@@ -103,22 +149,67 @@ class WeibullNoise:
         return stats.weibull_min(shape, scale=scale)
 
     def sample(self, shape: tuple[int, ...], rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-        """Draw clutter of the configured shape (2 if fitted) and scale ``b``."""
+        """Draw clutter of the configured shape (2 if fitted) and scale ``b``.
+
+        Parameters
+        ----------
+        shape : tuple of int
+            Shape of the sample.
+        rng : numpy.random.Generator
+        scale : float
+            Weibull scale ``b``, > 0.
+
+        Returns
+        -------
+        ndarray, shape ``shape``
+            Values of the measured quantity, linear (not dB).
+        """
         c = self.params.shape if self.params.shape is not None else 2.0
         return stats.weibull_min(c, scale=scale).rvs(size=shape, random_state=rng)
 
     def fixed_pfa(self, threshold: np.ndarray, scale: float) -> np.ndarray:
-        """False-alarm probability of a fixed threshold, ``exp(-(t / b)^c)``."""
+        """False-alarm probability of a fixed threshold, ``exp(-(t / b)^c)``.
+
+        Parameters
+        ----------
+        threshold : ndarray, any shape
+            Threshold ``t`` on the measured quantity, linear (not dB).
+        scale : float
+            Weibull scale ``b``, > 0.
+
+        Returns
+        -------
+        ndarray, shape of ``threshold``
+            Probability, in [0, 1].
+        """
         c = self.params.shape if self.params.shape is not None else 2.0
         return stats.weibull_min(c, scale=scale).sf(threshold)
 
     def goodness_of_fit(self, values: np.ndarray) -> dict[str, float]:
-        """Kolmogorov-Smirnov statistic of ``values`` against the fitted model, and the shape."""
+        """Kolmogorov-Smirnov statistic of ``values`` against the fitted model, and the shape.
+
+        Parameters
+        ----------
+        values : ndarray, any shape
+            A region's values of the measured quantity, linear (not dB).
+
+        Returns
+        -------
+        dict
+            ``ks`` and ``n``, as :func:`.fit.goodness_of_fit` gives them, and ``shape``.
+        """
         distribution = self.distribution(values)
         return {**goodness_of_fit(values, distribution), "shape": float(distribution.args[0])}
 
     def report(self) -> dict[str, object]:
-        """The shapes fitted per scan (empty with a configured shape)."""
+        """The shapes fitted per scan (empty with a configured shape).
+
+        Returns
+        -------
+        dict
+            ``shape`` (the configured one) when none was fitted; otherwise the mean, least and
+            largest fitted shape and the list of them per scan (5 decimals).
+        """
         if not self.fitted_shapes:
             return {"shape": self.params.shape}
         fitted = np.asarray(self.fitted_shapes)

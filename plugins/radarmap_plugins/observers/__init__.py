@@ -1,5 +1,2 @@
-"""Built-in observers: the terminal progress display."""
-
-from .progress import radarmap_run_finished, radarmap_run_started, radarmap_scan_done
-
-__all__ = ["radarmap_run_started", "radarmap_scan_done", "radarmap_run_finished"]
+"""Built-in observers. Each is a plugin module of its own (so that one can be blocked alone):
+:mod:`.progress`, the terminal progress display."""

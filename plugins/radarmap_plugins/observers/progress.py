@@ -1,7 +1,8 @@
 """A one-line progress display on the terminal: scans done, scans per second, time left.
 
 It draws only when standard error is a terminal, and not before a run has taken half a
-second; ``RADARMAP_PROGRESS=0`` (or ``radarmap run --quiet``) turns it off.
+second. ``radarmap run --quiet`` blocks this plugin (pluggy's ``set_blocked``);
+``RADARMAP_PROGRESS=0`` turns it off for every run of a process.
 """
 
 from __future__ import annotations
@@ -67,20 +68,20 @@ _lines: dict[int, ProgressLine] = {}
 
 
 @hookimpl
-def radarmap_run_started(pipeline):
+def radarmap_run_started(info):
     if enabled(sys.stderr):
-        _lines[id(pipeline)] = ProgressLine(getattr(pipeline.source, "expected_scans", None), sys.stderr)
+        _lines[id(info)] = ProgressLine(info.expected_scans, sys.stderr)
 
 
 @hookimpl
-def radarmap_scan_done(pipeline):
-    line = _lines.get(id(pipeline))
+def radarmap_scan_done(info):
+    line = _lines.get(id(info))
     if line is not None:
         line.update()
 
 
 @hookimpl
-def radarmap_run_finished(pipeline):
-    line = _lines.pop(id(pipeline), None)
+def radarmap_run_finished(info):
+    line = _lines.pop(id(info), None)
     if line is not None:
         line.close()

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import ClassVar, Literal
 
 from radarmap import BuildContext, ConfigError, DataError, Scan, ScanSource, SourceParams, check_range
-from radarmap.formats import oxford
+from radarmap_plugins.navtech.counts import EncoderCounts
 
 from .oxford import OxfordSource
 
@@ -51,7 +51,7 @@ class BoreasSource(ScanSource):
     name: ClassVar[str] = "boreas"
 
     @dataclass(frozen=True, kw_only=True)
-    class Params(SourceParams):
+    class Params(EncoderCounts, SourceParams):
         """
         Attributes
         ----------
@@ -70,16 +70,12 @@ class BoreasSource(ScanSource):
 
         path: Path
         resolution_m: float | None = None
-        db_per_count: float = 0.5
-        encoder_size: int = oxford.ENCODER_SIZE
         poses: Literal["identity"] = "identity"
 
         def __post_init__(self) -> None:
             super().__post_init__()
             if self.resolution_m is not None:
                 check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
-            check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
-            check_range("encoder_size", self.encoder_size, low=1, high=65536)
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         super().__init__(params, context=context)
@@ -103,7 +99,7 @@ class BoreasSource(ScanSource):
     def _scans(self) -> Iterator[Callable[[], Scan]]:
         self._previous_end_us = None
         # the reader's per-scan functions, so that on_bad_scan and max_scans apply here
-        for read in self._reader._scans():
+        for read in self._reader.scan_readers():
             yield functools.partial(self._read_scan, read)
 
     def _read_scan(self, read: Callable[[], Scan]) -> Scan:

@@ -25,6 +25,7 @@ from radarmap import (
 from radarmap.formats import oxford
 from radarmap.geometry import compose, interpolate_poses, inverse
 from radarmap.mapio import read_truth_npz, resample_truth
+from radarmap_plugins.navtech.counts import EncoderCounts
 
 
 #: How far the first azimuth's timestamp may lie from the file name's.
@@ -43,14 +44,15 @@ class OxfordSource(ScanSource):
     name: ClassVar[str] = "oxford"
 
     @dataclass(frozen=True, kw_only=True)
-    class Params(SourceParams):
+    class Params(EncoderCounts, SourceParams):
         """
         Attributes
         ----------
         path : Path
             The log folder, holding ``radar/`` and ``gt/radar_odometry.csv``.
         resolution_m : float
-            Range bin size (the Oxford SDK's 0.0432 m; the dataset paper quotes 0.0438 m).
+            Range bin size (:data:`radarmap.formats.oxford.RANGE_RESOLUTION_M`, the Oxford SDK's
+            0.0432 m; the dataset paper quotes 0.0438 m).
         db_per_count : float
             Scale of the 8-bit power values.
         encoder_size : int
@@ -65,9 +67,7 @@ class OxfordSource(ScanSource):
         """
 
         path: Path
-        resolution_m: float = 0.0432
-        db_per_count: float = 0.5
-        encoder_size: int = oxford.ENCODER_SIZE
+        resolution_m: float = oxford.RANGE_RESOLUTION_M
         poses: Literal["odometry", "identity"] = "odometry"
         motion_compensation: bool = True
         truth: Path | None = None
@@ -75,8 +75,6 @@ class OxfordSource(ScanSource):
         def __post_init__(self) -> None:
             super().__post_init__()
             check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
-            check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
-            check_range("encoder_size", self.encoder_size, low=1, high=65536)
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         super().__init__(params, context=context)
@@ -108,6 +106,26 @@ class OxfordSource(ScanSource):
         return resample_truth(read_truth_npz(self.params.truth), grid)
 
     def _scans(self) -> Iterator[Callable[[], Scan]]:
+        return self.scan_readers()
+
+    def scan_readers(self) -> Iterator[Callable[[], Scan]]:
+        """One function per scan file, in time order, that reads and checks that scan.
+
+        The odometry is read and chained when iteration begins. A :class:`radarmap.DataError`
+        raised by a function concerns its scan alone; iterating the source applies
+        ``max_scans`` and ``on_bad_scan`` to them, and a source built on this one (``boreas``)
+        can apply its own.
+
+        Yields
+        ------
+        callable
+            ``read() -> Scan``; with ``on_bad_scan: fail``, at most ``expected_scans`` of them.
+
+        Raises
+        ------
+        DataError
+            If the odometry cannot be read or does not link the scans.
+        """
         p = self.params
         # skipping bad scans may need scans beyond max_scans to reach it
         files = self._files if p.on_bad_scan == "skip" else self._files[: self.expected_scans]

@@ -33,6 +33,7 @@ import numpy as np
 
 from radarmap import BuildContext, ConfigError, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
 from radarmap.formats import oxford
+from radarmap_plugins.navtech.counts import NavtechCounts
 
 AZIMUTHS = 400
 SCANS_FOLDER = "Navtech_Polar"
@@ -157,7 +158,7 @@ class RadiateSource(ScanSource):
     name: ClassVar[str] = "radiate"
 
     @dataclass(frozen=True, kw_only=True)
-    class Params(SourceParams):
+    class Params(NavtechCounts, SourceParams):
         """
         Attributes
         ----------
@@ -176,14 +177,12 @@ class RadiateSource(ScanSource):
 
         path: Path
         resolution_m: float = 0.173611
-        db_per_count: float = 0.5
         scan_rate_hz: float | None = None
         poses: Literal["identity"] = "identity"
 
         def __post_init__(self) -> None:
             super().__post_init__()
             check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
-            check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
             if self.scan_rate_hz is not None:
                 check_range("scan_rate_hz", self.scan_rate_hz, low=0.0, high=1000.0, low_open=True)
 

@@ -136,8 +136,11 @@ class SimulatorSource(ScanSource):
         self._objects = self.scene.arrays()
         self._clutter = None
         if params.clutter == "weibull":
-            self._clutter = radarmap.create("noise_model", {"type": "weibull", "shape": params.clutter_shape},
-                                            context=context)
+            clutter = {"type": "weibull", "shape": params.clutter_shape}
+            if context.create is not None:
+                self._clutter = context.create("noise_model", clutter)
+            else:
+                self._clutter = radarmap.create("noise_model", clutter, context=context)
 
     def _available_scans(self) -> int:
         return self.params.n_scans

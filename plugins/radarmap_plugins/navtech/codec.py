@@ -14,6 +14,9 @@ them. Layouts and the choices between disagreeing sources are those of
 
 Malformed input raises :class:`ProtocolError`, whose message names the byte offset, what was
 expected and what was found. Values that cannot be encoded raise :class:`ValueError`.
+
+A bin size travels as a float32, here and in recordings of these radars;
+:func:`float32_decimal` recovers the decimal it was written from.
 """
 
 from __future__ import annotations
@@ -28,8 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import DataError, ParameterError
-from ..params import check_range
+from radarmap import DataError, ParameterError, check_range
 
 SIGNATURE = bytes.fromhex("00010303 07070f0f 1f1f3f3f 7f7ffefe")
 HEADER_SIZE = 22
@@ -233,6 +235,25 @@ class RadarConfiguration:
         if _DATA_WIDTH_FIELD in numbers or _RANGE_RESOLUTION_FIELD in numbers:
             raise ParameterError("other_protobuf_fields", "must not hold fields 9 and 10; they are "
                                  "data_width_bytes and bin_size_m")
+
+
+def float32_decimal(value: float) -> float:
+    """The shortest decimal that a float32 stands for, as a float.
+
+    A radar or recorder that writes a bin size of 0.175 m as a float32 sends
+    0.17499999701976776; this returns 0.175 again.
+
+    Parameters
+    ----------
+    value : float
+        A value that went through float32, e.g. a bin size in metres.
+
+    Returns
+    -------
+    float
+        The float nearest to the shortest decimal that rounds to the same float32.
+    """
+    return float(np.format_float_positional(np.float32(value), unique=True))
 
 
 def encode_configuration(config: RadarConfiguration) -> bytes:

@@ -1,9 +1,7 @@
 """Figures and a table of a parameter sweep: the plotting half of ``radarmap sweep``.
 
-A sweep folder holds ``results.csv`` (one row per run: ``run``, ``status``, ``error``, ``seed``,
-one column per swept config key, the metrics of :func:`radarmap.metrics.evaluate`,
-``wall_time_s``, ``scans_per_second`` and the run's ``folder``) and, for every run scored
-against ground truth, ``<folder>/curves.npz`` (:func:`radarmap.metrics.curves`).
+A sweep folder holds ``results.csv`` and the runs' ``curves.npz`` (see
+:mod:`radarmap.study.results` for both).
 
 A *configuration* is one combination of the swept values; its runs differ only in the seed.
 Everything here pools the seeds of a configuration: means and sample standard deviations
@@ -13,13 +11,11 @@ bins pooled by their cell counts. Failed runs are skipped and counted in a note 
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 import textwrap
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,21 +23,12 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .errors import DataError
-from .files import atomic_write
-from .mapio import _load
-
-RESULTS_FILE = "results.csv"
-CURVES_FILE = "curves.npz"
-LEADING_COLUMNS = ("run", "status", "error", "seed")
-METRIC_COLUMNS = ("cells_scored", "cells_occupied", "roc_auc", "average_precision", "brier", "log_loss", "ece",
-                  "recall_at_065", "false_positive_rate_at_065", "std_error_spearman")
-REQUIRED_COLUMNS = LEADING_COLUMNS + METRIC_COLUMNS + ("folder",)
-STATUSES = ("ok", "failed")
-CURVE_ARRAYS = ("roc_fpr", "roc_tpr", "calibration_predicted", "calibration_observed", "calibration_count")
+from ..errors import DataError
+from ..files import atomic_write
+from .results import CURVES_FILE, Curves, Sweep, Value, read_curves, read_sweep, sort_key
 
 #: metric column -> (short name for tables, axis title with the better direction)
-METRICS = {
+METRIC_LABELS = {
     "roc_auc": ("ROC AUC", "ROC AUC (higher is better)"),
     "average_precision": ("average precision", "average precision (higher is better)"),
     "brier": ("Brier", "Brier score (lower is better)"),
@@ -60,181 +47,6 @@ MIN_BIN_CELLS = 30
 #: the lowest false-positive rate the ROC axis shows, whatever the number of free cells
 MIN_FPR = 1e-6
 DPI = 100
-
-Value = int | float | str
-
-
-@dataclass(frozen=True, slots=True)
-class Run:
-    """One row of ``results.csv``.
-
-    ``values`` holds the swept values in the order of ``Sweep.keys``; ``metrics`` maps every
-    metric column to a float (NaN where empty) and is empty for a failed run.
-    """
-
-    run: str
-    status: str
-    error: str
-    seed: int
-    values: tuple[Value, ...]
-    metrics: dict[str, float] = field(default_factory=dict)
-    folder: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-
-@dataclass(frozen=True, slots=True)
-class Sweep:
-    """The contents of a sweep folder's ``results.csv``; ``path`` is that file."""
-
-    path: Path
-    keys: tuple[str, ...]
-    runs: tuple[Run, ...]
-
-    @property
-    def ok_runs(self) -> tuple[Run, ...]:
-        return tuple(r for r in self.runs if r.ok)
-
-    @property
-    def failed_runs(self) -> tuple[Run, ...]:
-        return tuple(r for r in self.runs if not r.ok)
-
-    def configurations(self, *, ok_only: bool = True) -> dict[tuple[Value, ...], list[Run]]:
-        """Runs grouped by their swept values, in sorted order of the values."""
-        groups: dict[tuple[Value, ...], list[Run]] = {}
-        for run in (self.ok_runs if ok_only else self.runs):
-            groups.setdefault(run.values, []).append(run)
-        return {values: groups[values] for values in sorted(groups, key=sort_key)}
-
-
-@dataclass(frozen=True, slots=True)
-class Curves:
-    """A run's ``curves.npz``: ROC points and calibration bins (see :func:`radarmap.metrics.curves`)."""
-
-    roc_fpr: np.ndarray
-    roc_tpr: np.ndarray
-    calibration_predicted: np.ndarray
-    calibration_observed: np.ndarray
-    calibration_count: np.ndarray
-
-
-# ---------------------------------------------------------------------------------------- reading
-
-
-def parse_value(text: str) -> Value:
-    """A swept value as YAML wrote it: an int, a finite float, or else the string itself."""
-    for kind in (int, float):
-        try:
-            value = kind(text)
-        except ValueError:
-            continue
-        if math.isfinite(value):
-            return value
-    return text
-
-
-def sort_key(values: Sequence[Value]) -> tuple:
-    """Order swept values: numbers by size before strings alphabetically, position by position."""
-    return tuple((1, v) if isinstance(v, str) else (0, v) for v in values)
-
-
-def _number(path: Path, line: int, run: str, column: str, text: str, kind: Callable[[str], float]) -> float:
-    try:
-        return kind(text)
-    except ValueError:
-        expected = "an integer" if kind is int else "a number or empty"
-        raise DataError(f"{path}: row {line} (run {run!r}): column {column!r} is {text!r}, "
-                        f"expected {expected}") from None
-
-
-def read_sweep(directory: str | Path) -> Sweep:
-    """Read ``DIR/results.csv``.
-
-    Rows are numbered as a spreadsheet shows them (the header is row 1).
-    Only the ok runs' metrics and folders are checked: a failed run may have stopped before
-    writing them.
-
-    Raises
-    ------
-    DataError
-        Missing file, missing or misordered columns, a row of the wrong length, an unknown status,
-        a malformed number (naming the row, the run and the column), or no ok run.
-    """
-    path = Path(directory) / RESULTS_FILE
-    if not path.is_file():
-        raise DataError(f"{path}: no such file; expected the results table that `radarmap sweep` writes")
-    try:
-        rows = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise DataError(f"{path}: cannot read as a UTF-8 CSV file: {exc}") from exc
-    header = [name.strip() for name in rows[0]] if rows else []
-    keys, index = _columns(path, header)
-    runs = [_run(path, line, row, header, keys, index) for line, row in enumerate(rows[1:], start=2) if row]
-    sweep = Sweep(path=path, keys=keys, runs=tuple(runs))
-    if not sweep.ok_runs:
-        first = f"; first error: {sweep.failed_runs[0].run}: {sweep.failed_runs[0].error}" if sweep.runs else ""
-        raise DataError(f"{path}: no run succeeded ({len(sweep.failed_runs)} failed{first}); nothing to plot")
-    return sweep
-
-
-def _columns(path: Path, header: list[str]) -> tuple[tuple[str, ...], dict[str, int]]:
-    """The swept keys (the columns between ``seed`` and ``cells_scored``) and each column's index."""
-    if not header:
-        raise DataError(f"{path}: is empty; expected a header starting {','.join(LEADING_COLUMNS)}")
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
-    if missing:
-        raise DataError(f"{path}: header lacks column(s) {', '.join(missing)}; expected "
-                        f"{','.join(LEADING_COLUMNS)},<swept keys>,{','.join(METRIC_COLUMNS)},...,folder")
-    repeated = sorted({c for c in header if header.count(c) > 1})
-    if repeated:
-        raise DataError(f"{path}: column(s) {', '.join(repeated)} appear more than once in the header")
-    first, last = header.index("seed") + 1, header.index(METRIC_COLUMNS[0])
-    if first > last:
-        raise DataError(f"{path}: column 'seed' comes after {METRIC_COLUMNS[0]!r}; expected the swept keys "
-                        "between them")
-    return tuple(header[first:last]), {name: i for i, name in enumerate(header)}
-
-
-def _run(path: Path, line: int, row: list[str], header: list[str], keys: tuple[str, ...],
-         index: dict[str, int]) -> Run:
-    if len(row) != len(header):
-        raise DataError(f"{path}: row {line} has {len(row)} fields, expected {len(header)} (one per header column)")
-    name, status = row[index["run"]], row[index["status"]].strip()
-    if status not in STATUSES:
-        raise DataError(f"{path}: row {line} (run {name!r}): column 'status' is {status!r}, expected 'ok' or 'failed'")
-    seed = int(_number(path, line, name, "seed", row[index["seed"]], int))
-    values = tuple(parse_value(row[index[key]].strip()) for key in keys)
-    if status == "failed":
-        return Run(name, status, row[index["error"]], seed, values)
-    metrics = {c: _number(path, line, name, c, row[index[c]].strip() or "nan", float) for c in METRIC_COLUMNS}
-    folder = row[index["folder"]].strip()
-    if not folder:
-        raise DataError(f"{path}: row {line} (run {name!r}): column 'folder' is empty, expected the run's output "
-                        "folder")
-    return Run(name, status, row[index["error"]], seed, values, metrics, folder)
-
-
-def read_curves(path: str | Path) -> Curves | None:
-    """Read a run's ``curves.npz``; None if there is no such file.
-
-    Raises
-    ------
-    DataError
-        An unreadable file, a missing array, or arrays of mismatched shapes.
-    """
-    path = Path(path)
-    if not path.is_file():
-        return None
-    arrays = _load(path, CURVE_ARRAYS)
-    curves = Curves(**{name: np.asarray(arrays[name], dtype=float).ravel() for name in CURVE_ARRAYS})
-    if curves.roc_fpr.size != curves.roc_tpr.size:
-        raise DataError(f"{path}: roc_fpr has {curves.roc_fpr.size} points but roc_tpr {curves.roc_tpr.size}")
-    sizes = {curves.calibration_predicted.size, curves.calibration_observed.size, curves.calibration_count.size}
-    if len(sizes) != 1:
-        raise DataError(f"{path}: calibration_predicted, calibration_observed and calibration_count differ in length")
-    return curves
 
 
 # ---------------------------------------------------------------------------------------- pooling
@@ -602,7 +414,7 @@ def metric_figure(sweep: Sweep, key: str, path: Path) -> Path:
     hollow = most_seeds(sweep) > 1 and any(len(runs) == 1 for runs in groups.values())
     figure = _new_figure(17.0, 8.0)
     axes = figure.subplots(2, 4, sharex=True).ravel()
-    for ax, metric in zip(axes, METRICS):
+    for ax, metric in zip(axes, METRIC_LABELS):
         drawn = False
         for line, shift, (colour, style, marker) in zip(lines, shifts, styles):
             points = sorted((where[values[k]] + shift, *mean_and_std([r.metrics[metric] for r in runs]))
@@ -613,7 +425,7 @@ def metric_figure(sweep: Sweep, key: str, path: Path) -> Path:
                         capsize=3, label=configuration_label([sweep.keys[i] for i in others], line))
             if hollow:
                 ax.plot(x[n == 1], mean[n == 1], ls="none", marker=marker, ms=5, mfc="white", mec=colour, zorder=3)
-        ax.set_title(METRICS[metric][1], fontsize=10)
+        ax.set_title(METRIC_LABELS[metric][1], fontsize=10)
         ax.grid(True, alpha=0.3)
         if not drawn:
             ax.text(0.5, 0.5, "no values (no ground truth)", transform=ax.transAxes, ha="center", color="0.4")
@@ -650,8 +462,8 @@ def plot_sweep(directory: str | Path) -> list[Path]:
     Raises
     ------
     DataError
-        A missing or malformed ``results.csv`` (see :func:`read_sweep`), an unreadable
-        ``curves.npz``, or no ok run with metrics.
+        A missing or malformed ``results.csv`` (see :func:`~radarmap.study.results.read_sweep`),
+        an unreadable ``curves.npz``, or no ok run with metrics.
     """
     directory = Path(directory)
     sweep = read_sweep(directory)
@@ -678,12 +490,12 @@ def summary_table(directory: str | Path) -> str:
     runs, "k of n" where some failed), then the metrics with three decimals.
     """
     sweep = read_sweep(directory)
-    header = [*sweep.keys, "seeds", *(METRICS[m][0] for m in METRICS)]
+    header = [*sweep.keys, "seeds", *(METRIC_LABELS[m][0] for m in METRIC_LABELS)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for values, runs in sweep.configurations(ok_only=False).items():
         ok = [r for r in runs if r.ok]
         cells = [format_value(v) for v in values]
         cells.append(str(len(ok)) if len(ok) == len(runs) else f"{len(ok)} of {len(runs)}")
-        cells.extend(plus_minus(*mean_and_std([r.metrics[m] for r in ok])[:2]) for m in METRICS)
+        cells.extend(plus_minus(*mean_and_std([r.metrics[m] for r in ok])[:2]) for m in METRIC_LABELS)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

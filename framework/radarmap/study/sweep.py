@@ -1,15 +1,18 @@
 """Parameter sweeps on Dask: the Cartesian product of a grid over a base config, one task per run.
 
 Each run is the run ``radarmap run CONFIG --set KEY=VALUE ... --set seed=S --out DIR/runs/ID``
-would make, executed as a task on a ``dask.distributed`` cluster (a local one by default),
-with its outputs and its ROC and calibration curves (``curves.npz``) in its own folder. Every
-finished run appends a row to ``DIR/results.csv``; a sweep started again skips the runs whose
-row says ``ok`` and runs the others (failed or never finished) again.
+would make (both go through :func:`radarmap.run`), executed as a task on a
+``dask.distributed`` cluster (a local one by default), with its outputs and its ROC and
+calibration curves (``curves.npz``) in its own folder. Every finished run appends a row to
+``DIR/results.csv`` (the schema is :mod:`radarmap.study.results`); a sweep started again skips
+the runs whose row says ``ok`` and runs the others (failed or never finished) again.
+
+Dask is optional (``pip install 'radarmap[dask]'``): this module imports without it, and
+:func:`run_sweep` raises :class:`radarmap.MissingExtra` when it is not installed.
 """
 
 from __future__ import annotations
 
-import csv
 import itertools
 import os
 import re
@@ -19,19 +22,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .config import RawConfig, apply_overrides, split_override
-from .errors import ConfigError, DataError, RadarmapError
-from .files import atomic_write
-from .metrics import curves
-
-RESULTS_FILE = "results.csv"
-RUNS_FOLDER = "runs"
-CURVES_FILE = "curves.npz"
-METRICS = ("cells_scored", "cells_occupied", "roc_auc", "average_precision", "brier", "log_loss", "ece",
-           "recall_at_065", "false_positive_rate_at_065", "std_error_spearman")
-TIMINGS = ("wall_time_s", "scans_per_second")
+from ..config import RawConfig, split_override
+from ..errors import ConfigError, DataError, MissingExtra, RadarmapError
+from ..metrics import curves
+from ..plugin_manager import PluginHost
+from ..run import check, run
+from .results import (
+    CURVES_FILE,
+    RESULTS_FILE,
+    RUNS_FOLDER,
+    append_result,
+    columns,
+    read_completed,
+    write_curves,
+    write_results,
+)
 
 
 @dataclass(frozen=True)
@@ -53,11 +58,21 @@ class RunSpec:
 
     @property
     def overrides(self) -> list[str]:
+        """The run's ``KEY=VALUE`` overrides of the base config, the seed last."""
         return [f"{key}={value}" for key, value in self.values] + [f"seed={self.seed}"]
 
 
 def parse_grid(items: Sequence[str]) -> list[tuple[str, list[str]]]:
     """``KEY=V1,V2,...`` arguments to (key, values), in order.
+
+    Parameters
+    ----------
+    items : sequence of str
+        The ``--grid`` arguments.
+
+    Returns
+    -------
+    list of (str, list of str)
 
     Raises
     ------
@@ -81,7 +96,19 @@ def parse_grid(items: Sequence[str]) -> list[tuple[str, list[str]]]:
 
 
 def plan_runs(grid: Sequence[tuple[str, Sequence[str]]], seeds: Sequence[int]) -> list[RunSpec]:
-    """The Cartesian product of the grid's values, each with every seed."""
+    """The Cartesian product of the grid's values, each with every seed.
+
+    Parameters
+    ----------
+    grid : sequence of (str, sequence of str)
+        As :func:`parse_grid` returns it.
+    seeds : sequence of int
+
+    Returns
+    -------
+    list of RunSpec
+        In the order of the product, the seeds innermost.
+    """
     keys = [key for key, _ in grid]
     runs = []
     for combination in itertools.product(*(values for _, values in grid)):
@@ -93,23 +120,29 @@ def plan_runs(grid: Sequence[tuple[str, Sequence[str]]], seeds: Sequence[int]) -
 
 
 def execute_run(config: RawConfig, spec: RunSpec, folder: str) -> dict[str, Any]:
-    """Run one configuration of the sweep into ``folder``; the row for ``results.csv``.
+    """Run one configuration of the sweep into ``folder`` with :func:`radarmap.run`.
 
     Runs in a Dask worker. An error of the run is recorded in the row, never raised.
-    """
-    # imported here so that a worker process loads the pipeline only when it runs one
-    from .pipeline import build_pipeline
-    from .runner import execute
 
+    Parameters
+    ----------
+    config : RawConfig
+        The sweep's base config.
+    spec : RunSpec
+    folder : str
+        The run's output folder.
+
+    Returns
+    -------
+    dict
+        The run's row for ``results.csv``.
+    """
     os.environ.setdefault("RADARMAP_PROGRESS", "0")
-    row: dict[str, Any] = {"run": spec.run_id, "status": "failed", "error": "", "seed": spec.seed,
-                           **dict(spec.values), "folder": f"{RUNS_FOLDER}/{spec.run_id}"}
+    row = _row(spec)
     try:
-        assembly = build_pipeline(apply_overrides(config, spec.overrides), output_dir=folder)
-        report = execute(assembly, config_file=config.origin)
+        report = run(config, overrides=spec.overrides, out=folder)
         if report.truth is not None:
-            arrays = curves(report.occupancy_map, report.truth)
-            atomic_write(Path(folder) / CURVES_FILE, lambda tmp: _save_npz(tmp, arrays))
+            write_curves(Path(folder) / CURVES_FILE, curves(report.occupancy_map, report.truth))
         row.update(report.record["metrics"] or {})
         row.update(status="ok", wall_time_s=report.record["wall_time_s"],
                    scans_per_second=report.record["scans_per_second"])
@@ -139,32 +172,55 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
     Every run's configuration is built first (reading no data), so a bad key or value fails
     the sweep before a cluster starts.
 
+    Parameters
+    ----------
+    config : RawConfig
+        The base config.
+    grid : sequence of (str, sequence of str)
+        As :func:`parse_grid` returns it.
+    seeds : sequence of int
+        Every configuration runs once with each.
+    out : Path
+        The sweep's folder: ``results.csv`` and ``runs/``.
+    scheduler : str or None
+        A Dask scheduler's address; None starts a local cluster.
+    workers : int
+        The local cluster's worker processes, one thread each.
+    say : callable
+        Where progress lines go.
+
+    Returns
+    -------
+    SweepReport
+
     Raises
     ------
+    MissingExtra
+        If dask or distributed is not installed.
     ConfigError
         If a run's configuration is bad, or ``results.csv`` holds another sweep's columns.
+    DataError
+        If the scheduler cannot be reached.
     """
-    from .pipeline import build_pipeline
-
+    Client, LocalCluster, as_completed = _dask()
     runs = plan_runs(grid, seeds)
+    host = PluginHost()
     for spec in runs:
         try:
-            build_pipeline(apply_overrides(config, spec.overrides), output_dir=out / RUNS_FOLDER / spec.run_id)
+            check(config, overrides=spec.overrides, out=out / RUNS_FOLDER / spec.run_id, host=host)
         except ConfigError as exc:
             raise ConfigError(f"run {spec.run_id}: {exc}") from None
-    columns = ["run", "status", "error", "seed", *(key for key, _ in grid), *METRICS, *TIMINGS, "folder"]
+    header = columns([key for key, _ in grid])
     results = out / RESULTS_FILE
-    done = _completed(results, columns)
+    done = read_completed(results, header)
     todo = [spec for spec in runs if spec.run_id not in done]
     out.mkdir(parents=True, exist_ok=True)
-    _rewrite(results, columns, [done[spec.run_id] for spec in runs if spec.run_id in done])
+    write_results(results, header, [done[spec.run_id] for spec in runs if spec.run_id in done])
     report = SweepReport(planned=len(runs), skipped=len(runs) - len(todo), ok=0, failed=0, results=results)
     if report.skipped:
         say(f"sweep     {report.skipped} of {len(runs)} runs already done in {results}; running the other {len(todo)}")
     if not todo:
         return report
-
-    from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
     if scheduler is None:
@@ -185,9 +241,8 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
             try:
                 row = future.result()
             except Exception as exc:  # the worker died or the task could not run
-                row = {"run": spec.run_id, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
-                       "seed": spec.seed, **dict(spec.values), "folder": f"{RUNS_FOLDER}/{spec.run_id}"}
-            _append(results, columns, row)
+                row = _row(spec, error=f"{type(exc).__name__}: {exc}")
+            append_result(results, header, row)
             if row["status"] == "ok":
                 report.ok += 1
             else:
@@ -204,38 +259,19 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
     return report
 
 
-def _completed(results: Path, columns: list[str]) -> dict[str, dict[str, str]]:
-    """The rows of an earlier run of this sweep that finished ok, by run id."""
-    if not results.is_file():
-        return {}
-    with results.open(newline="", encoding="utf-8") as handle:
-        reader = csv.DictReader(handle)
-        if reader.fieldnames != columns:
-            raise ConfigError(f"{results}: holds another sweep's columns ({', '.join(reader.fieldnames or [])}); "
-                              "give this sweep another --out")
-        return {row["run"]: row for row in reader if row["status"] == "ok"}
+def _dask() -> tuple[Any, Any, Any]:
+    """``dask.distributed``'s ``Client``, ``LocalCluster`` and ``as_completed``."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise MissingExtra("radarmap sweep", "dask", "dask") from exc
+    return Client, LocalCluster, as_completed
 
 
-def _rewrite(results: Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "w", newline="", encoding="utf-8") as handle:
-            writer = csv.DictWriter(handle, columns)
-            writer.writeheader()
-            writer.writerows(rows)
-    atomic_write(results, write)
-
-
-def _append(results: Path, columns: list[str], row: dict[str, Any]) -> None:
-    with results.open("a", newline="", encoding="utf-8") as handle:
-        csv.DictWriter(handle, columns, extrasaction="ignore").writerow(
-            {k: ("" if v is None else v) for k, v in row.items()})
-        handle.flush()
-        os.fsync(handle.fileno())
-
-
-def _save_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
-    with open(path, "wb") as handle:            # a file object: np.savez would add ".npz" to a name
-        np.savez(handle, **arrays)
+def _row(spec: RunSpec, error: str = "") -> dict[str, Any]:
+    """A failed run's row; a run that succeeds updates it."""
+    return {"run": spec.run_id, "status": "failed", "error": error, "seed": spec.seed, **dict(spec.values),
+            "folder": f"{RUNS_FOLDER}/{spec.run_id}"}
 
 
 def _safe_name(run_id: str) -> str:
@@ -245,4 +281,3 @@ def _safe_name(run_id: str) -> str:
 
 def _duration(seconds: float) -> str:
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
-

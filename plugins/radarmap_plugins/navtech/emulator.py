@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import DataError
-from .formats import colossus, oxford
-from .formats.colossus import MessageType, RadarConfiguration
+from radarmap import DataError
+from radarmap.formats import oxford
+
+from . import codec
+from .codec import MessageType, RadarConfiguration
 
 FAULTS = ("drop", "garbage", "stall", "truncate", "oversize")
 MAX_CLIENTS = 3
@@ -64,7 +66,7 @@ class OxfordLog:
     """The scans of an Oxford-format log (``radar/<timestamp>.png``), read one at a time."""
 
     path: Path
-    resolution_m: float = 0.0432
+    resolution_m: float = oxford.RANGE_RESOLUTION_M
     files: list[Path] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -225,7 +227,7 @@ class Emulator:
         self.clients.append(client)
         self._handlers.add(asyncio.current_task())
         self.connections += 1
-        parser = colossus.MessageParser()
+        parser = codec.MessageParser()
         try:
             writer.write(self._configuration_message())
             while True:
@@ -261,7 +263,7 @@ class Emulator:
             self._streaming.clear()
 
     def _configuration_message(self) -> bytes:
-        return colossus.encode_message(MessageType.CONFIGURATION, colossus.encode_configuration(self.configuration))
+        return codec.encode_message(MessageType.CONFIGURATION, codec.encode_configuration(self.configuration))
 
     # --- the stream -------------------------------------------------------------------------
 
@@ -282,9 +284,9 @@ class Emulator:
                 elif delay < -0.5:                     # paused (no client): restart the pacing here
                     clock = (loop.time(), row.timestamp_us)
             bins = row.counts.astype(np.uint16) if high else row.counts
-            fft = colossus.FftRow(index % 65536, row.encoder, row.timestamp_us * 1000, bins)
-            data = colossus.encode_message(kind, colossus.encode_fft(fft, high_precision=high,
-                                                                     bins_big_endian=self.bins_big_endian))
+            fft = codec.FftRow(index % 65536, row.encoder, row.timestamp_us * 1000, bins)
+            data = codec.encode_message(kind, codec.encode_fft(fft, high_precision=high,
+                                                               bins_big_endian=self.bins_big_endian))
             fault = self.faults.pop(index, None)
             if fault == "stall":
                 self.stalled = True
@@ -301,7 +303,7 @@ class Emulator:
             elif fault == "truncate":
                 data = data[: len(data) // 2]
             elif fault == "oversize":
-                data = colossus.SIGNATURE + bytes([1, kind]) + (2**31).to_bytes(4, "big") + data
+                data = codec.SIGNATURE + bytes([1, kind]) + (2**31).to_bytes(4, "big") + data
             await self._send(data)
             self.messages_sent += 1
         self.finished = True
@@ -328,7 +330,7 @@ class Emulator:
     async def _keepalive(self) -> None:
         if self.keepalive_s <= 0:
             return
-        message = colossus.encode_message(MessageType.KEEP_ALIVE)
+        message = codec.encode_message(MessageType.KEEP_ALIVE)
         while True:
             await asyncio.sleep(self.keepalive_s)
             if not self.stalled:

@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import dataclasses
 import socket
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-import numpy as np
-
 from radarmap import BuildContext, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
-from radarmap.formats import colossus, oxford
-from radarmap.formats.colossus import MessageType, ProtocolError, RadarConfiguration
+from radarmap.formats import oxford
 
-from .revolutions import Revolution, RevolutionAssembler, counts_to_power
+from . import codec
+from .assembler import Revolution, RevolutionAssembler
+from .codec import MessageType, ProtocolError, RadarConfiguration
+from .counts import HighPrecisionCounts, counts_to_power
 
 _RECEIVE_BYTES = 65536
 _MAX_BACKOFF_S = 8.0
@@ -56,7 +55,7 @@ class NavtechSource(ScanSource):
     live: ClassVar[bool] = True
 
     @dataclass(frozen=True, kw_only=True)
-    class Params(SourceParams):
+    class Params(HighPrecisionCounts, SourceParams):
         """
         Attributes
         ----------
@@ -86,7 +85,7 @@ class NavtechSource(ScanSource):
         """
 
         host: str = "127.0.0.1"
-        port: int = colossus.DEFAULT_PORT
+        port: int = codec.DEFAULT_PORT
         start: Literal["non_contour", "contour"] = "non_contour"
         start_fallback_s: float = 2.0
         connect_timeout_s: float = 5.0
@@ -94,11 +93,9 @@ class NavtechSource(ScanSource):
         reconnect_attempts: int = 5
         backoff_s: float = 0.5
         max_missing_azimuths: int = 0
-        db_per_count: float = 0.5
-        db_per_count_16bit: float = 0.5 / 256
         bins_big_endian: bool = True
         resolution_m: float | None = None
-        max_payload_bytes: int = colossus.MAX_PAYLOAD_BYTES
+        max_payload_bytes: int = codec.MAX_PAYLOAD_BYTES
 
         def __post_init__(self) -> None:
             super().__post_init__()
@@ -110,8 +107,6 @@ class NavtechSource(ScanSource):
             check_range("reconnect_attempts", self.reconnect_attempts, low=0, high=1000)
             check_range("backoff_s", self.backoff_s, low=0.0, high=60.0)
             check_range("max_missing_azimuths", self.max_missing_azimuths, low=0, high=65535)
-            check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
-            check_range("db_per_count_16bit", self.db_per_count_16bit, low=0.0, high=2.0, low_open=True)
             if self.resolution_m is not None:
                 check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
             check_range("max_payload_bytes", self.max_payload_bytes, low=1024, high=64 * 1024 * 1024)
@@ -146,7 +141,7 @@ class NavtechSource(ScanSource):
                 f"{bits}-bit, encoder {c.encoder_size}")
 
     def report(self) -> dict:
-        a = self._assembler
+        tally = None if self._assembler is None else self._assembler.tally
         return {
             "radar": self.address,
             "configuration": None if self.configuration is None else {
@@ -159,9 +154,9 @@ class NavtechSource(ScanSource):
             "start_message": self.started_with,
             "reconnections": self.reconnections,
             "stalls": self.stalls,
-            "revolutions_dropped": 0 if a is None else a.revolutions_dropped,
-            "azimuths_missing": 0 if a is None else a.azimuths_missing,
-            "duplicate_rows": 0 if a is None else a.duplicate_rows,
+            "revolutions_dropped": 0 if tally is None else tally.revolutions_dropped + tally.partial_revolutions,
+            "azimuths_missing": 0 if tally is None else tally.azimuths_missing,
+            "duplicate_rows": 0 if tally is None else tally.duplicate_rows,
             "messages_lost": self.messages_lost,
             "bad_messages": self.bad_messages,
             "bytes_skipped": self.bytes_skipped,
@@ -195,15 +190,12 @@ class NavtechSource(ScanSource):
         if previous is not None and self._assembler is not None and geometry != (
                 previous.azimuth_samples, previous.encoder_size, previous.range_in_bins, previous.data_width_bytes):
             # a revolution begun under the old geometry cannot be finished under the new one
-            self._assembler.abandon()
-            self._assembler = dataclasses.replace(self._assembler, azimuth_samples=config.azimuth_samples,
-                                                  encoder_size=config.encoder_size)
+            self._assembler.reconfigure(config.azimuth_samples, config.encoder_size)
         self.configuration = config
-        # the radar sends a float32: take the shortest decimal that it stands for (0.175, not 0.17499999701976776)
-        self._bin_size_m = float(np.format_float_positional(np.float32(config.bin_size_m), unique=True))
+        self._bin_size_m = codec.float32_decimal(config.bin_size_m)
         if self._assembler is None:
             self._assembler = RevolutionAssembler(config.azimuth_samples, config.encoder_size,
-                                                  self.params.max_missing_azimuths)
+                                                  max_missing=self.params.max_missing_azimuths)
 
     def _scans(self) -> Iterator[Scan]:
         p = self.params
@@ -269,16 +261,16 @@ class NavtechSource(ScanSource):
                 session.send(MessageType.START_FFT_DATA)
                 self.started_with = int(MessageType.START_FFT_DATA)
 
-    def _row(self, session: _Session, message: colossus.Message) -> Revolution | None:
+    def _row(self, session: _Session, message: codec.Message) -> Revolution | None:
         config = self.configuration
         high = message.message_type == MessageType.HIGH_PRECISION_FFT_DATA
         try:
-            row = colossus.decode_fft(message.payload, high_precision=high, bins_big_endian=self.params.bins_big_endian)
+            row = codec.decode_fft(message.payload, high_precision=high, bins_big_endian=self.params.bins_big_endian)
         except ProtocolError:
             self.bad_messages += 1
             return None
         if (row.bins.size != config.range_in_bins or row.azimuth >= config.encoder_size
-                or colossus.SIGNATURE in message.payload):
+                or codec.SIGNATURE in message.payload):
             # contoured data (fewer bins), or a message cut short whose declared length swallowed
             # the start of the next one (its signature inside the payload): not a row
             self.bad_messages += 1
@@ -310,13 +302,13 @@ class _Session:
     def __init__(self, params: NavtechSource.Params, address: str) -> None:
         self.params = params
         self.address = address
-        self.parser = colossus.MessageParser(params.max_payload_bytes)
+        self.parser = codec.MessageParser(params.max_payload_bytes)
         self.sock: socket.socket | None = None
         self.messages_lost = 0
         self.rows_received = 0
         self.bad_headers = 0             # oversized lengths and type 0, skipped by resynchronising
         self._last_sweep: int | None = None
-        self._pending: list[colossus.Message] = []
+        self._pending: list[codec.Message] = []
 
     def connect(self) -> None:
         p = self.params
@@ -328,7 +320,7 @@ class _Session:
 
     def send(self, message_type: int) -> None:
         try:
-            self.sock.sendall(colossus.encode_message(message_type))
+            self.sock.sendall(codec.encode_message(message_type))
         except OSError as exc:
             raise ConnectionLost(f"sending message {message_type}: {exc}") from None
 
@@ -353,13 +345,13 @@ class _Session:
         except ConnectionLost as exc:
             raise DataError(f"navtech {self.address}: connection lost before the configuration ({exc})") from None
 
-    def decode_configuration(self, message: colossus.Message) -> RadarConfiguration:
+    def decode_configuration(self, message: codec.Message) -> RadarConfiguration:
         try:
-            return colossus.decode_configuration(message.payload)
+            return codec.decode_configuration(message.payload)
         except ProtocolError as exc:
             raise DataError(f"navtech {self.address}: configuration message: {exc}") from None
 
-    def messages(self, *, fallback_at: float | None) -> Iterator[colossus.Message]:
+    def messages(self, *, fallback_at: float | None) -> Iterator[codec.Message]:
         """Every message from now on; raises ConnectionLost or RadarStalled."""
         p = self.params
         data_deadline = time.monotonic() + p.read_timeout_s
@@ -373,7 +365,7 @@ class _Session:
             if fallback_at is not None and now >= fallback_at:
                 fallback_at = None
                 data_deadline = now + p.read_timeout_s
-                yield colossus.Message(_FALLBACK, 0, b"")
+                yield codec.Message(_FALLBACK, 0, b"")
             if now >= data_deadline:
                 raise RadarStalled(f"no FFT data for {p.read_timeout_s:g} s (the radar stalled or stopped streaming)")
             self._receive()
@@ -383,7 +375,7 @@ class _Session:
             self.messages_lost += (counter - self._last_sweep - 1) % 65536
         self._last_sweep = counter
 
-    def _drain(self) -> list[colossus.Message]:
+    def _drain(self) -> list[codec.Message]:
         return list(self.parser.messages(on_error=self._on_bad_header))
 
     def _on_bad_header(self, exc: ProtocolError) -> None:
@@ -409,7 +401,7 @@ class _Session:
         if self.sock is None:
             return
         try:
-            self.sock.sendall(colossus.encode_message(MessageType.STOP_FFT_DATA))
+            self.sock.sendall(codec.encode_message(MessageType.STOP_FFT_DATA))
             self.sock.shutdown(socket.SHUT_WR)
             self.sock.settimeout(0.1)
             deadline = time.monotonic() + _STOP_WAIT_S

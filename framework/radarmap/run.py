@@ -1,0 +1,311 @@
+"""``radarmap.run()``: the one path from a config to a finished run folder.
+
+The command line (``radarmap run``), the sweep, the examples and the tests all run configs
+through :func:`run`; :func:`radarmap.create` builds single components. Outputs are staged in
+a temporary folder and moved into place only when every exporter has succeeded, so a failed
+run leaves the output folder as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .checkpoint import CHECKPOINT_FILE, Checkpoint, read_checkpoint, restore, write_checkpoint
+from .components import HasGroundTruth, LiveSource, Reports, SkipsBadScans
+from .config import RawConfig, apply_overrides, load_config, locate_config
+from .errors import ConfigError, DataError, PluginError, RadarmapError
+from .files import atomic_write, check_writable_folder, staging_directory
+from .metrics import evaluate
+from .pipeline import Assembly, build_pipeline
+from .plugin_manager import PluginHost, own_distribution
+from .types import GroundTruth, OccupancyMap
+
+ConfigLike = str | Path | Mapping[str, Any] | RawConfig | None
+
+
+def read_config(config: ConfigLike, overrides: Iterable[str] = (), *, base_dir: str | Path | None = None) -> RawConfig:
+    """Read a config and apply ``KEY=VALUE`` overrides.
+
+    Parameters
+    ----------
+    config : str, Path, mapping, RawConfig or None
+        A YAML file, a packaged config's name (``default``, ``oxford``, ...), a mapping as a
+        YAML file would give it, or None for the packaged ``default``.
+    overrides : iterable of str
+        ``KEY=VALUE`` items as ``--set`` takes them (``detector.pfa=1e-4``).
+    base_dir : str or Path or None
+        For a mapping: the folder its relative paths are relative to (default: the working
+        directory). A file's paths are relative to its own folder.
+
+    Returns
+    -------
+    RawConfig
+
+    Raises
+    ------
+    ConfigError
+    """
+    if isinstance(config, RawConfig):
+        raw = config
+    elif isinstance(config, Mapping):
+        raw = RawConfig(dict(config), Path(base_dir if base_dir is not None else ".").resolve(), "<mapping>")
+    elif config is None or isinstance(config, (str, Path)):
+        raw = load_config(locate_config(config))
+    else:
+        raise ConfigError(f"config: expected a file, a packaged config's name or a mapping, got {config!r}")
+    return apply_overrides(raw, overrides)
+
+
+def check(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | Path | None = None,
+          base_dir: str | Path | None = None, host: PluginHost | None = None) -> dict[str, Any]:
+    """Validate a config completely and build every component, reading no data.
+
+    Parameters
+    ----------
+    config, overrides, out, base_dir, host
+        As for :func:`run`.
+
+    Returns
+    -------
+    dict
+        The effective configuration, every default filled in (what ``run.json`` records).
+
+    Raises
+    ------
+    ConfigError, PluginError
+    """
+    raw = read_config(config, overrides, base_dir=base_dir)
+    return build_pipeline(raw, host=host, output_dir=out).effective_config
+
+
+def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | Path | None = None,
+        base_dir: str | Path | None = None, host: PluginHost | None = None, observers: Iterable[Any] = (),
+        checkpoint_every: int | None = None, resume: str | Path | Checkpoint | None = None) -> RunReport:
+    """Run a config into a folder: the map files, the metrics and ``run.json``.
+
+    Parameters
+    ----------
+    config : str, Path, mapping, RawConfig or None
+        See :func:`read_config`; None runs the packaged ``default`` config.
+    overrides : iterable of str
+        ``KEY=VALUE`` overrides (``--set``).
+    out : str or Path or None
+        The output folder; None uses the config's ``output.dir``.
+    base_dir : str or Path or None
+        For a mapping config, the folder its relative paths are relative to.
+    host : PluginHost or None
+        The plugins; None loads the installed ones.
+    observers : iterable
+        Further observers for this run (objects with ``run_started``, ``scan_done`` and
+        ``run_finished``, see :class:`radarmap.components.Observer`), after the config's.
+    checkpoint_every : int or None
+        Save the run's complete state to ``OUT/checkpoint.npz`` every this many scans.
+    resume : str, Path, Checkpoint or None
+        Continue the interrupted run whose output folder this is (or from this checkpoint,
+        read with :func:`radarmap.checkpoint.read_checkpoint`), with the configuration saved
+        in it; give no ``config`` and no ``overrides``.
+
+    Returns
+    -------
+    RunReport
+        The ``run.json`` record, the map, the files written and the ground truth, if any.
+
+    Raises
+    ------
+    ConfigError, DataError, PluginError
+
+    Examples
+    --------
+    >>> report = radarmap.run("default", overrides=["source.max_scans=5"], out="out/quick")
+    >>> report.record["metrics"]["roc_auc"]
+    """
+    if checkpoint_every is not None and checkpoint_every < 1:
+        raise ConfigError(f"checkpoint_every: must be a positive number of scans, got {checkpoint_every}")
+    checkpoint = None
+    if resume is not None:
+        if config is not None or list(overrides):
+            raise ConfigError("resume: continues a run with the configuration saved in its checkpoint; "
+                              "give no config and no overrides")
+        if isinstance(resume, Checkpoint):
+            if out is None:
+                raise ConfigError("resume: a Checkpoint object needs out, the folder to write into")
+            checkpoint = resume
+        else:
+            checkpoint = read_checkpoint(Path(resume) / CHECKPOINT_FILE)
+            out = out if out is not None else resume
+        raw, config_file = checkpoint.config, checkpoint.config_file
+    else:
+        raw = read_config(config, overrides, base_dir=base_dir)
+        config_file = None if isinstance(config, Mapping) and not isinstance(config, RawConfig) else raw.origin
+    assembly = build_pipeline(raw, host=host, output_dir=out, observers=observers)
+    check_writable_folder(assembly.output_dir, "output.dir")
+    return execute(assembly, config_file=config_file, config=raw, checkpoint_every=checkpoint_every,
+                   resume=checkpoint)
+
+
+RUN_FILE = "run.json"
+#: the errors of at most this many skipped scans are listed in run.json (all are counted)
+MAX_SKIPPED_LISTED = 20
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """The outcome of :func:`execute`.
+
+    Attributes
+    ----------
+    record : dict
+        What ``run.json`` holds.
+    occupancy_map : OccupancyMap
+    outputs : list of Path
+        Files written, in the output folder.
+    truth : GroundTruth or None
+        The source's ground truth on the map's grid, where it has one (the metrics' reference).
+    """
+
+    record: dict[str, Any]
+    occupancy_map: OccupancyMap
+    outputs: list[Path]
+    truth: GroundTruth | None = None
+
+
+def _clean(value: Any) -> Any:
+    """Make a value JSON-safe: NaN and infinities become None, numpy scalars plain numbers."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def execute(assembly: Assembly, *, config_file: str | None = None, config: RawConfig | None = None,
+            checkpoint_every: int | None = None, resume: Checkpoint | None = None) -> RunReport:
+    """Run the pipeline over every scan, then write the map, the metrics and ``run.json``.
+
+    Parameters
+    ----------
+    assembly : Assembly
+    config_file : str or None
+        Where the configuration came from, for the record.
+    config : RawConfig or None
+        The configuration the assembly was built from; needed to write checkpoints.
+    checkpoint_every : int or None
+        Save ``checkpoint.npz`` in the output folder every this many scans (removed when the
+        run completes).
+    resume : Checkpoint or None
+        Continue from this checkpoint; the assembly must be built from its configuration.
+
+    Raises
+    ------
+    DataError
+        If the source yields no scan, or a scan is bad.
+    PluginError
+        If a component or exporter fails.
+    """
+    pipeline = assembly.pipeline
+    started = _now()
+    checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
+    if checkpoint_every is not None and config is None:
+        raise ValueError("execute: checkpoints need the configuration the assembly was built from")
+
+    def save_checkpoint(step) -> None:
+        if pipeline.summary.scans_processed % checkpoint_every == 0:
+            assembly.output_dir.mkdir(parents=True, exist_ok=True)
+            write_checkpoint(checkpoint_path, pipeline, config, config_file)
+
+    skip = 0
+    if resume is not None:
+        restore(pipeline, resume)
+        skip = 0 if isinstance(pipeline.source, LiveSource) and pipeline.source.live else resume.scans_yielded
+    summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
+                           after_step=save_checkpoint if checkpoint_every is not None else None)
+    if summary.scans_processed == 0:
+        raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
+    occupancy_map = pipeline.filter.map()
+    truth = pipeline.source.ground_truth(pipeline.grid) if isinstance(pipeline.source, HasGroundTruth) else None
+    metrics = evaluate(occupancy_map, truth) if truth is not None else None
+
+    skipped = list(pipeline.source.skipped_scans) if isinstance(pipeline.source, SkipsBadScans) else []
+    version = own_distribution()[1]
+    processed = summary.scans_processed
+    record: dict[str, Any] = {
+        "radarmap": version,
+        "started_utc": started,
+        "finished_utc": _now(),
+        "config_file": config_file,
+        "config": assembly.effective_config,
+        "source": pipeline.info().source,
+        "components": [
+            {"slot": slot, "name": entry.name, "class": f"{entry.cls.__module__}.{entry.cls.__qualname__}",
+             "plugin": entry.plugin.name, "distribution": entry.plugin.distribution,
+             "version": entry.plugin.version}
+            for slot, entry in assembly.components.items()
+        ],
+        "plugins": [{"plugin": p.name, "distribution": p.distribution, "version": p.version}
+                    for p in assembly.host.plugins()],
+        "environment": {"python": platform.python_version(), "numpy": np.__version__,
+                        "platform": platform.platform()},
+        "resumed_after_scans": None if resume is None else resume.scans_yielded,
+        "scans": {"yielded": summary.scans_yielded, "processed": processed, "skipped": len(skipped),
+                  "skipped_errors": skipped[:MAX_SKIPPED_LISTED]},
+        "timings_s": {stage: round(seconds, 6) for stage, seconds in summary.timings_s.items()},
+        "timings_ms_per_scan": {stage: round(1e3 * seconds / processed, 3)
+                                for stage, seconds in summary.timings_s.items()},
+        "wall_time_s": round(summary.wall_time_s, 6),
+        "scans_per_second": round(processed / summary.wall_time_s, 3) if summary.wall_time_s > 0 else None,
+        "detections": summary.detections,
+        "cell_updates": summary.cell_updates,
+        "bins_inside_grid": summary.bins_inside_grid,
+        "bins_outside_grid": summary.bins_outside_grid,
+        "map": {
+            "shape": list(occupancy_map.spec.shape),
+            "resolution_m": occupancy_map.spec.resolution_m,
+            "origin_m": list(occupancy_map.spec.origin_m),
+            "cells_observed": int(np.count_nonzero(occupancy_map.observations)),
+            "variance_meaning": occupancy_map.variance_meaning,
+        },
+        "metrics": metrics,
+        "reports": {key: component.report() for key, component in pipeline.components().items()
+                    if isinstance(component, Reports)},
+    }
+    out = assembly.output_dir
+    outputs: list[Path] = []
+    try:
+        with staging_directory(out) as stage:
+            for exporter in assembly.exporters:
+                try:
+                    written = exporter.export(occupancy_map, stage)
+                except RadarmapError:
+                    raise
+                except Exception as exc:
+                    entry = assembly.components[f"exporter:{exporter.name}"]
+                    raise PluginError(f"{entry.plugin}: exporter {exporter.name!r} failed: "
+                                      f"{type(exc).__name__}: {exc}") from exc
+                outputs.extend(out / Path(p).name for p in written)
+            outputs.append(out / RUN_FILE)
+            record["outputs"] = [p.name for p in outputs]
+            text = json.dumps(_clean(record), indent=2, allow_nan=False) + "\n"
+            atomic_write(stage / RUN_FILE, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    except OSError as exc:
+        raise DataError(f"{out}: cannot write outputs: {exc}") from exc
+    if checkpoint_every is not None or resume is not None:
+        checkpoint_path.unlink(missing_ok=True)           # the run is complete: nothing to resume
+    return RunReport(_clean(record), occupancy_map, outputs, truth)
+

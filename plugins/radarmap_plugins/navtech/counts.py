@@ -1,0 +1,105 @@
+"""What a Navtech sensor's counts mean: the power scale of its bins and its encoder's counts per turn.
+
+Every source of Navtech data (``oxford``, ``boreas``, ``radiate``, ``navtech``, ``rosbag``)
+takes these as parameters. Their ``Params`` inherit the mixins below, beside
+:class:`radarmap.SourceParams`, so that the names, defaults and checks are written once:
+
+- :class:`NavtechCounts`: ``db_per_count``, the scale of 8-bit bins (every source);
+- :class:`HighPrecisionCounts`: adds ``db_per_count_16bit``, the scale of 16-bit bins (the
+  live radar and ROS bags, which may carry them);
+- :class:`EncoderCounts`: adds ``encoder_size``, the encoder counts per revolution (where it
+  is not read from the data).
+
+A mixin goes before ``SourceParams`` among the bases (``class Params(EncoderCounts,
+SourceParams)``); its ``__post_init__`` checks its fields after ``SourceParams``' own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from radarmap import check_range
+from radarmap.formats import oxford
+
+
+@dataclass(frozen=True, kw_only=True)
+class NavtechCounts:
+    """The power scale of 8-bit bins.
+
+    Attributes
+    ----------
+    db_per_count : float
+        Scale of the 8-bit power values, dB per count, in (0, 2].
+    """
+
+    db_per_count: float = 0.5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("db_per_count", self.db_per_count, low=0.0, high=2.0, low_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class HighPrecisionCounts(NavtechCounts):
+    """The power scales of 8-bit and 16-bit bins.
+
+    The scale of 16-bit bins is not documented by Navtech (navtech-protocol.md 12.3): the
+    default, 1/256 of 0.5 dB, takes them as the 8-bit scale with eight more fractional bits.
+
+    Attributes
+    ----------
+    db_per_count_16bit : float
+        Scale of the 16-bit power values, dB per count, in (0, ``db_per_count_16bit_max``].
+    """
+
+    #: The largest ``db_per_count_16bit`` a source accepts.
+    db_per_count_16bit_max: ClassVar[float] = 2.0
+
+    db_per_count_16bit: float = 0.5 / 256
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("db_per_count_16bit", self.db_per_count_16bit, low=0.0, high=self.db_per_count_16bit_max,
+                    low_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EncoderCounts(NavtechCounts):
+    """The power scale of 8-bit bins and the encoder's counts per revolution.
+
+    Attributes
+    ----------
+    encoder_size : int or None
+        Encoder counts per revolution, 1 to 65536 (Oxford and Boreas: 5600). A source whose
+        data may state it redeclares the field as ``int | None = None`` (None: the data's).
+    """
+
+    encoder_size: int = oxford.ENCODER_SIZE
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.encoder_size is not None:
+            check_range("encoder_size", self.encoder_size, low=1, high=65536)
+
+
+def counts_to_power(counts: np.ndarray, db_per_count: float, db_per_count_16bit: float) -> np.ndarray:
+    """Sensor counts to linear power, ``10 ** (count * dB per count / 10)``.
+
+    Parameters
+    ----------
+    counts : ndarray of uint8 or uint16, any shape, e.g. (n_azimuths, n_bins)
+        8-bit counts take ``db_per_count``, 16-bit counts ``db_per_count_16bit``.
+    db_per_count, db_per_count_16bit : float
+        dB per count of each width.
+
+    Returns
+    -------
+    ndarray of float64, the shape of ``counts``
+        Linear power.
+    """
+    if counts.dtype == np.uint8:
+        return oxford.counts_to_power(counts, db_per_count)
+    return 10.0 ** (counts * db_per_count_16bit / 10.0)

@@ -1,0 +1,98 @@
+"""``radarmap simulate``: write a simulated log in the Oxford format, with its ground truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import yaml
+
+import radarmap
+from radarmap import ConfigError
+from radarmap.files import check_writable_folder, staging_directory
+from radarmap.formats.oxford import write_log
+from radarmap.mapio import write_truth_npz
+
+from .simulator import SimulatorSource
+
+
+def add_simulate_command(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` subcommand to the ``radarmap`` command line.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The command line's subparsers.
+    """
+    simulate = subparsers.add_parser("simulate", help="write a simulated log in the Oxford format, with truth.npz")
+    simulate.add_argument("--scene", default="carpark", help="simulator scene (default: carpark)")
+    simulate.add_argument("--out", required=True, help="an empty or new folder for the log")
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    simulate.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                          help="a simulator parameter, e.g. --set n_scans=20 (repeatable)")
+    simulate.add_argument("--db-per-count", type=float, default=0.5, help="8-bit power scale (default: 0.5)")
+    simulate.add_argument("--truth-resolution", type=float, default=0.1,
+                          help="cell size of truth.npz in metres (default: 0.1)")
+    simulate.set_defaults(handler=simulate_command)
+
+
+def simulate_command(args: argparse.Namespace) -> int:
+    """Run ``radarmap simulate``: the log, ``truth.npz`` and a ``log.yaml`` that maps them.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments of the ``simulate`` subcommand.
+
+    Returns
+    -------
+    int
+        The exit status, 0.
+
+    Raises
+    ------
+    ConfigError
+        For an argument out of range or a simulator parameter that is not one.
+    DataError
+        If the output folder cannot be written.
+    """
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out: {out} exists and is not an empty folder")
+    check_writable_folder(out, "--out")
+    if not 0.0 < args.db_per_count <= 2.0:
+        raise ConfigError(f"--db-per-count: must be in (0, 2], got {args.db_per_count}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: must be a non-negative integer, got {args.seed}")
+    section: dict[str, object] = {"type": "simulator", "scene": args.scene}
+    for item in args.overrides:
+        key, value = radarmap.split_override(item, example="n_scans=20")
+        section[key] = value
+    context = radarmap.BuildContext(grid=radarmap.GridSpec(), rng=radarmap.component_rng(args.seed, "source"))
+    source = radarmap.create("source", section, context=context)
+    if not isinstance(source, SimulatorSource):
+        raise ConfigError(f"--scene: source {source.name!r} has no scene to write ground truth from")
+    try:
+        truth_grid = source.truth_grid(args.truth_resolution)
+    except ValueError as exc:
+        raise ConfigError(f"--truth-resolution: {exc}") from exc
+    print(f"simulating {source.describe()}", flush=True)
+    with staging_directory(out) as stage:
+        n = write_log(source, stage, db_per_count=args.db_per_count)
+        write_truth_npz(stage / "truth.npz", source.ground_truth(truth_grid))
+        (stage / "log.yaml").write_text(_log_config(args, source), encoding="utf-8")
+    print(f"wrote {n} scans to {out}/radar, {out}/gt/radar_odometry.csv, {out}/truth.npz; "
+          f"map it with: radarmap run {out / 'log.yaml'}")
+    return 0
+
+
+def _log_config(args: argparse.Namespace, source: SimulatorSource) -> str:
+    """A config that maps the written log like the scene's packaged config maps the simulation."""
+    packaged = radarmap.packaged_configs()
+    base = radarmap.read_config(packaged.get(args.scene, packaged["default"])).data
+    base["source"] = {"type": "oxford", "path": ".", "resolution_m": source.params.resolution_m,
+                      "db_per_count": args.db_per_count, "truth": "truth.npz"}
+    base["output"] = dict(base.get("output") or {}, dir="out")
+    header = (f"# Maps the log written by `radarmap simulate --scene {args.scene} --seed {args.seed}`;\n"
+              "# paths are relative to this file.\n")
+    return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)

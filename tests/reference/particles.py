@@ -1,0 +1,92 @@
+"""References for the particle filter's kernels (``radarmap_plugins.filters.particle_kernels``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radarmap_plugins.filters.particle_kernels import draw_likelihoods
+
+
+def _resample_rows(weights: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Per row of ``weights`` (rows, K), the index of the candidate whose cumulative-weight
+    interval holds each position of ``u`` (rows, n) in [0, 1)."""
+    cumulative = np.cumsum(weights, axis=1)
+    cumulative /= cumulative[:, -1:]
+    # one searchsorted over rows laid end to end: row r's values are offset by r
+    rows = np.arange(weights.shape[0])[:, None]
+    flat = np.searchsorted((cumulative + rows).ravel(), (np.minimum(u, 1.0 - 1e-12) + rows).ravel(), side="left")
+    return (flat.reshape(u.shape) - rows * weights.shape[1]).clip(0, weights.shape[1] - 1)
+
+
+def stratified_reference(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Stratified resampling of every row of ``weights``: one uniform draw in each of ``n``
+    equal strata of the cumulative weight.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (rows, K)
+        Non-negative weights; each row has a positive sum.
+    n : int
+        Indices drawn per row.
+    rng : numpy.random.Generator
+        Draws ``rng.random((rows, n))``.
+
+    Returns
+    -------
+    ndarray of int, shape (rows, n)
+        Indices into the rows' K candidates.
+    """
+    u = (np.arange(n) + rng.random((weights.shape[0], n))) / n
+    return _resample_rows(weights, u)
+
+
+def systematic_reference(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling of every row of ``weights``: one uniform offset per row for a comb
+    of ``n`` evenly spaced positions (the scheme method.md 5.2 warns against for candidates
+    laid out row by row).
+
+    Parameters
+    ----------
+    weights : ndarray, shape (rows, K)
+        Non-negative weights; each row has a positive sum.
+    n : int
+        Indices drawn per row.
+    rng : numpy.random.Generator
+        Draws ``rng.random((rows, 1))``.
+
+    Returns
+    -------
+    ndarray of int, shape (rows, n)
+        Indices into the rows' K candidates.
+    """
+    u = (np.arange(n) + rng.random((weights.shape[0], 1))) / n
+    return _resample_rows(weights, u)
+
+
+def full_update_reference(particles, detected, theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng):
+    """:func:`~radarmap_plugins.filters.particle_kernels.full_update` for equal-weight particles,
+    vectorised over cells, with the likelihoods drawn by scipy.
+
+    Parameters
+    ----------
+    particles : ndarray, shape (cells, N)
+        Occupancy probabilities (not the kernels' stored form).
+    detected, theta_d, theta_d_std, theta_fa, theta_fa_std : ndarray, shape (cells,)
+    n_samples : int
+        M, the likelihood samples per cell.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (cells, N)
+        The resampled occupancy probabilities, equal weights.
+    """
+    td, tf = draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, n_samples, rng)
+    hit = np.asarray(detected, bool)[:, None]
+    l1 = np.where(hit, td, 1.0 - td)[:, None, :]
+    l0 = np.where(hit, tf, 1.0 - tf)[:, None, :]
+    p = particles.astype(float)[:, :, None]
+    gamma = l1 * p + l0 * (1.0 - p)
+    candidates = (l1 * p / gamma).reshape(p.shape[0], -1)
+    chosen = stratified_reference(gamma.reshape(p.shape[0], -1), particles.shape[1], rng)
+    return np.take_along_axis(candidates, chosen, axis=1)
