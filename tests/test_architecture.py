@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import hashlib
 import inspect
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
-
 import radarmap
-from radarmap import components, hookspecs
-from radarmap.kinds import KINDS, SINGLE
-from radarmap.plugin_manager import PluginHost, hook_names
-from radarmap.registry import Registry, protocol_members
-
 from conftest import REPO
+from radarmap import components, hookspecs
+from radarmap.kinds import KINDS
+from radarmap.pipeline import build_pipeline
+from radarmap.plugin_manager import PluginHost, hook_names
+from radarmap.registry import Registry
 
 FRAMEWORK = REPO / "framework" / "radarmap"
 PLUGINS = REPO / "plugins" / "radarmap_plugins"
@@ -148,12 +149,25 @@ def test_every_kind_has_its_hook_and_protocol_and_every_registration_hook_a_kind
             or f"components.{kind.protocol.__name__}" in inspect.getdoc(getattr(hookspecs, kind.hook))
 
 
-def test_every_built_in_component_satisfies_its_kinds_protocol():
+def test_every_built_in_component_once_built_is_an_instance_of_its_kinds_protocol(tmp_path):
+    """Built with its defaults (the file readers with an empty folder): data members such as a
+    detector's ``pfa`` exist only on the instance."""
     host = PluginHost(load_entrypoints=False)
+    needs_files = {"oxford": {"path": str(tmp_path)}, "radiate": {"path": str(tmp_path)},
+                   "boreas": {"path": str(tmp_path)}, "rosbag": {"path": str(tmp_path / "x.bag")}}
+    built = 0
     for kind in KINDS:
-        methods, _ = protocol_members(kind.protocol)
-        for entry in Registry(kind.name, host).entries.values():
-            assert all(callable(getattr(entry.cls, m, None)) for m in methods), (kind.name, entry.name)
+        for name in Registry(kind.name, host).names():
+            try:
+                component = radarmap.create(kind.name, {"type": name, **needs_files.get(name, {})}, host=host)
+            except radarmap.DataError:
+                continue                            # a reader refusing an empty folder: nothing to check
+            except radarmap.ConfigError as error:   # the same, reported as a config error
+                assert "path" in str(error), error
+                continue
+            assert isinstance(component, kind.protocol), (kind.name, name)
+            built += 1
+    assert built >= 17
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,9 +223,17 @@ def test_capabilities_are_protocols_the_components_answer():
         assert getattr(capability, "_is_runtime_protocol", False), capability
 
 
-def test_component_streams_depend_on_the_key_not_the_position():
+def test_component_streams_depend_on_the_seed_and_the_key_alone():
+    from radarmap import kinds
+
+    assert kinds.component_seed(7, "detector").entropy == [7, kinds.stable_id("detector")]
+    assert kinds.stable_id("detector") == int.from_bytes(hashlib.sha256(b"detector").digest()[:16], "little")
     a = radarmap.component_rng(7, "detector").random(4)
-    assert (radarmap.component_rng(7, "detector").random(4) == a).all()
     assert not (radarmap.component_rng(7, "likelihood").random(4) == a).any()
     assert not (radarmap.component_rng(8, "detector").random(4) == a).any()
-    assert [kind.key for kind in SINGLE][0] == "source"
+    # the pipeline gives each component exactly that stream: nothing depends on the kinds' order
+    config = {"seed": 7, "source": {"type": "simulator", "n_scans": 1}, "noise_model": "exponential",
+              "detector": "fixed", "likelihood": "fixed_pd", "filter": {"type": "particle", "n_particles": 8}}
+    before = build_pipeline(radarmap.read_config(config)).pipeline.filter.rng.random(4)
+    after = radarmap.component_rng(7, "filter").random(4)
+    np.testing.assert_array_equal(before, after)

@@ -116,6 +116,7 @@ def test_a_run_that_fails_midway_writes_nothing(tmp_path, capsys):
     assert (out / "map.npz").read_bytes() == b"an earlier run's map"
 
 
+@pytest.mark.slow
 def test_the_console_script_and_module_run_from_any_directory(tmp_path):
     env = dict(os.environ, RADARMAP_DISABLE_PLUGIN_AUTOLOAD="1")
     result = subprocess.run([sys.executable, "-m", "radarmap.cli", "check", "default"], cwd=tmp_path,

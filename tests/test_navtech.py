@@ -196,6 +196,7 @@ def test_bad_parameters_are_config_errors(log, tmp_path, capsys, override, messa
     assert code == 1 and message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_emulate_command_serves_radarmap_run(log, tmp_path):
     env = dict(os.environ, RADARMAP_DISABLE_PLUGIN_AUTOLOAD="1", RADARMAP_PROGRESS="0")
     server = subprocess.Popen([sys.executable, "-m", "radarmap.cli", "emulate", str(log), "--port", "0",

@@ -41,6 +41,7 @@ def test_the_eleven_scans_decode_with_poses(oxford_path):
     assert 1.0 < spread < 3.0
 
 
+@pytest.mark.slow
 def test_the_conventions_align_scans_better_than_the_alternatives(oxford_path):
     spec = importlib.util.spec_from_file_location("oxford_conventions", REPO / "examples" / "oxford_conventions.py")
     module = importlib.util.module_from_spec(spec)

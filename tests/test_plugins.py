@@ -10,10 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-
 from radarmap import PluginError, hookimpl, hookspecs
-from radarmap.plugin_manager import BUILTIN_PLUGINS, PluginHost, hook_names
 from radarmap.kinds import KINDS
+from radarmap.plugin_manager import BUILTIN_PLUGINS, PluginHost, hook_names
 from radarmap.registry import Registry
 
 REPO = Path(__file__).resolve().parents[1]
@@ -244,14 +243,23 @@ def test_an_unavailable_component_says_what_to_install(capsys, tmp_path, monkeyp
     assert not (tmp_path / "o").exists()
 
 
-def test_quiet_blocks_the_progress_plugin_by_name():
-    from radarmap.cli import PROGRESS_PLUGIN
+def test_quiet_blocks_the_progress_plugin_by_name(tmp_path, monkeypatch, capsys):
+    import json
 
-    host = PluginHost(load_entrypoints=False)
-    assert PROGRESS_PLUGIN in host.info and host.pm.has_plugin(PROGRESS_PLUGIN)
-    host.block(PROGRESS_PLUGIN)
-    assert not host.pm.has_plugin(PROGRESS_PLUGIN) and host.pm.is_blocked(PROGRESS_PLUGIN)
+    import radarmap.cli
+    from radarmap.cli import PROGRESS_PLUGIN, main
+
+    hosts = []
+    monkeypatch.setattr(radarmap.cli, "PluginHost", lambda: hosts.append(PluginHost(load_entrypoints=False)) or hosts[-1])
+    assert main(["run", "--quiet", "--set", "source.max_scans=1", "--set", "output.exporters=[npz]",
+                 "--out", str(tmp_path)]) == 0
+    host = hosts[0]
+    assert host.pm.is_blocked(PROGRESS_PLUGIN) and not host.pm.has_plugin(PROGRESS_PLUGIN)
     assert all(impl.plugin_name != PROGRESS_PLUGIN for impl in host.pm.hook.radarmap_scan_done.get_hookimpls())
+    plugins = [p["plugin"] for p in json.loads((tmp_path / "run.json").read_text())["plugins"]]
+    assert PROGRESS_PLUGIN not in plugins and "radarmap_plugins.filters" in plugins
+    assert capsys.readouterr().out == ""
+    assert PluginHost(load_entrypoints=False).pm.has_plugin(PROGRESS_PLUGIN)      # blocked for that run only
 
 
 def test_a_plugin_adds_a_command(capsys):

@@ -274,6 +274,7 @@ def test_the_real_sample():
     assert span_us == pytest.approx(0.2475e6 * 399 / 400, rel=0.01)
 
 
+@pytest.mark.slow
 def test_the_real_sample_config_maps_it(tmp_path):
     require(RADIATE / "Navtech_Polar")
     report = radarmap.run(REPO / "configs" / "radiate.yaml", out=tmp_path)

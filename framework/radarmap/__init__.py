@@ -1,10 +1,14 @@
 """radarmap: radar occupancy-grid mapping with measurement likelihood filtering.
 
-The public API for users and plugin authors. Plugins (the built-ins included) import only
-what is exported here and from the documented modules ``radarmap.se2`` and
-``radarmap.geometry`` (poses, bin positions), ``radarmap.projection`` (the polar-to-grid
-projection), ``radarmap.metrics``, ``radarmap.mapio`` (map and truth files),
-``radarmap.files`` (atomic writes) and ``radarmap.formats`` (log formats).
+The public API for users and plugin authors: :func:`run` (a config to a finished run folder),
+:func:`check`, :func:`create` (one component), the data types, the errors, and the contracts
+(:mod:`radarmap.components`: a Protocol per kind and the capability Protocols; the kinds
+themselves in :mod:`radarmap.kinds`). Plugins (the built-ins included) import only what is
+exported here and from the documented modules ``radarmap.se2`` and ``radarmap.geometry``
+(poses, bin positions), ``radarmap.projection`` (the polar-to-grid projection),
+``radarmap.metrics``, ``radarmap.mapio`` (map and truth files), ``radarmap.files`` (atomic
+writes) and ``radarmap.formats`` (the Oxford log format). ``radarmap.study`` holds parameter
+sweeps on Dask and their plots.
 """
 
 from __future__ import annotations
@@ -30,7 +34,14 @@ from .components import (
     Validates,
 )
 from .config import packaged_configs, split_override
-from .errors import ConfigError, DataError, MissingExtra, ParameterError, PluginError, RadarmapError
+from .errors import (
+    ConfigError,
+    DataError,
+    MissingExtra,
+    ParameterError,
+    PluginError,
+    RadarmapError,
+)
 from .kinds import component_rng
 from .markers import PROJECT_NAME, hookimpl
 from .params import SourceParams, check_range
@@ -47,9 +58,9 @@ from .types import (
     Likelihoods,
     OccupancyMap,
     Pose2D,
-    Scan,
     RunInfo,
     RunSummary,
+    Scan,
     StepResult,
 )
 

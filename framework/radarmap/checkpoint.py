@@ -153,7 +153,8 @@ def read_checkpoint(path: Path) -> Checkpoint:
         slot, _, name = key.partition("/")
         states[slot][name] = value
     base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
-    return Checkpoint(config=RawConfig(meta["config"], base_dir, meta["origin"]), config_file=meta["config_file"],
+    path = None if meta["config_file"] is None else Path(meta["config_file"])
+    return Checkpoint(config=RawConfig(meta["config"], base_dir, meta["origin"], path), config_file=meta["config_file"],
                       effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=RunSummary(**meta["summary"]),
                       states=states)
 

@@ -19,16 +19,16 @@ import yaml
 
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint
 from .config import load_config, locate_config, packaged_configs
-from .kinds import KINDS
-from .pipeline import OBSERVER_ARGUMENTS
-from .run import check, run
-from .types import RunInfo
 from .errors import ConfigError, DataError, MissingExtra, PluginError, RadarmapError
 from .files import check_writable_folder
+from .kinds import KINDS
 from .mapio import read_map_npz, read_truth_npz
 from .metrics import evaluate
+from .pipeline import OBSERVER_ARGUMENTS
 from .plugin_manager import PluginHost, own_distribution
 from .registry import Registry
+from .run import check, run
+from .types import RunInfo
 
 PROG = "radarmap"
 #: The built-in progress display, which ``radarmap run --quiet`` blocks.
@@ -106,7 +106,7 @@ def _plugin_commands(host: PluginHost, commands: argparse._SubParsersAction) -> 
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
-    if not getattr(args, "quiet", False):
+    if not args.quiet:
         print(text, flush=True)
 
 
@@ -162,10 +162,10 @@ class _Console:
         stages = " -> ".join(list(info.components.values())[1:])      # the first is the source
         grid = info.grid
         print(f"radarmap {own_distribution()[1]}: {self.config_file}", flush=True)
-        if self.resumed:
-            print(f"resume    {self.resumed}", flush=True)
         print(f"source    {info.source}", flush=True)
         print(f"pipeline  {stages}; grid {grid.shape[1]} x {grid.shape[0]} cells of {grid.resolution_m} m", flush=True)
+        if self.resumed:
+            print(f"resume    {self.resumed}", flush=True)
 
     def scan_done(self, step: object) -> None:
         pass
@@ -264,6 +264,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         host = PluginHost()         # plugins add commands, so they are loaded before parsing
         parser = _parser(host)
     except RadarmapError as exc:
+        # --help and --version still answer; any command reports the broken plugin
+        _parser(None).parse_args(argv)
         if "--debug" in argv:
             traceback.print_exc()
         print(f"{PROG}: plugin error: {exc}", file=sys.stderr)

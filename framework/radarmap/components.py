@@ -8,20 +8,21 @@ what a component *may* have; the framework asks ``isinstance(component, Reports)
 than looking for attributes by name. They are ``runtime_checkable``: ``isinstance`` checks
 that the members exist, not their signatures, which the docstrings state.
 
-Every component class also has a lowercase ``name`` (its config ``type``), a frozen dataclass
-``Params`` and ``__init__(self, params, *, context)``: see :class:`Component`.
+Every component class also has a lowercase ``name`` (its config ``type``, unique within its
+kind), a frozen dataclass ``Params`` (typed fields with defaults, range checks in
+``__post_init__``; a config section's keys other than ``type`` are its fields) and
+``__init__(self, params, *, context)``; the registry checks these too.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from .types import (
-    BuildContext,
     CellMeasurements,
     Detections,
     GridSpec,
@@ -33,26 +34,6 @@ from .types import (
     Scan,
     StepResult,
 )
-
-
-@runtime_checkable
-class Component(Protocol):
-    """What every component class has, whatever its kind.
-
-    Attributes
-    ----------
-    name : str
-        Its config ``type``: a lowercase identifier, unique within its kind.
-    Params : type
-        A frozen dataclass of its parameters (typed fields with defaults, range checks in
-        ``__post_init__``); a config section's keys other than ``type`` are its fields.
-    """
-
-    name: ClassVar[str]
-    Params: ClassVar[type]
-
-    def __init__(self, params: Any, *, context: BuildContext) -> None: ...
-
 
 # -- one Protocol per kind -----------------------------------------------------------------
 

@@ -81,11 +81,14 @@ class RawConfig:
         Directory that relative paths in it are relative to.
     origin : str
         Where it came from, for messages.
+    path : Path or None
+        The file it was read from (None for a mapping given in code).
     """
 
     data: dict
     base_dir: Path | None
     origin: str
+    path: Path | None = None
 
 
 def packaged_configs() -> dict[str, Path]:
@@ -132,7 +135,7 @@ def load_config(path: str | Path) -> RawConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of {', '.join(TOP_LEVEL_KEYS)} at the top level, "
                           f"got {type(data).__name__}")
-    return RawConfig(data, path.resolve().parent, str(path))
+    return RawConfig(data, path.resolve().parent, str(path), path)
 
 
 def split_override(item: str, example: str = "detector.pfa=1e-4") -> tuple[str, Any]:
@@ -186,7 +189,7 @@ def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
                                   f"cannot set {key}")
             node = child
         node[parts[-1]] = value
-    return RawConfig(data, config.base_dir, config.origin)
+    return RawConfig(data, config.base_dir, config.origin, config.path)
 
 
 @dataclass(frozen=True)

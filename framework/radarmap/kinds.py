@@ -48,11 +48,6 @@ class Kind:
     params_base: type | None = None
     checkpointed: bool = True
 
-    @property
-    def top_key(self) -> str:
-        """The top-level config key the kind lives under (``output`` for ``output.exporters``)."""
-        return self.key.split(".", 1)[0]
-
 
 #: Every kind, in pipeline order: the single components first, then the lists.
 KINDS: tuple[Kind, ...] = (
@@ -62,8 +57,8 @@ KINDS: tuple[Kind, ...] = (
     Kind("detector", "detector", "radarmap_detectors", components.Detector),
     Kind("likelihood", "likelihood", "radarmap_likelihoods", components.Likelihood),
     Kind("filter", "filter", "radarmap_filters", components.Filter),
-    Kind("exporter", "output.exporters", "radarmap_exporters", components.Exporter, many=True),
-    Kind("observer", "observers", "radarmap_observers", components.Observer, many=True),
+    Kind("exporter", "output.exporters", "radarmap_exporters", components.Exporter, many=True, checkpointed=False),
+    Kind("observer", "observers", "radarmap_observers", components.Observer, many=True, checkpointed=False),
 )
 
 BY_NAME: dict[str, Kind] = {kind.name: kind for kind in KINDS}
@@ -74,23 +69,9 @@ SINGLE: tuple[Kind, ...] = tuple(kind for kind in KINDS if not kind.many)
 #: The kinds configured as lists.
 LISTS: tuple[Kind, ...] = tuple(kind for kind in KINDS if kind.many)
 
-#: Top-level config keys that are not kinds.
-SETTINGS = ("seed", "grid", "output")
-
 #: Every top-level config key, in the order an effective config is written.
 TOP_LEVEL_KEYS: tuple[str, ...] = ("seed", *(kind.key for kind in SINGLE), "grid", "output",
                                    *(kind.key for kind in LISTS if "." not in kind.key))
-
-
-def kind(name: str) -> Kind:
-    """The kind called ``name``.
-
-    Raises
-    ------
-    KeyError
-        If there is none.
-    """
-    return BY_NAME[name]
 
 
 def stable_id(key: str) -> int:
@@ -113,9 +94,6 @@ def component_seed(seed: int, key: str) -> np.random.SeedSequence:
     -------
     numpy.random.SeedSequence
     """
-    legacy = ("source", "noise_model", "detector", "likelihood", "filter")  # TEMPORARY: positional streams
-    if key in legacy:
-        return np.random.SeedSequence(seed).spawn(len(legacy) + 1)[legacy.index(key)]
     return np.random.SeedSequence([seed, stable_id(key)])
 
 

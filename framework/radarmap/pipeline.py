@@ -7,6 +7,7 @@ every component (one per kind of :mod:`radarmap.kinds`) before any data is read.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -64,16 +65,24 @@ class Pipeline:
         self.output_dir = output_dir
         self.summary = RunSummary()
         self._info: RunInfo | None = None
+        self._origins: dict[int, Any] = {}
 
     def components(self) -> dict[str, Any]:
         """The pipeline's components by config key, in pipeline order."""
         return {kind.key: getattr(self, kind.key) for kind in SINGLE}
 
+    @property
+    def run_info(self) -> RunInfo:
+        """The :class:`RunInfo` the observers of the current (or last) run were given."""
+        if self._info is None:
+            self._info = self.info()
+        return self._info
+
     def info(self) -> RunInfo:
-        """What the observers are told when the run starts."""
+        """What the observers are told when a run starts (a new object, from the components as they are)."""
         source = self.source
         return RunInfo(
-            config=self.config,
+            config=copy.deepcopy(self.config),
             grid=self.grid,
             components={key: getattr(c, "name", type(c).__name__) for key, c in self.components().items()},
             source=source.describe() if isinstance(source, Describes) else getattr(source, "name", type(source).__name__),
@@ -188,7 +197,9 @@ class Pipeline:
 
         An observer that raises stops the run with its plugin (or its name) in the message.
         """
-        info = self._info if self._info is not None else self.info()
+        if self._info is None:
+            self._info = self.info()
+        info = self._info
         if self.host is not None:
             arguments = {OBSERVER_ARGUMENTS[event]: value, "info": info}
             hook = f"radarmap_{event}"
@@ -203,7 +214,8 @@ class Pipeline:
                 getattr(observer, event)(info if value is None else value)
             except Exception as exc:
                 name = getattr(observer, "name", type(observer).__name__)
-                raise PluginError(f"observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
+                origin = f"{self._origins[id(observer)]}: " if id(observer) in self._origins else ""
+                raise PluginError(f"{origin}observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
 
 
 @dataclass
@@ -277,6 +289,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
         effective[kind.key] = {"type": entry.name, **to_plain(params)}
 
     built: dict[str, list[Any]] = {}
+    origins: dict[int, Any] = {}
     plain: dict[str, list[dict[str, Any]]] = {}
     for kind in LISTS:
         built[kind.name], plain[kind.name] = [], []
@@ -287,6 +300,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
                 raise ConfigError(f"{where}: {kind.name} {entry.name!r} is listed twice")
             component = construct(entry, params, where, context_for(f"{kind.key}.{entry.name}"))
             built[kind.name].append(component)
+            origins[id(component)] = entry.plugin
             entries[f"{kind.name}:{entry.name}"] = entry
             plain[kind.name].append({"type": entry.name, **to_plain(params)})
 
@@ -301,6 +315,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
             effective[kind.key] = plain[kind.name]
     pipeline = Pipeline(grid=grid, host=host, config=effective, observers=[*built["observer"], *observers],
                         output_dir=out, **parts)
+    pipeline._origins = origins
     # components that depend on one another check the pairing now, before any data is read
     for component in [*parts.values(), *(c for kind in LISTS for c in built[kind.name])]:
         if isinstance(component, Validates):

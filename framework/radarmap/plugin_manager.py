@@ -142,6 +142,7 @@ class PluginHost:
         ``radarmap run --quiet`` blocks the progress display this way.
         """
         self.pm.set_blocked(name)
+        self.info.pop(name, None)
 
     def plugin_of(self, plugin_name: str) -> PluginInfo:
         """The origin of the plugin registered under ``plugin_name``."""

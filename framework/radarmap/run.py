@@ -19,7 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from .checkpoint import CHECKPOINT_FILE, Checkpoint, read_checkpoint, restore, write_checkpoint
+from .checkpoint import (
+    CHECKPOINT_FILE,
+    Checkpoint,
+    read_checkpoint,
+    restore,
+    write_checkpoint,
+)
 from .components import HasGroundTruth, LiveSource, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, PluginError, RadarmapError
@@ -145,7 +151,7 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
         raw, config_file = checkpoint.config, checkpoint.config_file
     else:
         raw = read_config(config, overrides, base_dir=base_dir)
-        config_file = None if isinstance(config, Mapping) and not isinstance(config, RawConfig) else raw.origin
+        config_file = None if raw.path is None else str(raw.path)
     assembly = build_pipeline(raw, host=host, output_dir=out, observers=observers)
     check_writable_folder(assembly.output_dir, "output.dir")
     return execute(assembly, config_file=config_file, config=raw, checkpoint_every=checkpoint_every,
@@ -251,7 +257,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         "finished_utc": _now(),
         "config_file": config_file,
         "config": assembly.effective_config,
-        "source": pipeline.info().source,
+        "source": pipeline.run_info.source,
         "components": [
             {"slot": slot, "name": entry.name, "class": f"{entry.cls.__module__}.{entry.cls.__qualname__}",
              "plugin": entry.plugin.name, "distribution": entry.plugin.distribution,

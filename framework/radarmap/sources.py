@@ -42,7 +42,7 @@ class ScanSource:
         self.n_scans_yielded = 0
         self.skipped_scans = []
         limit = self.params.max_scans
-        skip = getattr(self.params, "on_bad_scan", "fail") == "skip"
+        skip = self.params.on_bad_scan == "skip"
         scans = self._scans()
         try:
             for item in scans:

@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import yaml
-
 import radarmap
+import yaml
 from radarmap import ConfigError
 from radarmap.files import check_writable_folder, staging_directory
 from radarmap.formats.oxford import write_log
@@ -70,8 +69,6 @@ def simulate_command(args: argparse.Namespace) -> int:
         section[key] = value
     context = radarmap.BuildContext(grid=radarmap.GridSpec(), rng=radarmap.component_rng(args.seed, "source"))
     source = radarmap.create("source", section, context=context)
-    if not isinstance(source, SimulatorSource):
-        raise ConfigError(f"--scene: source {source.name!r} has no scene to write ground truth from")
     try:
         truth_grid = source.truth_grid(args.truth_resolution)
     except ValueError as exc:
