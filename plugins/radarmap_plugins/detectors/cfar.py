@@ -336,6 +336,18 @@ class CellAveragingCFAR(CFARDetector):
         return np.ones(g.n_reference.shape)
 
     def noise_relative_variance(self, detections=None):
+        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the mean of the reference cells.
+
+        Parameters
+        ----------
+        detections : Detections or None
+            The scan whose bins (and edge windows) are meant; None for a full window.
+
+        Returns
+        -------
+        ndarray, shape (n_bins,), or (1,) for None
+            Relative variance of the noise estimate, dimensionless, > 0.
+        """
         g = self._window_of(detections)
         return theory.ca_noise_relative_variance(np.maximum(g.n_reference, 1))
 
@@ -399,6 +411,18 @@ class OrderedStatisticCFAR(CFARDetector):
         return total
 
     def noise_relative_variance(self, detections=None):
+        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the k-th smallest reference cell.
+
+        Parameters
+        ----------
+        detections : Detections or None
+            The scan whose bins (and edge windows) are meant; None for a full window.
+
+        Returns
+        -------
+        ndarray, shape (n_bins,), or (1,) for None
+            Relative variance of the noise estimate, dimensionless, > 0.
+        """
         g = self._window_of(detections)
         return theory.os_noise_relative_variance(np.maximum(g.n_reference, 1), g.rank_index + 1)
 
@@ -430,6 +454,18 @@ class _HalfWindowCFAR(CFARDetector):
         return np.where(both, 2.0 - smallest if self.greatest else smallest, 1.0)
 
     def noise_relative_variance(self, detections=None):
+        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the smaller or greater of the two half-window means.
+
+        Parameters
+        ----------
+        detections : Detections or None
+            The scan whose bins (and edge windows) are meant; None for a full window.
+
+        Returns
+        -------
+        ndarray, shape (n_bins,), or (1,) for None
+            Relative variance of the noise estimate, dimensionless, > 0.
+        """
         g = self._window_of(detections)
         return theory.so_go_noise_relative_variance(g.leading, g.lagging, self.greatest)
 
