@@ -82,6 +82,7 @@ def test_a_restored_pipeline_holds_the_same_particles_and_random_state(tmp_path)
     assert a.filter.rng.random() == b.filter.rng.random()
 
 
+@pytest.mark.slow
 def test_the_cli_resumes_a_run_that_failed_on_a_bad_scan(tmp_path, capsys):
     log = tmp_path / "log"
     assert main(["simulate", "--out", str(log), "--set", f"n_scans={N_SCANS}", "--set", "n_azimuths=60",
@@ -103,6 +104,7 @@ def test_the_cli_resumes_a_run_that_failed_on_a_bad_scan(tmp_path, capsys):
     assert record["scans"]["processed"] == N_SCANS and record["resumed_after_scans"] == 4
 
 
+@pytest.mark.slow
 def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
     """A process killed (SIGKILL) in the middle of writing its second checkpoint."""
     overrides = [*SMALL, *FILTERS["moment"], "output.exporters=[npz]"]

@@ -97,6 +97,7 @@ def test_particle_mean_converges_to_the_exact_posterior(seed):
     assert errors[1] < errors[0]                   # and less than at N = 25
 
 
+@pytest.mark.slow
 def test_paired_and_full_mixing_agree_in_distribution():
     steps = history(3)
     paired_mean, paired_var = run(make("particle", n_particles=200), steps)

@@ -73,6 +73,7 @@ def test_scans_from_the_emulator_equal_the_logs(log):
     assert report["revolutions_dropped"] == report["messages_lost"] == report["bad_messages"] == 0
 
 
+@pytest.mark.slow
 def test_the_map_from_the_emulator_equals_the_map_from_the_log(log, tmp_path, capsys):
     with emulator(log) as emu:
         code = main(["run", str(log / "log.yaml"), "--quiet", "--out", str(tmp_path / "live"),

@@ -54,6 +54,7 @@ def test_the_conventions_align_scans_better_than_the_alternatives(oxford_path):
         assert difference.mean() > 4 * difference.std(ddof=1) / math.sqrt(difference.size)
 
 
+@pytest.mark.slow
 def test_mapping_the_real_scans(oxford_path, tmp_path, capsys):
     code = main(["run", str(REPO / "configs" / "oxford.yaml"), "--set", f"source.path={oxford_path}",
                  "--out", str(tmp_path), "--quiet"])

@@ -107,6 +107,7 @@ def sweep_dir(tmp_path: Path) -> Path:
     return tmp_path
 
 
+@pytest.mark.slow
 def test_plot_sweep_writes_every_figure_as_a_readable_png(sweep_dir):
     written = plot_sweep(sweep_dir)
     expected = {"roc.png", "calibration.png", "metric_vs_detector.type.png", "metric_vs_detector.pfa.png"}
@@ -143,6 +144,7 @@ def test_summary_table_is_mean_and_std_over_seeds_by_hand(sweep_dir):
     assert body[2][2] == "1 of 2" and body[0][2] == "2"          # os, 1e-6 lost its seed 1
 
 
+@pytest.mark.slow
 def test_a_run_without_curves_is_left_out_of_the_curves_only(sweep_dir):
     (sweep_dir / "runs" / "r_ca_1e-3_0" / "curves.npz").unlink()
     assert {p.name for p in plot_sweep(sweep_dir)} >= {"roc.png", "calibration.png"}
@@ -177,6 +179,7 @@ def test_many_lines_share_a_colour_or_a_style():
     assert len({colour for colour, _, _ in few}) == 3 and order == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_no_curves_at_all_still_draws_the_metrics(sweep_dir):
     for path in sweep_dir.glob("runs/*/curves.npz"):
         path.unlink()
