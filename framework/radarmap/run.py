@@ -165,7 +165,7 @@ MAX_SKIPPED_LISTED = 20
 
 @dataclass(frozen=True)
 class RunReport:
-    """The outcome of :func:`execute`.
+    """The outcome of :func:`run`: what the run recorded, the map, and the files it wrote.
 
     Attributes
     ----------
