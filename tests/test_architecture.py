@@ -237,3 +237,20 @@ def test_component_streams_depend_on_the_seed_and_the_key_alone():
     before = build_pipeline(radarmap.read_config(config)).pipeline.filter.rng.random(4)
     after = radarmap.component_rng(7, "filter").random(4)
     np.testing.assert_array_equal(before, after)
+
+
+def test_a_source_whose_params_do_not_inherit_source_params_is_refused_saying_why():
+    class Bare:
+        name = "bare"
+        Params = NoParams
+
+        def __init__(self, params, *, context):
+            self.n_scans_yielded = 0
+
+        def __iter__(self):
+            return iter(())
+
+    plugin = type("P", (), {"radarmap_sources": radarmap.hookimpl(lambda self: [Bare])})()
+    with pytest.raises(radarmap.PluginError, match=r"a source's `Params` must inherit from radarmap.SourceParams "
+                                                   r"so that every source takes `max_scans`, `on_bad_scan`"):
+        Registry("source", PluginHost(load_entrypoints=False, plugins=[plugin]))

@@ -91,8 +91,9 @@ def _check_class(kind: Kind, cls: object, plugin: PluginInfo) -> ComponentEntry:
     if "type" in {f.name for f in dataclasses.fields(params)}:
         raise PluginError(f"{where}: `Params` may not have a field named 'type' (it selects the component)")
     if kind.params_base is not None and not issubclass(params, kind.params_base):
+        shared = ", ".join(f"`{f.name}`" for f in dataclasses.fields(kind.params_base))
         raise PluginError(f"{where}: a {kind.name}'s `Params` must inherit from radarmap."
-                          f"{kind.params_base.__name__}")
+                          f"{kind.params_base.__name__} so that every {kind.name} takes {shared}")
     try:
         accepted = inspect.signature(cls).parameters.values()
     except (TypeError, ValueError):

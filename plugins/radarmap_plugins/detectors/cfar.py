@@ -149,6 +149,10 @@ class CFARDetector:
         ndarray, shape (n_bins,), or (1,) for None
             Relative variance of the noise estimate, dimensionless, > 0.
         """
+        return self._relative_variance(self._window_of(detections))
+
+    def _relative_variance(self, g: WindowGeometry) -> np.ndarray:
+        """The detector's own formula, per bin of the windows ``g``."""
         raise NotImplementedError
 
     # -- the shared part -------------------------------------------------------------------
@@ -335,20 +339,7 @@ class CellAveragingCFAR(CFARDetector):
     def _mean_of_statistic(self, g):
         return np.ones(g.n_reference.shape)
 
-    def noise_relative_variance(self, detections=None):
-        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the mean of the reference cells.
-
-        Parameters
-        ----------
-        detections : Detections or None
-            The scan whose bins (and edge windows) are meant; None for a full window.
-
-        Returns
-        -------
-        ndarray, shape (n_bins,), or (1,) for None
-            Relative variance of the noise estimate, dimensionless, > 0.
-        """
-        g = self._window_of(detections)
+    def _relative_variance(self, g):
         return theory.ca_noise_relative_variance(np.maximum(g.n_reference, 1))
 
 
@@ -410,20 +401,7 @@ class OrderedStatisticCFAR(CFARDetector):
             total += np.where(i < k, 1.0 / np.maximum(n - i, 1.0), 0.0)
         return total
 
-    def noise_relative_variance(self, detections=None):
-        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the k-th smallest reference cell.
-
-        Parameters
-        ----------
-        detections : Detections or None
-            The scan whose bins (and edge windows) are meant; None for a full window.
-
-        Returns
-        -------
-        ndarray, shape (n_bins,), or (1,) for None
-            Relative variance of the noise estimate, dimensionless, > 0.
-        """
-        g = self._window_of(detections)
+    def _relative_variance(self, g):
         return theory.os_noise_relative_variance(np.maximum(g.n_reference, 1), g.rank_index + 1)
 
 
@@ -453,20 +431,7 @@ class _HalfWindowCFAR(CFARDetector):
         smallest = theory.min_of_means_moment(1, n1, n2)
         return np.where(both, 2.0 - smallest if self.greatest else smallest, 1.0)
 
-    def noise_relative_variance(self, detections=None):
-        """``Var(mu_hat) / mu^2`` of this detector's noise estimate at every bin, the smaller or greater of the two half-window means.
-
-        Parameters
-        ----------
-        detections : Detections or None
-            The scan whose bins (and edge windows) are meant; None for a full window.
-
-        Returns
-        -------
-        ndarray, shape (n_bins,), or (1,) for None
-            Relative variance of the noise estimate, dimensionless, > 0.
-        """
-        g = self._window_of(detections)
+    def _relative_variance(self, g):
         return theory.so_go_noise_relative_variance(g.leading, g.lagging, self.greatest)
 
 
