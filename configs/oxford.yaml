@@ -7,5 +7,5 @@ noise_model: {type: exponential}
 detector:    {type: fixed, pfa: 1.0e-4}
 likelihood:  {type: fixed_pd, pd: 0.7}
 filter:      {type: binary_bayes}
-grid:        {resolution_m: 0.5, size_m: [350.0, 330.0], origin_m: [-165.0, -165.0]}
+grid:        {resolution_m: 0.5}                # grows with the drive
 output:      {dir: out/oxford, exporters: [npz, png, nav2]}

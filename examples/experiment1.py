@@ -28,7 +28,7 @@ PLACES = {"near range (5 m)": 5.0, "post (47 m)": 47.1, "multipath (94 m)": 94.1
 def main() -> list[tuple[str, int, float, float]]:
     assembly = build_pipeline(radarmap.read_config(REPO / "configs" / "experiment1.yaml"), output_dir="/tmp")
     pipeline = assembly.pipeline
-    cells = np.arange(pipeline.grid.n_cells)
+    cells = np.arange(pipeline.store.n_cells)
     ranges = (cells + 0.5) * pipeline.grid.resolution_m
     snapshots, first = {}, None
     for step in pipeline.steps():

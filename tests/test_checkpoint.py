@@ -153,7 +153,7 @@ def test_a_kill_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
 
 @pytest.mark.parametrize("argv, message", [
     (["run", "default", "--resume", "DIR"], "--resume: continues a run with the configuration saved in its "
-                                            "checkpoint; give no CONFIG and no --set"),
+                                            "checkpoint; give no CONFIG (and no --set but grid.max_memory_gb)"),
     (["run", "--resume", "DIR"], "DIR/checkpoint.npz: no such checkpoint (a run writes one with --checkpoint-every N)"),
     (["run", "--checkpoint-every", "0"], "--checkpoint-every: must be a positive number of scans, got 0"),
 ])

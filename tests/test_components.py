@@ -113,12 +113,12 @@ def test_clamping_reproduces_octomap():
     octomap = make_filter()
     for _ in range(10):
         octomap.update(measurements([2], [True], 7 / 15, 1 / 5))
-    assert octomap.log_odds[2] == pytest.approx(3.511, abs=1e-3)    # pyoctomap: 10 hits -> 3.511
+    assert octomap.cells.log_odds[2] == pytest.approx(3.511, abs=1e-3)    # pyoctomap: 10 hits -> 3.511
     for _ in range(30):
         octomap.update(measurements([2], [False], 7 / 15, 1 / 5))
-    assert octomap.log_odds[2] == pytest.approx(-2.0, abs=1e-3)     # 30 misses -> -2.000
+    assert octomap.cells.log_odds[2] == pytest.approx(-2.0, abs=1e-3)     # 30 misses -> -2.000
     octomap.update(measurements([2], [True], 7 / 15, 1 / 5))
-    assert octomap.log_odds[2] == pytest.approx(-2.0 + logit(0.7), abs=1e-3)
+    assert octomap.cells.log_odds[2] == pytest.approx(-2.0 + logit(0.7), abs=1e-3)
     assert octomap.map().mean[0, 2] == pytest.approx(expit(-2.0 + logit(0.7)), abs=1e-4)
 
 

@@ -60,7 +60,7 @@ def exact_posterior(steps) -> float:
 
 def run(filt, steps):
     for step in steps:
-        filt.update(measurements(step, filt.spec.n_cells))
+        filt.update(measurements(step, filt.store.n_cells))
     result = filt.map()
     return result.mean.ravel(), result.variance.ravel()
 
@@ -116,7 +116,7 @@ def test_paired_and_full_mixing_agree_in_distribution():
 
 
 def _resampled(filt):
-    particles, weights = filt.particles_of(np.arange(filt.spec.n_cells))
+    particles, weights = filt.particles_of(np.arange(filt.store.n_cells))
     chosen = stratified_reference(weights.astype(float), particles.shape[1], np.random.default_rng(0))
     return np.take_along_axis(particles, chosen, axis=1).ravel()
 
@@ -308,8 +308,8 @@ def test_moment_kernel_matches_its_numpy_reference():
         kernel.update(m)
         moment_update_reference(reference, m)
     for name in ("log_odds", "mean_occupied", "var_occupied", "mean_empty", "var_empty"):
-        np.testing.assert_allclose(getattr(kernel, name), getattr(reference, name), rtol=1e-9, atol=1e-9, err_msg=name)
-    np.testing.assert_array_equal(kernel.observations, reference.observations)
+        np.testing.assert_allclose(getattr(kernel.cells, name), getattr(reference.cells, name), rtol=1e-9, atol=1e-9, err_msg=name)
+    np.testing.assert_array_equal(kernel.cells.observations, reference.cells.observations)
 
 def brute_force_dempster(m1: dict, m2: dict) -> dict:
     """Dempster's rule over the power set of {O, E}, by enumeration."""
@@ -384,7 +384,7 @@ def test_evidential_filter_stays_a_mass_function_through_long_opposing_sequences
             b_o, b_e = (1 - b_t, Fraction(0)) if l_o >= l_e else (Fraction(0), 1 - b_t)
             n = (a_o * b_o + a_o * b_t + a_t * b_o, a_e * b_e + a_e * b_t + a_t * b_e, a_t * b_t)
             exact[i] = tuple(v / sum(n) for v in n)
-        masses = np.stack([filt.m_occupied, filt.m_empty, filt.m_ignorance])
+        masses = np.stack([filt.cells.m_occupied, filt.cells.m_empty, filt.cells.m_ignorance])
         assert np.all(masses >= 0) and np.allclose(masses.sum(axis=0), 1.0, rtol=0, atol=1e-12)
     mean = filt.map().mean.ravel()
     expected = [float(o + t / 2) for o, _, t in exact]

@@ -129,4 +129,4 @@ def test_constant_inverse_model_gives_octomaps_increments_per_cell():
     bayes = radarmap.create("filter", {"type": "binary_bayes", "clamp_min": None, "clamp_max": None},
                             context=BuildContext(GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)), np.random.default_rng(0)))
     bayes.update(m)
-    np.testing.assert_allclose(np.unique(bayes.log_odds[m.cells]), sorted([logit(0.4), logit(0.7)]))
+    np.testing.assert_allclose(np.unique(bayes.cells.log_odds[m.cells]), sorted([logit(0.4), logit(0.7)]))

@@ -31,7 +31,7 @@ def test_a_pipeline_built_from_objects_without_yaml_or_plugins():
     context = BuildContext(grid=grid, rng=np.random.default_rng(0))
     parts = {kind: radarmap.create(kind, CONFIG[kind], context=context)
              for kind in ("source", "noise_model", "detector", "likelihood", "filter")}
-    pipeline = Pipeline(grid=grid, **parts)
+    pipeline = Pipeline(store=context.store, **parts)
     steps = list(pipeline.steps())
     assert [s.scan.index for s in steps] == [0, 1, 2]
     assert set(steps[0].timings_s) == {"source", "noise_model", "detector", "likelihood", "projection", "filter"}

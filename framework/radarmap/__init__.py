@@ -34,9 +34,11 @@ from .components import (
     Validates,
 )
 from .config import packaged_configs, split_override
+from .grid import BlockStore
 from .errors import (
     ConfigError,
     DataError,
+    MemoryLimitError,
     MissingExtra,
     ParameterError,
     PluginError,
@@ -67,6 +69,7 @@ from .types import (
 __all__ = [
     "PROJECT_NAME", "hookimpl", "create", "run", "check", "read_config", "packaged_configs", "split_override", "RunReport", "component_rng",
     "RadarmapError", "ConfigError", "PluginError", "DataError", "ParameterError", "MissingExtra",
+    "MemoryLimitError", "BlockStore",
     "SourceParams", "check_range", "ScanSource", "PluginHost", "Unavailable",
     "BuildContext", "CellMeasurements", "Detections", "GridSpec", "GroundTruth", "Likelihoods",
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",

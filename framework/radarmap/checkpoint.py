@@ -1,7 +1,8 @@
 """Checkpoints of a run: the complete map state, saved atomically, from which a run resumes.
 
 A checkpoint (``checkpoint.npz`` in the output folder) holds the configuration as the run read
-it, how many scans the source had yielded, the run's counters, and the state of the noise
+it, how many scans the source had yielded, the run's counters, the map's blocks and the state
+arrays over them (:meth:`radarmap.grid.BlockStore.checkpoint_state`), and the state of the noise
 model, detector, likelihood estimator and filter: every attribute that is an array, a number,
 a string, a list of those, or a ``numpy.random.Generator`` (its bit generator's state). Other
 attributes are caches a component rebuilds, or its parameters. A component whose state lives
@@ -33,9 +34,11 @@ from .pipeline import Pipeline
 from .types import RunSummary
 
 CHECKPOINT_FILE = "checkpoint.npz"
-FORMAT = 1
+FORMAT = 2
 #: The config keys of the components whose state a checkpoint holds.
 SLOTS = tuple(kind.key for kind in SINGLE if kind.checkpointed)
+#: Where the map's storage goes in the checkpoint, beside the components.
+STORE = "grid"
 _SKIPPED = frozenset({"params", "spec", "context"})
 _META = "__meta__"
 
@@ -94,10 +97,12 @@ def restore_component(component: Any, state: dict[str, Any]) -> None:
             setattr(component, name, value)
 
 
-def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_file: str | None) -> Path:
+def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_file: str | None, *,
+                     scans_yielded: int | None = None) -> Path:
     """Save the pipeline's state to ``path`` atomically (a file beside it, synced, then renamed).
 
-    An interrupted write leaves the previous checkpoint as it was.
+    ``scans_yielded`` (default: the source's count) is where a resumed run picks up. An
+    interrupted write leaves the previous checkpoint as it was.
     """
     arrays: dict[str, np.ndarray] = {}
     meta: dict[str, Any] = {
@@ -107,7 +112,7 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         "origin": config.origin,
         "config_file": config_file,
         "effective_config": json.loads(json.dumps(pipeline.config, default=str)),
-        "scans_yielded": int(pipeline.source.n_scans_yielded),
+        "scans_yielded": int(pipeline.source.n_scans_yielded if scans_yielded is None else scans_yielded),
         "summary": {k: v for k, v in asdict(pipeline.summary).items() if k != "error"},
         "states": {},
     }
@@ -119,6 +124,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
             else:
                 plain[name] = value.item() if isinstance(value, np.generic) else value
         meta["states"][slot] = plain
+    for name, value in pipeline.store.checkpoint_state().items():
+        arrays[f"{STORE}/{name}"] = value
     arrays[_META] = np.array(json.dumps(meta, default=str))
 
     def write(tmp: str) -> None:
@@ -148,7 +155,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
     if meta.get("format") != FORMAT:
         raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
-    states = {slot: dict(meta["states"].get(slot, {})) for slot in SLOTS}
+    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE)}
     for key, value in arrays.items():
         slot, _, name = key.partition("/")
         states[slot][name] = value
@@ -169,14 +176,18 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
         after an upgrade of a plugin).
     """
     effective = json.loads(json.dumps(pipeline.config, default=str))
-    saved = checkpoint.effective_config
-    # where the outputs go may change (--out); everything that makes the map may not
+    saved = json.loads(json.dumps(checkpoint.effective_config))
+    # where the outputs go may change (--out), and the map's memory limit (a run stopped by it
+    # goes on with a higher one); everything else that makes the map may not
+    for config in (effective, saved):
+        config.get("grid", {}).pop("max_memory_gb", None)
     differ = sorted(k for k in set(effective) | set(saved) if k != "output" and effective.get(k) != saved.get(k))
     if differ:
         raise ConfigError(f"the checkpoint's configuration differs from the one rebuilt from it in "
                           f"{', '.join(differ)} (were plugins upgraded?); cannot resume")
     for slot in SLOTS:
         restore_component(getattr(pipeline, slot), checkpoint.states[slot])
+    pipeline.store.restore_state(checkpoint.states[STORE])
 
 
 def _is_plain(value: Any) -> bool:

@@ -1,7 +1,8 @@
 """The ``radarmap`` command line: run, check, plugins, evaluate, sweep, plot, and the plugins' commands.
 
 Errors meant for the user are printed as one line and exit with status 1 (2 for usage
-errors); ``--debug`` shows the traceback instead.
+errors, 3 for a run stopped at its memory limit, with a checkpoint); ``--debug`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import yaml
 
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint
 from .config import load_config, locate_config, packaged_configs
-from .errors import ConfigError, DataError, MissingExtra, PluginError, RadarmapError
+from .errors import ConfigError, DataError, MemoryLimitError, MissingExtra, PluginError, RadarmapError
 from .files import check_writable_folder
 from .kinds import KINDS
 from .mapio import read_map_npz, read_truth_npz
@@ -118,9 +119,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         host.block(PROGRESS_PLUGIN)
     checkpoint = config = None
     if args.resume is not None:
-        if args.config is not None or args.overrides:
+        if args.config is not None:
             raise ConfigError("--resume: continues a run with the configuration saved in its checkpoint; "
-                              "give no CONFIG and no --set")
+                              "give no CONFIG (and no --set but grid.max_memory_gb)")
         checkpoint = read_checkpoint(Path(args.resume) / CHECKPOINT_FILE)
         path = checkpoint.config_file
     else:
@@ -161,9 +162,11 @@ class _Console:
     def run_started(self, info: RunInfo) -> None:
         stages = " -> ".join(list(info.components.values())[1:])      # the first is the source
         grid = info.grid
+        extent = (f"{grid.shape[1]} x {grid.shape[0]} cells" if grid.bounded
+                  else f"growing in blocks of {grid.block_cells} x {grid.block_cells} cells")
         print(f"radarmap {own_distribution()[1]}: {self.config_file}", flush=True)
         print(f"source    {info.source}", flush=True)
-        print(f"pipeline  {stages}; grid {grid.shape[1]} x {grid.shape[0]} cells of {grid.resolution_m} m", flush=True)
+        print(f"pipeline  {stages}; grid {extent} of {grid.resolution_m} m", flush=True)
         if self.resumed:
             print(f"resume    {self.resumed}", flush=True)
 
@@ -254,6 +257,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The exit status of a run stopped before the map took more than grid.max_memory_gb.
+EXIT_MEMORY_LIMIT = 3
+
 COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
             "sweep": cmd_sweep, "plot": cmd_plot}
 
@@ -281,7 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else "data error: " if isinstance(exc, DataError) else "plugin error: " if isinstance(exc, PluginError)
                 else "error: ")
         print(f"{PROG}: {kind}{exc}", file=sys.stderr)
-        return 1
+        return EXIT_MEMORY_LIMIT if isinstance(exc, MemoryLimitError) else 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

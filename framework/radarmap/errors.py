@@ -24,6 +24,10 @@ class DataError(RadarmapError, ValueError):
     """Bad input data: the message names the file or scan, the field and what was expected."""
 
 
+class MemoryLimitError(RadarmapError):
+    """The map would take the process above ``grid.max_memory_gb``; the run stops with a checkpoint."""
+
+
 class ParameterError(ValueError):
     """Raised by a component's ``Params.__post_init__`` for one bad field.
 

@@ -18,13 +18,14 @@ import numpy as np
 
 from .components import Closes, CountsScans, Describes, LearnsFromMap, Validates
 from .config import OutputParams, RawConfig, check_top_level
-from .errors import ConfigError, DataError, PluginError, RadarmapError
+from .errors import ConfigError, DataError, ParameterError, PluginError, RadarmapError
 from .kinds import LISTS, SINGLE, Kind, component_rng
 from .plugin_manager import PluginHost
 from .projection import project_to_grid
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
-from .types import BuildContext, GridSpec, RunInfo, RunSummary, Scan, StepResult
+from .grid import BlockStore, GridSpec
+from .types import BuildContext, RunInfo, RunSummary, Scan, StepResult
 
 #: The events observers are told of, in the order a run calls them, and the name of the
 #: argument (besides ``info``) that the event's hook ``radarmap_<event>`` receives.
@@ -38,8 +39,8 @@ class Pipeline:
     ----------
     source, noise_model, detector, likelihood, filter
         The components (see :mod:`radarmap.components` for what each provides).
-    grid : GridSpec
-        The map grid; the filter must have been built for it.
+    store : BlockStore
+        The map's cells; the filter must have been built on it (``context.store``).
     host : PluginHost or None
         Plugins whose observer hooks are called; None calls none.
     config : mapping
@@ -51,14 +52,14 @@ class Pipeline:
     """
 
     def __init__(self, source: Any, noise_model: Any, detector: Any, likelihood: Any, filter: Any,
-                 grid: GridSpec, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
+                 store: BlockStore, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
                  observers: Iterable[Any] = (), output_dir: Path | None = None) -> None:
         self.source = source
         self.noise_model = noise_model
         self.detector = detector
         self.likelihood = likelihood
         self.filter = filter
-        self.grid = grid
+        self.store = store
         self.host = host
         self.config = dict(config or {})
         self.observers = list(observers)
@@ -66,6 +67,11 @@ class Pipeline:
         self.summary = RunSummary()
         self._info: RunInfo | None = None
         self._origins: dict[int, Any] = {}
+
+    @property
+    def grid(self) -> GridSpec:
+        """The map grid as configured (the map's own extent: ``store.map_spec()``)."""
+        return self.store.spec
 
     def components(self) -> dict[str, Any]:
         """The pipeline's components by config key, in pipeline order."""
@@ -83,7 +89,7 @@ class Pipeline:
         source = self.source
         return RunInfo(
             config=copy.deepcopy(self.config),
-            grid=self.grid,
+            grid=self.store.spec,
             components={key: getattr(c, "name", type(c).__name__) for key, c in self.components().items()},
             source=source.describe() if isinstance(source, Describes) else getattr(source, "name", type(source).__name__),
             expected_scans=source.expected_scans if isinstance(source, CountsScans) else None,
@@ -115,7 +121,7 @@ class Pipeline:
                                       power, detections, self.detector)
             # project: at most one measurement per grid cell
             measurements = self._stage("projection", timings, scan, project_to_grid,
-                                       scan, detections, likelihoods, self.grid)
+                                       scan, detections, likelihoods, self.store)
             # feedback: an estimator that learns from the map sees its belief before this scan
             if feedback is not None:
                 self._stage("likelihood", timings, scan, feedback, measurements,
@@ -271,12 +277,16 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     grid = params_from_mapping(GridSpec, _section(data, "grid"), "grid")
     output = params_from_mapping(OutputParams, _section(data, "output"), "output")
     registries = {kind.name: Registry(kind.name, host) for kind in SINGLE + LISTS}
+    try:
+        store = BlockStore(grid)
+    except ParameterError as exc:
+        raise ConfigError(f"grid.{exc}") from None
 
     def context_for(key: str) -> BuildContext:
         # each component's random stream comes from the seed and its config key, not its position
         def create(kind_name: str, mapping: Any) -> Any:
             return registries[kind_name].create(mapping, f"{key} ({kind_name})", context)
-        context = BuildContext(grid=grid, rng=component_rng(seed, key), create=create)
+        context = BuildContext(grid=grid, rng=component_rng(seed, key), create=create, store=store)
         return context
 
     parts: dict[str, Any] = {}
@@ -313,7 +323,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
             effective[section][field] = plain[kind.name]
         elif plain[kind.name]:
             effective[kind.key] = plain[kind.name]
-    pipeline = Pipeline(grid=grid, host=host, config=effective, observers=[*built["observer"], *observers],
+    pipeline = Pipeline(store=store, host=host, config=effective, observers=[*built["observer"], *observers],
                         output_dir=out, **parts)
     pipeline._origins = origins
     # components that depend on one another check the pairing now, before any data is read

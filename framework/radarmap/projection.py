@@ -21,18 +21,22 @@ directly: the strongest bin's values are passed on as they are.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 
 from .geometry import AzimuthLookup
+from .grid import BlockStore, GridSpec
 from .se2 import wrap_angle
-from .types import CellMeasurements, Detections, GridSpec, Likelihoods, Scan
+from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
 
 
 def project_to_grid(
-    scan: Scan, detections: Detections, likelihoods: Likelihoods, grid: GridSpec
+    scan: Scan, detections: Detections, likelihoods: Likelihoods, grid: BlockStore | GridSpec
 ) -> CellMeasurements:
     """Aggregate one scan's measurements into at most one measurement per grid cell.
 
@@ -44,30 +48,85 @@ def project_to_grid(
         The decisions ``mask``, shape (n_azimuths, n_bins).
     likelihoods : Likelihoods
         Per-bin likelihoods; bins not ``informative`` are left out.
-    grid : GridSpec
-        The map grid.
+    grid : BlockStore or GridSpec
+        The map's cells; blocks the scan touches first are allocated. A GridSpec stands for
+        a store of its own (a bounded grid's flat index is then the row-major index).
 
     Returns
     -------
     CellMeasurements
-        Cells holding bin centres first, then the cells crossed by beams.
+        Cells holding bin centres first, then the cells crossed by beams, each part in
+        lattice order (by row, then column), ``cells`` flat indices into the store's pool.
     """
+    store = grid if isinstance(grid, BlockStore) else BlockStore(grid)
     bins = _BinValues(scan.power.shape, detections, likelihoods)
     poses = scan.poses_per_azimuth()
-    centres, counts, flat, n_outside = _cells_of_bin_centres(scan, poses, bins, grid)
-    crossed = _cells_crossed_by_beams(scan, poses, counts, bins, grid)
+    window = _Window.of(scan, poses, store)
+    centres, counts, n_inside, n_outside = _cells_of_bin_centres(scan, poses, bins, window)
+    crossed = _cells_crossed_by_beams(scan, poses, counts, bins, window)
     parts = [centres] if crossed is None else [centres, crossed]
+    local = np.concatenate([p.cells for p in parts])
+    ey, ex = np.divmod(local, window.n_x)
     return CellMeasurements(
-        cells=np.concatenate([p.cells for p in parts]),
+        cells=store.locate(ex + window.x0, ey + window.y0),
         detected=np.concatenate([p.detected for p in parts]),
         theta_d=np.concatenate([p.theta_d for p in parts]),
         theta_d_std=np.concatenate([p.theta_d_std for p in parts]),
         theta_fa=np.concatenate([p.theta_fa for p in parts]),
         theta_fa_std=np.concatenate([p.theta_fa_std for p in parts]),
         n_bins=np.concatenate([p.n_bins for p in parts]),
-        n_bins_inside=flat.size,
+        n_bins_inside=n_inside,
         n_bins_outside=n_outside,
     )
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The lattice cells a scan can reach, clipped to the grid's bounds.
+
+    Coordinates are measured in cells from a corner chosen from the scan's poses alone, not
+    from the bounds, so that a bounded and a growing grid compute every bin's cell identically.
+
+    Attributes
+    ----------
+    pose_x, pose_y : ndarray of float32, shape (n_azimuths,)
+        Each azimuth's sensor position in cells from the corner.
+    lo_x, lo_y, n_x, n_y : int
+        The window, from the corner: cells ``[lo, lo + n)`` per axis (n = 0: the scan reaches
+        no cell of the grid).
+    x0, y0 : int
+        Lattice cell of the window's first cell.
+    anchor_m : tuple of float
+        Map-frame position of lattice cell (0, 0)'s corner.
+    resolution_m : float
+    """
+
+    pose_x: np.ndarray
+    pose_y: np.ndarray
+    lo_x: int
+    lo_y: int
+    n_x: int
+    n_y: int
+    x0: int
+    y0: int
+    anchor_m: tuple[float, float]
+    resolution_m: float
+
+    @classmethod
+    def of(cls, scan: Scan, poses: np.ndarray, store: BlockStore) -> _Window:
+        inv_res = 1.0 / store.spec.resolution_m
+        reach = scan.n_bins * scan.resolution_m * inv_res + 2.0
+        px = (poses[:, 0] - store.anchor_m[0]) * inv_res
+        py = (poses[:, 1] - store.anchor_m[1]) * inv_res
+        cx, cy = math.floor(px.min() - reach), math.floor(py.min() - reach)
+        x0, y0, x1, y1 = store.block_window(cx, cy, math.ceil(px.max() + reach) + 1, math.ceil(py.max() + reach) + 1)
+        return cls((px - cx).astype(np.float32), (py - cy).astype(np.float32), x0 - cx, y0 - cy,
+                   max(x1 - x0, 0), max(y1 - y0, 0), x0, y0, store.anchor_m, store.spec.resolution_m)
+
+    def centres_m(self, ex: np.ndarray, ey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Map-frame centres of window cells."""
+        res = self.resolution_m
+        return (self.anchor_m[0] + (ex + self.x0 + 0.5) * res, self.anchor_m[1] + (ey + self.y0 + 0.5) * res)
 
 
 class _BinValues:
@@ -126,27 +185,27 @@ def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_
     )
 
 
-def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, grid: GridSpec):
-    """Aggregate the bins whose centre falls into each cell."""
-    n_y, n_x = grid.shape
-    inv_res = 1.0 / grid.resolution_m
+def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, window: _Window):
+    """Aggregate the bins whose centre falls into each cell of the window."""
+    n_x, n_y = window.n_x, window.n_y
+    inv_res = 1.0 / window.resolution_m
     heading = poses[:, 2] + scan.azimuths_rad
     ranges = scan.ranges_m.astype(np.float32)
-    # continuous cell coordinates of every bin centre, shape (n_azimuths, n_bins); float32
-    # keeps a thousandth of a cell at any grid size radarmap accepts
+    # window coordinates of every bin centre, shape (n_azimuths, n_bins); float32 keeps a
+    # thousandth of a cell across any window
     gx = np.multiply.outer((np.cos(heading) * inv_res).astype(np.float32), ranges)
-    gx += ((poses[:, 0] - grid.origin_m[0]) * inv_res).astype(np.float32)[:, None]
+    gx += window.pose_x[:, None]
     gy = np.multiply.outer((np.sin(heading) * inv_res).astype(np.float32), ranges)
-    gy += ((poses[:, 1] - grid.origin_m[1]) * inv_res).astype(np.float32)[:, None]
-    use = (gx >= 0) & (gx < n_x) & (gy >= 0) & (gy < n_y)
+    gy += window.pose_y[:, None]
+    use = (gx >= window.lo_x) & (gx < window.lo_x + n_x) & (gy >= window.lo_y) & (gy < window.lo_y + n_y)
     n_informative = int(np.count_nonzero(bins.informative))
     if n_informative < bins.informative.size:
         use &= bins.informative
-    n_outside = n_informative - int(np.count_nonzero(use))
+    n_inside = int(np.count_nonzero(use))
     # truncation is floor here: every coordinate kept is non-negative
-    flat = gy[use].astype(np.intp) * n_x + gx[use].astype(np.intp)
+    flat = (gy[use].astype(np.intp) - window.lo_y) * n_x + (gx[use].astype(np.intp) - window.lo_x)
 
-    n_cells = grid.n_cells
+    n_cells = n_x * n_y
     counts = np.bincount(flat, minlength=n_cells)
     cells = np.flatnonzero(counts)
     n_bins = counts[cells]
@@ -175,30 +234,21 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, grid:
         log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
     aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
                             bins.per_cell, fa_std)
-    return aggregated, counts, flat, n_outside
+    return aggregated, counts, n_inside, n_informative - n_inside
 
 
 def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, bins: _BinValues,
-                            grid: GridSpec) -> CellMeasurements | None:
+                            window: _Window) -> CellMeasurements | None:
     """Cells of the footprint that hold no bin centre, from the beams that cross them."""
-    if scan.n_azimuths < 2:
+    if scan.n_azimuths < 2 or window.n_x == 0 or window.n_y == 0:
         return None
-    n_y, n_x = grid.shape
-    res = grid.resolution_m
     max_range = scan.n_bins * scan.resolution_m
-    lo = (poses[:, :2].min(axis=0) - max_range - np.asarray(grid.origin_m)) / res
-    hi = (poses[:, :2].max(axis=0) + max_range - np.asarray(grid.origin_m)) / res
-    ix0, iy0 = np.maximum(np.floor(lo).astype(int), 0)
-    ix1, iy1 = np.minimum(np.ceil(hi).astype(int), [n_x, n_y])
-    if ix0 >= ix1 or iy0 >= iy1:
-        return None
-    ey, ex = np.nonzero(counts.reshape(n_y, n_x)[iy0:iy1, ix0:ix1] == 0)
-    cx = grid.origin_m[0] + (ex + ix0 + 0.5) * res
-    cy = grid.origin_m[1] + (ey + iy0 + 0.5) * res
-    half_diagonal = res * np.sqrt(0.5)
+    ey, ex = np.nonzero(counts.reshape(window.n_y, window.n_x) == 0)
+    cx, cy = window.centres_m(ex, ey)
+    half_diagonal = window.resolution_m * np.sqrt(0.5)
     spread = float(np.max(np.hypot(poses[:, 0] - scan.pose.x_m, poses[:, 1] - scan.pose.y_m)))
     near = np.hypot(cx - scan.pose.x_m, cy - scan.pose.y_m) < max_range + spread + half_diagonal
-    cells = ((ey + iy0) * n_x + (ex + ix0))[near]
+    cells = (ey * window.n_x + ex)[near]
     cx, cy = cx[near], cy[near]
     if cells.size == 0:
         return None

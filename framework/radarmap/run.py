@@ -28,7 +28,8 @@ from .checkpoint import (
 )
 from .components import HasGroundTruth, LiveSource, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
-from .errors import ConfigError, DataError, PluginError, RadarmapError
+from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
+from .grid import peak_resident_bytes
 from .files import atomic_write, check_writable_folder, staging_directory
 from .metrics import evaluate
 from .pipeline import Assembly, build_pipeline
@@ -118,7 +119,8 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
     resume : str, Path, Checkpoint or None
         Continue the interrupted run whose output folder this is (or from this checkpoint,
         read with :func:`radarmap.checkpoint.read_checkpoint`), with the configuration saved
-        in it; give no ``config`` and no ``overrides``.
+        in it; give no ``config``, and no ``overrides`` but ``grid.max_memory_gb`` (a run
+        stopped at its memory limit may go on with a higher one).
 
     Returns
     -------
@@ -128,6 +130,9 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
     Raises
     ------
     ConfigError, DataError, PluginError
+    MemoryLimitError
+        The map would take the process above ``grid.max_memory_gb``: the run stopped after its
+        last complete scan and left a checkpoint in the output folder.
 
     Examples
     --------
@@ -138,9 +143,10 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
         raise ConfigError(f"checkpoint_every: must be a positive number of scans, got {checkpoint_every}")
     checkpoint = None
     if resume is not None:
-        if config is not None or list(overrides):
+        overrides = list(overrides)
+        if config is not None or any(o.partition("=")[0].strip() != RESUMABLE_OVERRIDE for o in overrides):
             raise ConfigError("resume: continues a run with the configuration saved in its checkpoint; "
-                              "give no config and no overrides")
+                              f"give no config and no overrides but {RESUMABLE_OVERRIDE}")
         if isinstance(resume, Checkpoint):
             if out is None:
                 raise ConfigError("resume: a Checkpoint object needs out, the folder to write into")
@@ -148,7 +154,7 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
         else:
             checkpoint = read_checkpoint(Path(resume) / CHECKPOINT_FILE)
             out = out if out is not None else resume
-        raw, config_file = checkpoint.config, checkpoint.config_file
+        raw, config_file = apply_overrides(checkpoint.config, overrides), checkpoint.config_file
     else:
         raw = read_config(config, overrides, base_dir=base_dir)
         config_file = None if raw.path is None else str(raw.path)
@@ -159,6 +165,8 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
 
 
 RUN_FILE = "run.json"
+#: The one setting a resumed run may change: how much memory the map may take.
+RESUMABLE_OVERRIDE = "grid.max_memory_gb"
 #: the errors of at most this many skipped scans are listed in run.json (all are counted)
 MAX_SKIPPED_LISTED = 20
 
@@ -240,12 +248,23 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     if resume is not None:
         restore(pipeline, resume)
         skip = 0 if isinstance(pipeline.source, LiveSource) and pipeline.source.live else resume.scans_yielded
-    summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
-                           after_step=save_checkpoint if checkpoint_every is not None else None)
+    try:
+        summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
+                               after_step=save_checkpoint if checkpoint_every is not None else None)
+    except MemoryLimitError as exc:
+        if config is None:
+            raise
+        # the scan that hit the limit changed no filter state: the checkpoint is taken before it
+        assembly.output_dir.mkdir(parents=True, exist_ok=True)
+        write_checkpoint(checkpoint_path, pipeline, config, config_file,
+                         scans_yielded=pipeline.source.n_scans_yielded - 1)
+        raise MemoryLimitError(f"{exc}. Stopped after {pipeline.summary.scans_processed} scans with a "
+                               f"checkpoint: radarmap run --resume {assembly.output_dir} "
+                               f"--set {RESUMABLE_OVERRIDE}=N goes on") from None
     if summary.scans_processed == 0:
         raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
     occupancy_map = pipeline.filter.map()
-    truth = pipeline.source.ground_truth(pipeline.grid) if isinstance(pipeline.source, HasGroundTruth) else None
+    truth = pipeline.source.ground_truth(occupancy_map.spec) if isinstance(pipeline.source, HasGroundTruth) else None
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
 
     skipped = list(pipeline.source.skipped_scans) if isinstance(pipeline.source, SkipsBadScans) else []
@@ -286,7 +305,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
             "origin_m": list(occupancy_map.spec.origin_m),
             "cells_observed": int(np.count_nonzero(occupancy_map.observations)),
             "variance_meaning": occupancy_map.variance_meaning,
+            "storage": pipeline.store.report(),
         },
+        "peak_resident_bytes": peak_resident_bytes(),
         "metrics": metrics,
         "reports": {key: component.report() for key, component in pipeline.components().items()
                     if isinstance(component, Reports)},

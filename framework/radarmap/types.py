@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from . import se2
-from .errors import DataError, ParameterError
-from .params import check_range
+from .errors import DataError
+from .grid import BlockStore, GridSpec
 
 
 @dataclass(frozen=True, slots=True)
@@ -305,71 +305,6 @@ class CellMeasurements:
         return len(self.cells)
 
 
-#: The largest grid radarmap builds: 25 M cells (5000 x 5000) hold a few hundred MB per layer.
-MAX_CELLS = 25_000_000
-
-
-@dataclass(frozen=True, slots=True)
-class GridSpec:
-    """A square-cell grid in the map frame.
-
-    Attributes
-    ----------
-    resolution_m : float
-        Cell edge length.
-    size_m : tuple of float
-        Extent ``(x, y)``; the grid has ``ceil(size / resolution)`` cells per axis.
-    origin_m : tuple of float or None
-        Map-frame ``(x, y)`` of the lower-left corner of cell ``[0, 0]``. ``None`` centres the
-        grid on the map origin (the first scan's sensor position).
-    """
-
-    resolution_m: float = 0.25
-    size_m: tuple[float, float] = (200.0, 200.0)
-    origin_m: tuple[float, float] | None = None
-
-    def __post_init__(self) -> None:
-        check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
-        if len(self.size_m) != 2:
-            raise ParameterError("size_m", f"must have two entries (x, y), got {self.size_m!r}")
-        for axis, size in zip("xy", self.size_m):
-            if not size > 0:
-                raise ParameterError("size_m", f"must be positive, got {size!r} for {axis}")
-        if self.origin_m is None:
-            object.__setattr__(self, "origin_m", (-self.size_m[0] / 2.0, -self.size_m[1] / 2.0))
-        elif len(self.origin_m) != 2:
-            raise ParameterError("origin_m", f"must have two entries (x, y), got {self.origin_m!r}")
-        object.__setattr__(self, "size_m", tuple(float(v) for v in self.size_m))
-        object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
-        if self.shape[0] * self.shape[1] > MAX_CELLS:
-            raise ParameterError("size_m", f"a grid of {self.shape[1]} x {self.shape[0]} cells is too large; "
-                                           "raise resolution_m or reduce size_m")
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """Cells per axis as ``(n_y, n_x)``."""
-        n_x = max(1, math.ceil(self.size_m[0] / self.resolution_m - 1e-9))
-        n_y = max(1, math.ceil(self.size_m[1] / self.resolution_m - 1e-9))
-        return n_y, n_x
-
-    @property
-    def n_cells(self) -> int:
-        return self.shape[0] * self.shape[1]
-
-    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Map-frame coordinates of the cell centres: ``x`` shape (n_x,), ``y`` shape (n_y,)."""
-        n_y, n_x = self.shape
-        x = self.origin_m[0] + (np.arange(n_x) + 0.5) * self.resolution_m
-        y = self.origin_m[1] + (np.arange(n_y) + 0.5) * self.resolution_m
-        return x, y
-
-    def extent_m(self) -> tuple[float, float, float, float]:
-        """``(x_min, x_max, y_min, y_max)`` of the grid, for plotting."""
-        n_y, n_x = self.shape
-        x0, y0 = self.origin_m
-        return x0, x0 + n_x * self.resolution_m, y0, y0 + n_y * self.resolution_m
-
-
 @dataclass(frozen=True, slots=True)
 class OccupancyMap:
     """A filter's estimate: per cell a mean occupancy probability and a variance.
@@ -520,7 +455,7 @@ class BuildContext:
     Attributes
     ----------
     grid : GridSpec
-        The map grid.
+        The map grid, as configured.
     rng : numpy.random.Generator
         The component's own random stream, derived from the run's seed and the component's
         config key (:func:`radarmap.kinds.component_rng`).
@@ -528,8 +463,18 @@ class BuildContext:
         ``create(kind, mapping)`` builds another component from the run's own plugins (a
         simulator's clutter model, say); None outside a run, where :func:`radarmap.create`
         serves.
+    store : BlockStore
+        The map's cells (a filter keeps its state over them); one of its own for ``grid`` when
+        not given.
     """
 
     grid: GridSpec
     rng: np.random.Generator
     create: Callable[[str, Any], Any] | None = None
+    store: BlockStore | None = None
+
+    def __post_init__(self) -> None:
+        if self.store is None:
+            object.__setattr__(self, "store", BlockStore(self.grid))
+        elif self.store.spec != self.grid:
+            raise ValueError("BuildContext: the store is for another grid than the context's")

@@ -36,13 +36,13 @@ def moment_update_reference(filt: MomentFilter, measurements: CellMeasurements) 
     x_mean = np.where(hit, expected_d, 1.0 - expected_d)
     y_mean = np.where(hit, tf, 1.0 - tf)
     # exact: the Bayes update with the mean likelihoods
-    filt.log_odds[cells] += np.log(np.maximum(x_mean, TINY)) - np.log(np.maximum(y_mean, TINY))
+    filt.cells.log_odds[cells] += np.log(np.maximum(x_mean, TINY)) - np.log(np.maximum(y_mean, TINY))
     x_occ = log_moments_gaussian(x_mean, td_var, tilted=True)
     x_emp = log_moments_gaussian(x_mean, td_var, tilted=False)
     y_occ = log_moments_beta(y_mean, tf_std, tilted=False)
     y_emp = log_moments_beta(y_mean, tf_std, tilted=True)
-    filt.mean_occupied[cells] += x_occ[0] - y_occ[0]
-    filt.var_occupied[cells] += x_occ[1] + y_occ[1]
-    filt.mean_empty[cells] += x_emp[0] - y_emp[0]
-    filt.var_empty[cells] += x_emp[1] + y_emp[1]
-    filt.observations[cells] += 1
+    filt.cells.mean_occupied[cells] += x_occ[0] - y_occ[0]
+    filt.cells.var_occupied[cells] += x_occ[1] + y_occ[1]
+    filt.cells.mean_empty[cells] += x_emp[0] - y_emp[0]
+    filt.cells.var_empty[cells] += x_emp[1] + y_emp[1]
+    filt.cells.observations[cells] += 1

@@ -71,9 +71,9 @@ class BinaryBayesFilter:
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
-        self.spec = context.grid
-        self.log_odds = np.full(self.spec.n_cells, logit(params.p_prior))
-        self.observations = np.zeros(self.spec.n_cells, dtype=np.int32)
+        self.store = context.store
+        self.cells = self.store.layers(self.name, log_odds=(np.float64, logit(params.p_prior)),
+                                       observations=(np.int32, 0))
         self._low = -np.inf if params.clamp_min is None else logit(params.clamp_min)
         self._high = np.inf if params.clamp_max is None else logit(params.clamp_max)
 
@@ -90,10 +90,10 @@ class BinaryBayesFilter:
         -------
         None
         """
-        cells = measurements.cells
+        cells, state = measurements.cells, self.cells
         llr = log_likelihood_ratio(measurements.detected, measurements.theta_d, measurements.theta_fa)
-        self.log_odds[cells] = np.clip(self.log_odds[cells] + llr, self._low, self._high)
-        self.observations[cells] += 1
+        state.log_odds[cells] = np.clip(state.log_odds[cells] + llr, self._low, self._high)
+        state.observations[cells] += 1
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
         """Current occupancy probability of the given flat cells.
@@ -108,7 +108,7 @@ class BinaryBayesFilter:
         ndarray, shape (n,)
             In [0, 1].
         """
-        return expit(self.log_odds[cells])
+        return expit(self.cells.log_odds[cells])
 
     def map(self) -> OccupancyMap:
         """The map as it stands.
@@ -117,14 +117,16 @@ class BinaryBayesFilter:
         -------
         OccupancyMap
             ``mean``, the Bernoulli ``variance`` ``p (1 - p)`` and the ``log_odds`` layer, of the
-            grid's shape.
+            map's grid (the prior where no block is).
         """
-        mean = expit(self.log_odds).reshape(self.spec.shape)
+        dense, prior = self.store.dense, self.params.p_prior
+        log_odds = dense(self.cells.log_odds, logit(prior))
+        mean = expit(log_odds)
         return OccupancyMap(
-            spec=self.spec,
+            spec=self.store.map_spec(),
             mean=mean,
             variance=mean * (1.0 - mean),
-            observations=self.observations.reshape(self.spec.shape).copy(),
+            observations=dense(self.cells.observations, 0),
             variance_meaning="Bernoulli variance p(1-p) of the occupancy indicator",
-            layers={"log_odds": self.log_odds.reshape(self.spec.shape).copy()},
+            layers={"log_odds": log_odds},
         )

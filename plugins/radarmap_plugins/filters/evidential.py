@@ -90,13 +90,11 @@ class EvidentialFilter:
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
-        self.spec = context.grid
-        n = self.spec.n_cells
-        self.m_occupied = np.zeros(n)
-        self.m_empty = np.zeros(n)
-        self.m_ignorance = np.ones(n)
-        self.log_kept = np.zeros(n)               # sum of log(1 - K_t)
-        self.observations = np.zeros(n, dtype=np.int32)
+        self.store = context.store
+        # log_kept: the sum of log(1 - K_t)
+        self.cells = self.store.layers(self.name, m_occupied=(np.float64, 0.0), m_empty=(np.float64, 0.0),
+                                       m_ignorance=(np.float64, 1.0), log_kept=(np.float64, 0.0),
+                                       observations=(np.int32, 0))
 
     def update(self, measurements: CellMeasurements) -> None:
         """Combine each observed cell's masses with the masses of its decision (Dempster's rule).
@@ -111,13 +109,13 @@ class EvidentialFilter:
         -------
         None
         """
-        m = measurements
+        m, s = measurements, self.cells
         c = m.cells
         sensor = sensor_masses(m.detected, np.broadcast_to(m.theta_d, c.shape), np.broadcast_to(m.theta_fa, c.shape))
-        o, e, t, conflict = dempster((self.m_occupied[c], self.m_empty[c], self.m_ignorance[c]), sensor)
-        self.m_occupied[c], self.m_empty[c], self.m_ignorance[c] = o, e, t
-        self.log_kept[c] += np.log1p(-np.minimum(conflict, 1.0 - 1e-15))
-        self.observations[c] += 1
+        o, e, t, conflict = dempster((s.m_occupied[c], s.m_empty[c], s.m_ignorance[c]), sensor)
+        s.m_occupied[c], s.m_empty[c], s.m_ignorance[c] = o, e, t
+        s.log_kept[c] += np.log1p(-np.minimum(conflict, 1.0 - 1e-15))
+        s.observations[c] += 1
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
         """Pignistic probability of occupancy ``m(O) + m(Theta) / 2`` of flat cells.
@@ -132,7 +130,7 @@ class EvidentialFilter:
         ndarray, shape (n,)
             In [0, 1].
         """
-        return self.m_occupied[cells] + 0.5 * self.m_ignorance[cells]
+        return self.cells.m_occupied[cells] + 0.5 * self.cells.m_ignorance[cells]
 
     def map(self) -> OccupancyMap:
         """The map as it stands.
@@ -143,15 +141,14 @@ class EvidentialFilter:
             ``mean`` (pignistic), ``variance`` ``m(Theta)^2 / 12`` and the layers ``m_occupied``,
             ``m_empty``, ``m_ignorance`` and ``conflict``, of the grid's shape.
         """
-        shape = self.spec.shape
+        dense, s = self.store.dense, self.cells
+        m_occupied, m_ignorance = dense(s.m_occupied, 0.0), dense(s.m_ignorance, 1.0)
         return OccupancyMap(
-            spec=self.spec,
-            mean=(self.m_occupied + 0.5 * self.m_ignorance).reshape(shape),
-            variance=(self.m_ignorance**2 / 12.0).reshape(shape),
-            observations=self.observations.reshape(shape).copy(),
+            spec=self.store.map_spec(),
+            mean=m_occupied + 0.5 * m_ignorance,
+            variance=m_ignorance**2 / 12.0,
+            observations=dense(s.observations, 0),
             variance_meaning="m(Theta)^2 / 12: uniform on the belief-plausibility interval",
-            layers={"m_occupied": self.m_occupied.reshape(shape).copy(),
-                    "m_empty": self.m_empty.reshape(shape).copy(),
-                    "m_ignorance": self.m_ignorance.reshape(shape).copy(),
-                    "conflict": (-np.expm1(self.log_kept)).reshape(shape)},
+            layers={"m_occupied": m_occupied, "m_empty": dense(s.m_empty, 0.0), "m_ignorance": m_ignorance,
+                    "conflict": -np.expm1(dense(s.log_kept, 0.0))},
         )

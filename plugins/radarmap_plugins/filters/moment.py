@@ -185,13 +185,11 @@ class MomentFilter:
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
-        self.spec = context.grid
-        n = self.spec.n_cells
-        self.log_odds = np.zeros(n)
+        self.store = context.store
         # per mixture component (occupied, empty): sums of the tilted means and variances of r_t
-        self.mean_occupied, self.var_occupied = np.zeros(n), np.zeros(n)
-        self.mean_empty, self.var_empty = np.zeros(n), np.zeros(n)
-        self.observations = np.zeros(n, dtype=np.int32)
+        zero = (np.float64, 0.0)
+        self.cells = self.store.layers(self.name, log_odds=zero, mean_occupied=zero, var_occupied=zero,
+                                       mean_empty=zero, var_empty=zero, observations=(np.int32, 0))
 
     def update(self, measurements: CellMeasurements) -> None:
         """Add one scan's terms to the observed cells' sums.
@@ -206,10 +204,10 @@ class MomentFilter:
         -------
         None
         """
-        m = measurements
+        m, s = measurements, self.cells
         shape = m.cells.shape
-        moment_update(self.log_odds, self.mean_occupied, self.var_occupied, self.mean_empty, self.var_empty,
-                      self.observations, np.ascontiguousarray(m.cells, dtype=np.int64),
+        moment_update(s.log_odds, s.mean_occupied, s.var_occupied, s.mean_empty, s.var_empty,
+                      s.observations, np.ascontiguousarray(m.cells, dtype=np.int64),
                       np.ascontiguousarray(m.detected, dtype=np.bool_),
                       *(np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), shape))
                         for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)))
@@ -227,7 +225,7 @@ class MomentFilter:
         ndarray, shape (n,)
             The exact posterior mean, in [0, 1].
         """
-        return special.expit(self.log_odds[cells])
+        return special.expit(self.cells.log_odds[cells])
 
     def moments(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance of the given flat cells.
@@ -244,9 +242,10 @@ class MomentFilter:
         variance : ndarray, shape (n,)
             Variance of P(occupied) over the likelihood draws, >= 0.
         """
-        mean = special.expit(self.log_odds[cells])
-        e_occ, e2_occ = sigmoid_moments(self.mean_occupied[cells], self.var_occupied[cells])
-        e_emp, e2_emp = sigmoid_moments(self.mean_empty[cells], self.var_empty[cells])
+        s = self.cells
+        mean = special.expit(s.log_odds[cells])
+        e_occ, e2_occ = sigmoid_moments(s.mean_occupied[cells], s.var_occupied[cells])
+        e_emp, e2_emp = sigmoid_moments(s.mean_empty[cells], s.var_empty[cells])
         mixture_mean = mean * e_occ + (1.0 - mean) * e_emp
         variance = mean * e2_occ + (1.0 - mean) * e2_emp - mixture_mean**2
         return mean, np.maximum(variance, 0.0)
@@ -257,16 +256,16 @@ class MomentFilter:
         Returns
         -------
         OccupancyMap
-            ``mean`` and ``variance`` of the grid's shape (0.5 and 0 where never observed).
+            ``mean`` and ``variance`` of the map's grid (0.5 and 0 where never observed).
         """
-        mean = np.full(self.spec.n_cells, 0.5)
-        variance = np.zeros(self.spec.n_cells)
-        seen = np.flatnonzero(self.observations)
+        store = self.store
+        mean, variance = np.full(store.n_cells, 0.5), np.zeros(store.n_cells)
+        seen = np.flatnonzero(self.cells.observations)
         mean[seen], variance[seen] = self.moments(seen)
         return OccupancyMap(
-            spec=self.spec,
-            mean=mean.reshape(self.spec.shape),
-            variance=variance.reshape(self.spec.shape),
-            observations=self.observations.reshape(self.spec.shape).copy(),
+            spec=store.map_spec(),
+            mean=store.dense(mean, 0.5),
+            variance=store.dense(variance, 0.0),
+            observations=store.dense(self.cells.observations, 0),
             variance_meaning="variance of P(occupied) over the likelihood draws (moments, Gaussian log-odds)",
         )

@@ -58,35 +58,43 @@ class ParticleFilter:
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
-        self.spec = context.grid
+        self.store = context.store
         self.rng = context.rng
-        self.slots = np.full(self.spec.n_cells, -1, dtype=np.int64)
-        self.particles = np.empty((0, params.n_particles), dtype=np.float64)
-        self.weights = np.empty((0, params.n_particles), dtype=np.float32)
-        self.observations = np.zeros(self.spec.n_cells, dtype=np.int32)
-        self.n_rows = 0
+        n = params.n_particles
+        # rows of particles and weights for the cells observed so far; each cell its row or -1
+        self.cells = self.store.layers(self.name, row=(np.int64, -1), observations=(np.int32, 0))
+        self._particles = self.store.rows(f"{self.name}.particles", np.float64, (n,), 0.5)
+        self._weights = self.store.rows(f"{self.name}.weights", np.float32, (n,), 1.0 / n)
+
+    @property
+    def particles(self) -> np.ndarray:
+        """The stored particles, a row per observed cell, shape (n_rows, n_particles) (encoded:
+        see :mod:`.particle_kernels`)."""
+        return self._particles.values
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Their weights, float32, shape (n_rows, n_particles)."""
+        return self._weights.values
+
+    @property
+    def n_rows(self) -> int:
+        """Cells holding particles (observed at least once)."""
+        return self._particles.n
 
     def _rows(self, cells: np.ndarray) -> np.ndarray:
         """The particle rows of ``cells``, allocating (at the prior) those seen for the first time."""
-        new = cells[self.slots[cells] < 0]
+        new = cells[self.cells.row[cells] < 0]
         if new.size:
-            needed = self.n_rows + new.size
-            if needed > self.particles.shape[0]:
-                capacity = max(needed, 2 * self.particles.shape[0], 1024)
-                grown = np.empty((capacity, self.params.n_particles), dtype=np.float64)
-                grown[: self.n_rows] = self.particles[: self.n_rows]
-                weights = np.empty((capacity, self.params.n_particles), dtype=np.float32)
-                weights[: self.n_rows] = self.weights[: self.n_rows]
-                self.particles, self.weights = grown, weights
-            rows = np.arange(self.n_rows, needed)
+            first, needed = self.n_rows, self.n_rows + new.size
+            self.store.check_memory(new.size * (self._particles.row_bytes + self._weights.row_bytes),
+                                    f"particles for {new.size} newly observed cells")
+            self._particles.resize(needed)
+            self._weights.resize(needed)
             if self.params.prior == "uniform":
-                self.particles[rows] = encode(self.rng.random((new.size, self.params.n_particles)))
-            else:
-                self.particles[rows] = 0.5
-            self.weights[rows] = 1.0 / self.params.n_particles
-            self.slots[new] = rows
-            self.n_rows = needed
-        return self.slots[cells]
+                self._particles.values[first:] = encode(self.rng.random((new.size, self.params.n_particles)))
+            self.cells.row[new] = np.arange(first, needed)
+        return self.cells.row[cells]
 
     def update(self, measurements: CellMeasurements) -> None:
         """Pass the observed cells' particles through one scan's decisions, with likelihoods
@@ -107,11 +115,12 @@ class ParticleFilter:
         arrays = [np.ascontiguousarray(np.broadcast_to(v, m.cells.shape), dtype=np.float64)
                   for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)]
         if self.params.mixing == "paired":
-            paired_update(self.particles, self.weights, rows, m.detected, *arrays, self.params.resample_below, self.rng)
+            paired_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
+                          self.params.resample_below, self.rng)
         else:
-            full_update(self.particles, self.weights, rows, m.detected, *arrays, self.params.n_likelihood_samples,
-                        self.rng)
-        self.observations[m.cells] += 1
+            full_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
+                        self.params.n_likelihood_samples, self.rng)
+        self.cells.observations[m.cells] += 1
 
     def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Particles and weights of flat cells; NaN rows for cells never observed.
@@ -128,16 +137,17 @@ class ParticleFilter:
         weights : ndarray of float32, shape (n, n_particles)
             Their weights; each observed row sums to 1.
         """
-        rows = self.slots[cells]
+        rows = self.cells.row[cells]
         particles = np.full((cells.size, self.params.n_particles), np.nan)
         weights = np.full((cells.size, self.params.n_particles), np.nan, dtype=np.float32)
         seen = rows >= 0
-        particles[seen], weights[seen] = decode(self.particles[rows[seen]]), self.weights[rows[seen]]
+        particles[seen] = decode(self._particles.values[rows[seen]])
+        weights[seen] = self._weights.values[rows[seen]]
         return particles, weights
 
     def _moments(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = decode(self.particles[rows])
-        w = self.weights[rows].astype(np.float64)
+        p = decode(self._particles.values[rows])
+        w = self._weights.values[rows].astype(np.float64)
         w /= w.sum(axis=1, keepdims=True)
         mean = np.einsum("ij,ij->i", w, p)
         variance = np.einsum("ij,ij->i", w, (p - mean[:, None]) ** 2)
@@ -156,7 +166,7 @@ class ParticleFilter:
         ndarray, shape (n,)
             In [0, 1]; 0.5 for cells never observed.
         """
-        rows = self.slots[cells]
+        rows = self.cells.row[cells]
         mean = np.full(cells.size, 0.5)
         seen = rows >= 0
         mean[seen] = self._moments(rows[seen])[0]
@@ -168,20 +178,20 @@ class ParticleFilter:
         Returns
         -------
         OccupancyMap
-            ``mean`` and ``variance`` (weighted, of the particles) of the grid's shape; 0.5 and
+            ``mean`` and ``variance`` (weighted, of the particles) of the map's grid; 0.5 and
             the prior's variance (0, or 1/12 for ``prior: uniform``) where never observed.
         """
-        n_cells = self.spec.n_cells
-        mean = np.full(n_cells, 0.5)
-        variance = np.full(n_cells, 1.0 / 12.0 if self.params.prior == "uniform" else 0.0)
-        seen = np.flatnonzero(self.slots >= 0)
+        store = self.store
+        prior_variance = 1.0 / 12.0 if self.params.prior == "uniform" else 0.0
+        mean, variance = np.full(store.n_cells, 0.5), np.full(store.n_cells, prior_variance)
+        seen = np.flatnonzero(self.cells.row >= 0)
         for start in range(0, seen.size, 65536):        # bounded temporaries on large maps
             cells = seen[start:start + 65536]
-            mean[cells], variance[cells] = self._moments(self.slots[cells])
+            mean[cells], variance[cells] = self._moments(self.cells.row[cells])
         return OccupancyMap(
-            spec=self.spec,
-            mean=mean.reshape(self.spec.shape),
-            variance=variance.reshape(self.spec.shape),
-            observations=self.observations.reshape(self.spec.shape).copy(),
+            spec=store.map_spec(),
+            mean=store.dense(mean, 0.5),
+            variance=store.dense(variance, prior_variance),
+            observations=store.dense(self.cells.observations, 0),
             variance_meaning="weighted variance of the occupancy particles (uncertainty from the likelihoods)",
         )
