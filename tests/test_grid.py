@@ -12,6 +12,7 @@ from radarmap import BlockStore, GridSpec, MemoryLimitError
 from radarmap.checkpoint import CHECKPOINT_FILE, read_checkpoint, write_checkpoint
 from radarmap.cli import EXIT_MEMORY_LIMIT, main
 from radarmap.grid import PoolArray
+from radarmap.mapio import read_map
 from radarmap.pipeline import build_pipeline
 
 GROWING = ["grid.size_m=null", "grid.origin_m=null"]
@@ -210,3 +211,12 @@ def test_on_the_real_oxford_scans_a_growing_map_equals_the_fixed_one(oxford_path
                          out=tmp_path / "fixed")
     assert growing.record["bins_outside_grid"] == 0 and growing.record["map"]["storage"]["blocks"] > 1
     assert_same_map(growing.occupancy_map, fixed.occupancy_map)
+
+
+def test_a_growing_run_writes_its_tiles_again_into_the_same_folder_and_they_read_back(tmp_path):
+    overrides = ["source.n_scans=3", "source.n_azimuths=60", "source.n_bins=200", *GROWING,
+                 "output.exporters=[npz, {type: tiles, tile_cells: 100}]"]
+    for seed in (0, 1):                          # the second run replaces the first one's tiles
+        report = radarmap.run("default", overrides=[*overrides, f"seed={seed}"], out=tmp_path)
+    assert_same_map(read_map(tmp_path / "map_tiles"), report.occupancy_map)
+    assert_same_map(read_map(tmp_path / "map.npz"), report.occupancy_map)

@@ -51,7 +51,7 @@ def test_builtins_register_through_the_hook_path(host):
     assert names["noise_model"] == ["exponential", "rayleigh", "weibull"]
     assert names["likelihood"] == ["constant", "fixed_pd", "swerling1"]
     assert names["filter"] == ["binary_bayes", "evidential", "moment", "particle"]
-    assert names["exporter"] == ["nav2", "npz", "png"]
+    assert names["exporter"] == ["nav2", "npz", "png", "tiles"]
     entry = Registry("filter", host).get("binary_bayes", "filter.type")
     assert entry.plugin.name == "radarmap_plugins.filters"
     assert entry.plugin.distribution == "radarmap"

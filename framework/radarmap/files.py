@@ -59,7 +59,8 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
 
     If the block raises, the staged files are deleted, nothing in ``final_dir`` changes, and a
     ``final_dir`` created for the purpose is removed again. Before anything moves, every
-    destination is checked, so a conflict (a folder where a file goes) leaves all as it was.
+    destination is checked, so a conflict (a folder where a file goes) leaves all as it was. A
+    staged folder replaces a folder of its name whole (an earlier run's tiles).
     """
     final_dir = Path(final_dir)
     created = not final_dir.exists()
@@ -73,10 +74,12 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
             if target.exists() and target.is_dir() != item.is_dir():
                 raise DataError(f"{target}: exists and is a {'folder' if target.is_dir() else 'file'}; "
                                 f"cannot write the {'folder' if item.is_dir() else 'file'} {item.name} there")
-            if target.is_dir() and any(target.iterdir()):
-                raise DataError(f"{target}: is a folder that is not empty; cannot replace it")
         for item in items:
-            os.replace(item, final_dir / item.name)
+            target = final_dir / item.name
+            if item.is_dir() and target.is_dir() and any(target.iterdir()):
+                # an earlier run's folder (a tiles store): set aside in the stage, removed with it
+                os.replace(target, stage / f".replaced-{item.name}")
+            os.replace(item, target)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         if created and final_dir.is_dir() and not any(final_dir.iterdir()):

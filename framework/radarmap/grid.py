@@ -393,14 +393,13 @@ class BlockStore:
         """The bounded grid the map is exported on: the grid itself, or the bounding box of the
         allocated blocks (one block at the origin before any is)."""
         if self.bounds is not None:
-            return self.spec
+            return GridSpec(resolution_m=self.spec.resolution_m, size_m=self.spec.size_m, origin_m=self.spec.origin_m)
         b, res = self.block_shape[0], self.spec.resolution_m
         coords = self.block_coordinates if self.n_blocks else np.zeros((1, 2), dtype=np.int64)
         lo, hi = coords.min(axis=0), coords.max(axis=0) + 1
         size = tuple(float((h - low) * b * res) for low, h in zip(lo, hi))
         origin = tuple(float(low * b * res) + a for low, a in zip(lo, self.anchor_m))
-        return GridSpec(resolution_m=res, size_m=size, origin_m=origin, block_cells=b,
-                        max_memory_gb=self.spec.max_memory_gb)
+        return GridSpec(resolution_m=res, size_m=size, origin_m=origin)
 
     def dense(self, values: np.ndarray, fill: Any) -> np.ndarray:
         """Per-cell pool values laid out on :meth:`map_spec`, ``fill`` where no block is.

@@ -45,8 +45,10 @@ def trinary_pixels(mean: np.ndarray, observed: np.ndarray, occupied_p: float, fr
 class Nav2Exporter:
     """Write ``map.pgm`` (8-bit binary PGM) and ``map.yaml`` for nav2's map_server (mode trinary).
 
-    Cells never observed are unknown. The YAML's ``origin`` is the map-frame pose of the
-    lower-left pixel, as nav2 expects.
+    The image is the whole map (the bounding box of the touched blocks), one pixel per cell at
+    any size: PGM has no pixel limit. Cells never observed are unknown. The YAML's ``origin`` is
+    the map-frame pose of the lower-left pixel, as nav2 expects. Read back with
+    :func:`radarmap.mapio.read_nav2_map`.
     """
 
     name: ClassVar[str] = "nav2"

@@ -63,7 +63,7 @@ class ParticleFilter:
         n = params.n_particles
         # rows of particles and weights for the cells observed so far; each cell its row or -1
         self.cells = self.store.layers(self.name, row=(np.int64, -1), observations=(np.int32, 0))
-        self._particles = self.store.rows(f"{self.name}.particles", np.float64, (n,), 0.5)
+        self._particles = self.store.rows(f"{self.name}.particles", np.float32, (n,), 0.5)
         self._weights = self.store.rows(f"{self.name}.weights", np.float32, (n,), 1.0 / n)
 
     @property
