@@ -102,7 +102,7 @@ def test_unknown_parameter_suggests_and_lists(host):
     ("detector", "noise_power", -1.0, "detector.noise_power: must be in (0, inf], got -1.0"),
     ("source", "n_scans", 2.5, "source.n_scans: expected an integer or 'scene', got 2.5"),
     ("source", "scene", "car_park", "source.scene: unknown value 'car_park' (did you mean 'carpark'?); "
-                                    "expected one of carpark, single_bearing"),
+                                    "expected one of carpark, single_bearing, town"),
     ("source", "max_scans", 0, "source.max_scans: must be in [1, inf], got 0"),
     ("filter", "clamp_min", 0.7, "filter.clamp_min: 0.7 is above p_prior 0.5"),
 ])
@@ -136,7 +136,8 @@ def test_effective_config_fills_every_default_and_rebuilds_identically(host):
     assert effective["detector"] == {"type": "fixed", "pfa": 1e-4, "noise_power": None}
     assert effective["filter"] == {"type": "binary_bayes", "p_prior": 0.5, "clamp_min": 0.1192, "clamp_max": 0.971}
     assert effective["source"]["n_bins"] == 576 and effective["source"]["resolution_m"] == 0.175
-    assert effective["grid"]["origin_m"] == [-100.0, -100.0]
+    assert effective["grid"] == {"resolution_m": 0.25, "size_m": None, "origin_m": None, "block_cells": 64,
+                                 "max_memory_gb": None}             # grows with the drive
     again = build(yaml.safe_load(yaml.safe_dump(effective)), host).effective_config
     assert again == effective
 

@@ -11,7 +11,8 @@ import pytest
 from conftest import OXFORD, REPO
 from venvs import RUN_TIMEOUT_S, completed
 
-pytestmark = pytest.mark.slow
+# one fresh install serves the module: its tests share a worker when the suite runs in parallel
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("fresh_install")]
 
 
 def radarmap(installed, *args: str) -> subprocess.CompletedProcess:

@@ -131,7 +131,8 @@ def test_the_default_car_park_maps_every_bin_now(tmp_path):
     assert report.record["bins_outside_grid"] == 0 and report.record["bins_inside_grid"] > 0
     storage = report.record["map"]["storage"]
     assert storage["state_bytes"] >= storage["cells_allocated"] * 12      # log-odds and observations
-    assert report.record["peak_resident_bytes"] > storage["state_bytes"]
+    memory = report.record["memory"]
+    assert memory["peak_resident_bytes"] >= memory["peak_resident_bytes_mapping"] > storage["state_bytes"]
 
 
 @pytest.mark.parametrize("name", ["moment", "particle"])
@@ -220,3 +221,18 @@ def test_a_growing_run_writes_its_tiles_again_into_the_same_folder_and_they_read
         report = radarmap.run("default", overrides=[*overrides, f"seed={seed}"], out=tmp_path)
     assert_same_map(read_map(tmp_path / "map_tiles"), report.occupancy_map)
     assert_same_map(read_map(tmp_path / "map.npz"), report.occupancy_map)
+
+
+@pytest.mark.parametrize("spec", [GridSpec(resolution_m=0.5, block_cells=4),
+                                  GridSpec(resolution_m=0.5, size_m=(7.0, 3.0), origin_m=(-2.0, 1.0))])
+def test_layers_computed_a_few_blocks_at_a_time_are_laid_out_as_whole_ones(spec):
+    store = BlockStore(spec)
+    rng = np.random.default_rng(3)
+    if not spec.bounded:
+        store.locate(rng.integers(-40, 40, 100), rng.integers(-20, 60, 100))
+    values = rng.random(store.n_cells)
+    counts = rng.integers(0, 5, store.n_cells).astype(np.int32)
+    a, b = store.dense_of(lambda cells: (values[cells], counts[cells]), (np.nan, np.int32(-1)), chunk_cells=20)
+    np.testing.assert_array_equal(a, store.dense(values, np.nan))
+    np.testing.assert_array_equal(b, store.dense(counts, -1))
+    assert b.dtype == np.int32

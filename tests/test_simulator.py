@@ -9,9 +9,10 @@ import pytest
 
 import radarmap
 from radarmap import BuildContext, GridSpec
+from radarmap.geometry import wrap_angle
 from radarmap_plugins.sources import radar_model
 from radarmap_plugins.sources.radar_model import OPAQUE, ObjectArrays
-from radarmap_plugins.sources.scenes import Path2D, rasterize, rounded_rectangle
+from radarmap_plugins.sources.scenes import Path2D, filleted_loop, rasterize, rounded_rectangle, town
 
 
 def objects(*specs) -> ObjectArrays:
@@ -204,3 +205,141 @@ def test_a_wall_filling_the_beam_ghosts_at_the_configured_loss():
     snr = source.mean_snr(np.zeros((1, 3)))[0]
     assert snr[120] == pytest.approx(1000.0) and snr[240] == pytest.approx(100.0)  # 30 m, and 60 m 10 dB down
     assert np.count_nonzero(snr) == 2
+
+
+def test_a_filleted_loop_in_a_lane_is_closed_and_turns_on_its_arcs():
+    square = np.array([(0.0, 0.0), (50.0, 0.0), (50.0, 30.0), (0.0, 30.0)])
+    path = filleted_loop(square, radius_m=5.0, lane_offset_m=2.0)
+    # counter-clockwise with the lane on the left: a rectangle 4 m smaller each way, corners rounded
+    assert path.length_m == pytest.approx(2 * (46 + 26) - 4 * 2 * 5.0 + 2 * math.pi * 5.0)
+    np.testing.assert_allclose(path.poses(np.array([0.0]))[0], (7.0, 2.0, 0.0), atol=1e-12)
+    with pytest.raises(ValueError, match="too short"):
+        filleted_loop(square, radius_m=20.0)
+
+
+def town_poses(step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    path = town().path
+    s = np.arange(0.0, path.length_m + step_m / 2, step_m)
+    return s, path.poses(s)
+
+
+def test_the_town_drive_is_a_closed_loop_of_over_two_kilometres_turning_both_ways():
+    path = town().path
+    assert path.length_m >= 2000.0
+    ends = path.poses(np.array([0.0, path.length_m - 1e-9]))
+    np.testing.assert_allclose(ends[1, :2], ends[0, :2], atol=1e-6)
+    assert abs(wrap_angle(ends[1, 2] - ends[0, 2])) < 1e-9
+    _, poses = town_poses(0.5)
+    step = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
+    assert step.max() <= 0.5 * (1 + 1e-9)                              # no jumps in position
+    tightest = min(seg[2] for seg in path.segments if seg[0] == "arc")
+    assert np.abs(wrap_angle(np.diff(poses[:, 2]))).max() <= 0.5 / tightest * (1 + 1e-6)
+    sweeps = np.array([seg[4] for seg in path.segments if seg[0] == "arc"])
+    assert (sweeps > 0).sum() >= 3 and (sweeps < 0).sum() >= 3        # left and right turns
+
+
+def test_the_town_drive_comes_back_along_a_street_it_drove_before():
+    s, poses = town_poses(2.0)
+    gap = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+    apart = np.abs(s[:, None] - s[None, :]) > 200.0
+    apart &= np.abs(s[:, None] - s[None, :]) < s[-1] - 200.0            # far apart along the loop
+    revisited = (gap < 1.01) & apart                                     # within half a step
+    assert revisited.any(axis=1).sum() * 2.0 >= 200.0                  # 200 m driven twice
+
+
+def test_the_town_leaves_the_vehicle_a_clear_corridor():
+    from scipy.spatial import cKDTree
+
+    scene = town()
+    objects = scene.arrays()
+    _, poses = town_poses(0.25)
+    half_width = 1.5
+    near = cKDTree(poses[:, :2]).query_ball_point(objects.centre_m, objects.bounding_radius_m + half_width)
+    obj = np.repeat(np.arange(len(objects)), [len(n) for n in near])
+    rel = poses[np.concatenate(near).astype(int), :2] - objects.centre_m[obj]
+    c, s = np.cos(objects.yaw_rad[obj]), np.sin(objects.yaw_rad[obj])
+    outside = np.maximum(np.abs(np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]]))
+                         - objects.half_size_m[obj], 0.0)
+    clearance = np.where(objects.is_box[obj], np.hypot(outside[:, 0], outside[:, 1]),
+                         np.hypot(rel[:, 0], rel[:, 1]) - objects.radius_m[obj])
+    assert clearance.size == 0 or clearance.min() > half_width
+    labels = {o.label for o in scene.objects}
+    assert labels == {"building", "car", "tree", "lamp_post"} and len(objects) > 1000
+
+
+def test_the_town_is_built_the_same_every_time():
+    a, b = town(), town()
+    assert a.objects == b.objects and a.path == b.path and a.defaults == b.defaults
+
+
+def test_the_town_defaults_drive_the_loop_once_in_minutes():
+    p = make_source(scene="town").params
+    assert (p.speed_mps, p.scan_rate_hz, p.n_azimuths, p.leakage_snr_db) == (10.0, 4.0, 400, None)
+    assert 100.0 <= p.n_bins * p.resolution_m <= 125.0
+    step = p.speed_mps / p.scan_rate_hz
+    assert p.n_scans * step >= town().path.length_m > (p.n_scans - 1) * step
+    assert make_source().params.speed_mps == 5.0 and make_source(scene="single_bearing").params.speed_mps == 5.0
+
+
+def traced_against_everything(source, world_poses: np.ndarray) -> np.ndarray:
+    """``SimulatorSource.mean_snr`` without culling: every ray traced against every object."""
+    p = source.params
+    offsets, weights = radar_model.beam_offsets(math.radians(p.beamwidth_deg), p.beam_rays)
+    heading = (world_poses[:, 2] + source.azimuths_rad)[:, None] + offsets
+    origins = np.repeat(world_poses[:, :2], offsets.size, axis=0)
+    directions = np.column_stack([np.cos(heading).ravel(), np.sin(heading).ravel()])
+    t_in, t_out = radar_model.ray_intervals(origins, directions, source._objects)
+    snr, ghost_range, ghost_snr = radar_model.ray_snr_profiles(t_in, t_out, source._objects, p.n_bins, p.resolution_m)
+    if p.multipath_loss_db is not None:
+        snr = radar_model.add_multipath(snr, ghost_range, ghost_snr, p.multipath_loss_db, p.resolution_m)
+    snr = np.einsum("asb,s->ab", snr.reshape(p.n_azimuths, offsets.size, p.n_bins), weights)
+    if p.leakage_snr_db is not None:
+        snr = snr + radar_model.leakage_snr((np.arange(p.n_bins) + 0.5) * p.resolution_m, p.leakage_snr_db)
+    return snr
+
+
+@pytest.mark.parametrize("scene, params, scans", [
+    ("carpark", {}, [0, 37]),
+    ("town", {"n_azimuths": 40}, [106, 209, 700]),      # a left turn, a right turn, a street driven again
+])
+def test_culling_objects_out_of_view_changes_no_bin(scene, params, scans):
+    source = make_source(scene=scene, **params)
+    for index in scans:
+        world = source._world_poses(source.azimuth_times_s(index))
+        culled = source.mean_snr(world)
+        assert culled.any()
+        np.testing.assert_allclose(culled, traced_against_everything(source, world), rtol=1e-12, atol=0.0)
+
+
+def test_objects_in_view_keeps_every_object_a_ray_meets_within_range():
+    rng = np.random.default_rng(3)
+    n = 400
+    scene = objects(*[("box", *rng.uniform(-60, 60, 2), (*rng.uniform(0.1, 8.0, 2), rng.uniform(-3, 3)), 20, OPAQUE)
+                      if rng.random() < 0.5 else ("circle", *rng.uniform(-60, 60, 2), rng.uniform(0.1, 3.0), 8, 2.0)
+                      for _ in range(n)])
+    origins = rng.uniform(-1.0, 1.0, (300, 2))
+    headings = np.sort(rng.uniform(-math.pi, math.pi, 300)).reshape(30, 10)     # 30 bundles of 10 rays
+    keep = radar_model.objects_in_view(scene, origins, headings, 40.0)
+    directions = np.column_stack([np.cos(headings.ravel()), np.sin(headings.ravel())])
+    t_in, _ = radar_model.ray_intervals(origins, directions, scene)
+    met = (t_in < 40.0).reshape(30, 10, n).any(axis=1)
+    assert met.any() and not (met & ~keep).any() and keep.sum() < 0.5 * keep.size
+    candidates = radar_model.candidate_lists(keep)
+    assert candidates.shape == (30, keep.sum(axis=1).max())
+    assert all(set(row[row >= 0]) == set(np.flatnonzero(k)) for row, k in zip(candidates, keep))
+
+
+def test_town_scans_see_buildings_along_the_drive():
+    source = make_source(scene="town")
+    indices = np.linspace(0, source.params.n_scans - 1, 8).astype(int)
+    strongest = [source.mean_snr(source._world_poses(source.azimuth_times_s(i))).max() for i in indices]
+    # above any car (25 dB at most): a building wall fills the beam
+    assert sum(s > 10 ** 2.6 for s in strongest) >= 6
+
+
+def test_town_ground_truth_covers_the_town():
+    source = make_source(scene="town")
+    grid = source.truth_grid(0.5)
+    assert grid.size_m[0] > 700.0 and grid.size_m[1] > 390.0
+    truth = source.ground_truth(grid)
+    assert 0.1 < truth.occupied.mean() < 0.5 and 0.5 < truth.scorable.mean() < 1.0

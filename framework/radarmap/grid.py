@@ -25,7 +25,7 @@ import mmap
 import os
 import platform
 import resource
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -427,6 +427,43 @@ class BlockStore:
             rel = self.block_coordinates - self.block_coordinates.min(axis=0)
             out[rel[:, 1], :, rel[:, 0], :] = values.reshape(self.n_blocks, b, b)
         return out.reshape(n_y, n_x)
+
+    def dense_of(self, values_of: Callable[[np.ndarray], tuple[np.ndarray, ...]], fills: tuple[Any, ...],
+                 *, chunk_cells: int = 65536) -> tuple[np.ndarray, ...]:
+        """Layers computed from the pool a few blocks at a time, laid out on :meth:`map_spec`.
+
+        Parameters
+        ----------
+        values_of : callable
+            ``values_of(cells)`` gives, for flat pool indices (shape (n,)), one array of shape
+            (n,) per layer.
+        fills : tuple
+            Each layer's value where no block is; also its dtype's source.
+        chunk_cells : int
+            Cells per call, which bounds the temporaries ``values_of`` makes.
+
+        Returns
+        -------
+        tuple of ndarray, each shape (n_y, n_x) of :meth:`map_spec`
+        """
+        n_y, n_x = self.map_spec().shape
+        outs = [np.full((n_y, n_x), fill) for fill in fills]
+        if self.bounds is not None:                 # one block, laid out row-major already
+            for first in range(0, self.n_cells, chunk_cells):
+                cells = np.arange(first, min(first + chunk_cells, self.n_cells))
+                for out, values in zip(outs, values_of(cells)):
+                    out.reshape(-1)[cells] = values
+            return tuple(outs)
+        b = self.block_shape[0]
+        per_chunk = max(chunk_cells // self.cells_per_block, 1)
+        origin = self.block_coordinates.min(axis=0) if self.n_blocks else np.zeros(2, dtype=np.int64)
+        for first in range(0, self.n_blocks, per_chunk):
+            last = min(first + per_chunk, self.n_blocks)
+            rel = self.block_coordinates[first:last] - origin
+            layers = values_of(np.arange(first * self.cells_per_block, last * self.cells_per_block))
+            for out, values in zip(outs, layers):
+                out.reshape(n_y // b, b, n_x // b, b)[rel[:, 1], :, rel[:, 0], :] = values.reshape(-1, b, b)
+        return tuple(outs)
 
     def blocks(self, values: np.ndarray) -> Iterator[tuple[int, int, np.ndarray]]:
         """Each allocated block's values: ``(bx, by, array of shape block_shape)``, in slot order."""

@@ -263,6 +263,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                                f"--set {RESUMABLE_OVERRIDE}=N goes on") from None
     if summary.scans_processed == 0:
         raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
+    peak_mapping = peak_resident_bytes()
     occupancy_map = pipeline.filter.map()
     truth = pipeline.source.ground_truth(occupancy_map.spec) if isinstance(pipeline.source, HasGroundTruth) else None
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
@@ -307,7 +308,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
             "variance_meaning": occupancy_map.variance_meaning,
             "storage": pipeline.store.report(),
         },
-        "peak_resident_bytes": peak_resident_bytes(),
+        "memory": {"peak_resident_bytes_mapping": peak_mapping, "peak_resident_bytes": None},
         "metrics": metrics,
         "reports": {key: component.report() for key, component in pipeline.components().items()
                     if isinstance(component, Reports)},
@@ -328,6 +329,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                 outputs.extend(out / Path(p).name for p in written)
             outputs.append(out / RUN_FILE)
             record["outputs"] = [p.name for p in outputs]
+            # the process's peak so far: the mapping, the map laid out, scoring, the exports
+            record["memory"]["peak_resident_bytes"] = peak_resident_bytes()
             text = json.dumps(_clean(record), indent=2, allow_nan=False) + "\n"
             atomic_write(stage / RUN_FILE, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     except OSError as exc:

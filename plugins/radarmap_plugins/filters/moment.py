@@ -258,14 +258,19 @@ class MomentFilter:
         OccupancyMap
             ``mean`` and ``variance`` of the map's grid (0.5 and 0 where never observed).
         """
-        store = self.store
-        mean, variance = np.full(store.n_cells, 0.5), np.zeros(store.n_cells)
-        seen = np.flatnonzero(self.cells.observations)
-        mean[seen], variance[seen] = self.moments(seen)
+        store, observations = self.store, self.cells.observations
+
+        def layers(cells):
+            seen = observations[cells] > 0
+            mean, variance = np.full(cells.size, 0.5), np.zeros(cells.size)
+            mean[seen], variance[seen] = self.moments(cells[seen])
+            return mean, variance, observations[cells]
+
+        mean, variance, counts = store.dense_of(layers, (0.5, 0.0, np.int32(0)))
         return OccupancyMap(
             spec=store.map_spec(),
-            mean=store.dense(mean, 0.5),
-            variance=store.dense(variance, 0.0),
-            observations=store.dense(self.cells.observations, 0),
+            mean=mean,
+            variance=variance,
+            observations=counts,
             variance_meaning="variance of P(occupied) over the likelihood draws (moments, Gaussian log-odds)",
         )

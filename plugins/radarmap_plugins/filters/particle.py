@@ -181,17 +181,21 @@ class ParticleFilter:
             ``mean`` and ``variance`` (weighted, of the particles) of the map's grid; 0.5 and
             the prior's variance (0, or 1/12 for ``prior: uniform``) where never observed.
         """
-        store = self.store
+        store, observations = self.store, self.cells.observations
         prior_variance = 1.0 / 12.0 if self.params.prior == "uniform" else 0.0
-        mean, variance = np.full(store.n_cells, 0.5), np.full(store.n_cells, prior_variance)
-        seen = np.flatnonzero(self.cells.row >= 0)
-        for start in range(0, seen.size, 65536):        # bounded temporaries on large maps
-            cells = seen[start:start + 65536]
-            mean[cells], variance[cells] = self._moments(self.cells.row[cells])
+
+        def layers(cells):
+            rows = self.cells.row[cells]
+            seen = rows >= 0
+            mean, variance = np.full(cells.size, 0.5), np.full(cells.size, prior_variance)
+            mean[seen], variance[seen] = self._moments(rows[seen])
+            return mean, variance, observations[cells]
+
+        mean, variance, counts = store.dense_of(layers, (0.5, prior_variance, np.int32(0)))
         return OccupancyMap(
             spec=store.map_spec(),
-            mean=store.dense(mean, 0.5),
-            variance=store.dense(variance, prior_variance),
-            observations=store.dense(self.cells.observations, 0),
+            mean=mean,
+            variance=variance,
+            observations=counts,
             variance_meaning="weighted variance of the occupancy particles (uncertainty from the likelihoods)",
         )

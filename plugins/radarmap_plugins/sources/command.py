@@ -12,6 +12,7 @@ from radarmap.files import check_writable_folder, staging_directory
 from radarmap.formats.oxford import write_log
 from radarmap.mapio import write_truth_npz
 
+from .scenes import SCENES
 from .simulator import SimulatorSource
 
 
@@ -24,7 +25,8 @@ def add_simulate_command(subparsers: argparse._SubParsersAction) -> None:
         The command line's subparsers.
     """
     simulate = subparsers.add_parser("simulate", help="write a simulated log in the Oxford format, with truth.npz")
-    simulate.add_argument("--scene", default="carpark", help="simulator scene (default: carpark)")
+    simulate.add_argument("--scene", default="carpark",
+                          help=f"simulator scene: {', '.join(SCENES)} (default: carpark)")
     simulate.add_argument("--out", required=True, help="an empty or new folder for the log")
     simulate.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     simulate.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

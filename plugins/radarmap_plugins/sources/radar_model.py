@@ -9,7 +9,7 @@ scan), spread in range by a point-spread kernel, plus complex Gaussian noise. A 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy import ndimage
@@ -53,10 +53,86 @@ class ObjectArrays:
     def __len__(self) -> int:
         return self.is_box.size
 
+    @property
+    def bounding_radius_m(self) -> np.ndarray:
+        """Radius of the smallest circle about each centre that holds the object, shape (n,)."""
+        return np.where(self.is_box, np.hypot(self.half_size_m[:, 0], self.half_size_m[:, 1]), self.radius_m)
 
-def ray_intervals(origins_m: np.ndarray, directions: np.ndarray,
-                  objects: ObjectArrays) -> tuple[np.ndarray, np.ndarray]:
-    """Where each ray enters and leaves each object.
+    def take(self, index: np.ndarray) -> ObjectArrays:
+        """The objects at ``index`` (integers), in that order."""
+        return ObjectArrays(*(getattr(self, f.name)[index] for f in fields(self)))
+
+
+def objects_in_view(objects: ObjectArrays, origins_m: np.ndarray, headings_rad: np.ndarray,
+                    max_range_m: float) -> np.ndarray:
+    """Which objects each bundle of rays can meet closer than ``max_range_m``.
+
+    The rays start within the disc that bounds ``origins_m``; a bundle's rays point within the
+    interval that bounds its headings. An object is kept for a bundle if its bounding circle,
+    grown by the disc's radius, comes within range of the disc's centre and within the
+    bundle's interval widened by the circle's angular radius. Every object a ray meets within
+    range is kept for its bundle, so tracing the rays against the kept objects gives what
+    tracing them against all would.
+
+    Parameters
+    ----------
+    objects : ObjectArrays
+    origins_m : ndarray, shape (n_rays, 2)
+    headings_rad : ndarray, shape (n_bundles, n_rays_per_bundle)
+    max_range_m : float
+
+    Returns
+    -------
+    ndarray of bool, shape (n_bundles, n_objects)
+    """
+    centre = origins_m.mean(axis=0)
+    spread = np.sqrt(np.max(np.sum((origins_m - centre) ** 2, axis=1)))
+    # slack for rounding: a ray grazing a box's corner must not be lost
+    reach = objects.bounding_radius_m * (1.0 + 1e-9) + spread + 1e-6
+    offset = objects.centre_m - centre
+    distance = np.hypot(offset[:, 0], offset[:, 1])
+    outside = distance > reach
+    half_angle = np.arcsin(np.where(outside, reach / np.where(outside, distance, 1.0), 1.0))
+    bearing = np.arctan2(offset[:, 1], offset[:, 0])
+    mid = np.arctan2(np.sin(headings_rad).sum(axis=1), np.cos(headings_rad).sum(axis=1))
+    half_width = np.max(np.abs(_wrap(headings_rad - mid[:, None])), axis=1)
+    in_sector = np.abs(_wrap(bearing - mid[:, None])) <= half_width[:, None] + half_angle + 1e-9
+    return (distance - reach < max_range_m) & (~outside | in_sector)
+
+
+def candidate_lists(keep: np.ndarray) -> np.ndarray:
+    """Each row's kept columns as a list of indices, padded with -1 to the longest.
+
+    Parameters
+    ----------
+    keep : ndarray of bool, shape (n_rows, n_objects)
+
+    Returns
+    -------
+    ndarray of int, shape (n_rows, k)
+        Increasing indices, then -1; ``k`` is the most kept in a row, and at least 1 when there
+        are objects, so that a row that keeps none is a row of -1.
+    """
+    width = max(1, int(keep.sum(axis=1).max(initial=0)))
+    first = np.argsort(~keep, axis=1, kind="stable")[:, :width]
+    return np.where(np.take_along_axis(keep, first, axis=1), first, -1)
+
+
+def _wrap(angle_rad: np.ndarray) -> np.ndarray:
+    return np.mod(angle_rad + np.pi, 2.0 * np.pi) - np.pi
+
+
+def _pair_index(n_rays: int, objects: ObjectArrays, candidates: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Object index of every (ray, candidate) pair, and which pairs are real, shape (n_rays, k)."""
+    if candidates is None:
+        index = np.broadcast_to(np.arange(len(objects)), (n_rays, len(objects)))
+        return index, np.ones(index.shape, dtype=bool)
+    return np.maximum(candidates, 0), candidates >= 0
+
+
+def ray_intervals(origins_m: np.ndarray, directions: np.ndarray, objects: ObjectArrays,
+                  candidates: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where each ray enters and leaves each object (or each of its candidate objects).
 
     Parameters
     ----------
@@ -64,52 +140,54 @@ def ray_intervals(origins_m: np.ndarray, directions: np.ndarray,
     directions : ndarray, shape (n_rays, 2)
         Unit vectors.
     objects : ObjectArrays
+    candidates : ndarray of int, shape (n_rays, k), optional
+        The objects each ray is traced against (-1: none), e.g. from :func:`candidate_lists`;
+        by default every object.
 
     Returns
     -------
-    t_in, t_out : ndarray, shape (n_rays, n_objects)
+    t_in, t_out : ndarray, shape (n_rays, n_objects) or (n_rays, k)
         Entry and exit range along the ray (entry clipped to 0 if the ray starts inside);
         ``inf`` for both where the ray misses the object.
     """
-    n_rays = origins_m.shape[0]
-    t_in = np.full((n_rays, len(objects)), np.inf)
-    t_out = np.full((n_rays, len(objects)), np.inf)
-    o = origins_m[:, None, :]
-    d = directions[:, None, :]
+    index, real = _pair_index(origins_m.shape[0], objects, candidates)
+    rays, slots = np.nonzero(real)
+    obj = index[rays, slots]
+    d = directions[rays]
+    rel = origins_m[rays] - objects.centre_m[obj]
 
-    circles = np.flatnonzero(~objects.is_box)
-    if circles.size:
-        oc = o - objects.centre_m[circles][None]
-        b = np.sum(oc * d, axis=-1)
-        c = np.sum(oc * oc, axis=-1) - objects.radius_m[circles] ** 2
-        disc = b * b - c
-        root = np.sqrt(np.maximum(disc, 0.0))
-        near, far = -b - root, -b + root
-        hit = (disc >= 0) & (far > 0)
-        t_in[:, circles] = np.where(hit, np.maximum(near, 0.0), np.inf)
-        t_out[:, circles] = np.where(hit, far, np.inf)
+    b = np.sum(rel * d, axis=-1)
+    c = np.sum(rel * rel, axis=-1) - objects.radius_m[obj] ** 2
+    disc = b * b - c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    circle_near, circle_far = -b - root, -b + root
+    circle_hit = (disc >= 0) & (circle_far > 0)
 
-    boxes = np.flatnonzero(objects.is_box)
-    if boxes.size:
-        cos, sin = np.cos(objects.yaw_rad[boxes]), np.sin(objects.yaw_rad[boxes])
-        rel = o - objects.centre_m[boxes][None]
-        # ray origin and direction in each box's own frame
-        ox, oy = cos * rel[..., 0] + sin * rel[..., 1], -sin * rel[..., 0] + cos * rel[..., 1]
-        dx, dy = cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1]
-        hx, hy = objects.half_size_m[boxes, 0], objects.half_size_m[boxes, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ax, bx = (-hx - ox) / dx, (hx - ox) / dx
-            ay, by = (-hy - oy) / dy, (hy - oy) / dy
-        near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
-        far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
-        hit = np.isfinite(near) & np.isfinite(far) & (far >= np.maximum(near, 0.0)) & (far > 0)
-        t_in[:, boxes] = np.where(hit, np.maximum(near, 0.0), np.inf)
-        t_out[:, boxes] = np.where(hit, far, np.inf)
+    cos, sin = np.cos(objects.yaw_rad)[obj], np.sin(objects.yaw_rad)[obj]
+    # ray origin and direction in each box's own frame
+    ox, oy = cos * rel[:, 0] + sin * rel[:, 1], -sin * rel[:, 0] + cos * rel[:, 1]
+    dx, dy = cos * d[:, 0] + sin * d[:, 1], -sin * d[:, 0] + cos * d[:, 1]
+    hx, hy = objects.half_size_m[obj, 0], objects.half_size_m[obj, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ax, bx = (-hx - ox) / dx, (hx - ox) / dx
+        ay, by = (-hy - oy) / dy, (hy - oy) / dy
+    box_near = np.fmax(np.fmin(ax, bx), np.fmin(ay, by))
+    box_far = np.fmin(np.fmax(ax, bx), np.fmax(ay, by))
+    box_hit = (np.isfinite(box_near) & np.isfinite(box_far) & (box_far >= np.maximum(box_near, 0.0))
+               & (box_far > 0))
+
+    is_box = objects.is_box[obj]
+    hit = np.where(is_box, box_hit, circle_hit)
+    near, far = np.where(is_box, box_near, circle_near), np.where(is_box, box_far, circle_far)
+    t_in, t_out = np.full(real.shape, np.inf), np.full(real.shape, np.inf)
+    t_in[rays, slots] = np.where(hit, np.maximum(near, 0.0), np.inf)
+    t_out[rays, slots] = np.where(hit, far, np.inf)
     return t_in, t_out
 
 
 def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays, n_bins: int,
-                     resolution_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     resolution_m: float, candidates: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean SNR of every range bin along every ray, with occlusion and foliage penetration.
 
     An opaque object returns its SNR in the bin of its surface; a penetrable one returns in
@@ -118,11 +196,13 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
 
     Parameters
     ----------
-    t_in, t_out : ndarray, shape (n_rays, n_objects)
+    t_in, t_out : ndarray, shape (n_rays, n_objects) or (n_rays, k)
         From :func:`ray_intervals`.
     objects : ObjectArrays
     n_bins : int
     resolution_m : float
+    candidates : ndarray of int, shape (n_rays, k), optional
+        The candidates ``t_in`` and ``t_out`` were traced against, if any.
 
     Returns
     -------
@@ -133,10 +213,13 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
     """
     n_rays = t_in.shape[0]
     order = np.argsort(t_in, axis=1)
+    # the object of every (ray, rank along the ray) pair
+    ranked = order if candidates is None else np.take_along_axis(_pair_index(n_rays, objects, candidates)[0],
+                                                                 order, axis=1)
     t0 = np.take_along_axis(t_in, order, axis=1)
     t1 = np.take_along_axis(t_out, order, axis=1)
     hit = np.isfinite(t0)
-    attenuation = objects.attenuation_db_per_m[order]
+    attenuation = objects.attenuation_db_per_m[ranked]
     opaque = np.isinf(attenuation)
     with np.errstate(invalid="ignore"):
         transmission = np.where(opaque, 0.0, 10.0 ** (-np.where(opaque, 0.0, attenuation) *
@@ -144,7 +227,7 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
     transmission = np.where(hit, transmission, 1.0)
     # what reaches each object: the product of the transmissions of the objects before it
     reach = np.cumprod(np.concatenate([np.ones((n_rays, 1)), transmission[:, :-1]], axis=1), axis=1)
-    strength = objects.snr[order] * reach
+    strength = objects.snr[ranked] * reach
     max_range = n_bins * resolution_m
     visible = hit & (strength > 0) & (t0 < max_range)
 
@@ -153,8 +236,7 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
     first_bin = np.floor(np.where(visible, t0, 0.0) / resolution_m).astype(np.intp)
 
     surface = visible & opaque
-    snr += np.bincount(rows[surface] * n_bins + first_bin[surface], weights=strength[surface],
-                       minlength=snr.size)
+    _accumulate(snr, rows[surface] * n_bins + first_bin[surface], strength[surface])
 
     volume = visible & ~opaque
     if volume.any():
@@ -167,14 +249,20 @@ def ray_snr_profiles(t_in: np.ndarray, t_out: np.ndarray, objects: ObjectArrays,
         inside = ((centre < stop[:, None]) | (m == 0)) & (k < n_bins)
         depth = np.maximum(centre - start[:, None], 0.0)
         values = s[:, None] * 10.0 ** (-loss[:, None] * depth / 10.0)
-        snr += np.bincount((r[:, None] * n_bins + k)[inside], weights=values[inside], minlength=snr.size)
+        _accumulate(snr, (r[:, None] * n_bins + k)[inside], values[inside])
 
-    capable = surface & objects.multipath[order]
+    capable = surface & objects.multipath[ranked]
     ghost_strength = np.where(capable, strength, 0.0)
     best = np.argmax(ghost_strength, axis=1)
     ghost_snr = ghost_strength[np.arange(n_rays), best]
     ghost_range = np.where(ghost_snr > 0, t0[np.arange(n_rays), best], 0.0)
     return snr.reshape(n_rays, n_bins), ghost_range, ghost_snr
+
+
+def _accumulate(total: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """``total += np.bincount(index, values, minlength=total.size)``, touching only ``index``."""
+    touched, slot = np.unique(index, return_inverse=True)
+    total[touched] += np.bincount(slot, weights=values, minlength=touched.size)
 
 
 def beam_offsets(beamwidth_rad: float, n_rays: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +293,7 @@ def add_multipath(snr: np.ndarray, ghost_range_m: np.ndarray, ghost_snr: np.ndar
     resolution_m : float
     """
     snr = snr.copy()
-    n_az, n_bins = snr.shape
+    n_bins = snr.shape[1]
     k = np.floor(2.0 * ghost_range_m / resolution_m).astype(np.intp)
     ok = (ghost_snr > 0) & (k < n_bins)
     snr[np.flatnonzero(ok), k[ok]] += ghost_snr[ok] * 10.0 ** (-loss_db / 10.0)

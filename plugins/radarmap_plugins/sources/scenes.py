@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -89,6 +90,59 @@ def rounded_rectangle(x0: float, y0: float, x1: float, y1: float, radius: float)
         ("line", (x0, y1 - r), -math.pi / 2, y1 - y0 - 2 * r),
         ("arc", (x0 + r, y0 + r), r, math.pi, math.pi / 2),
     ])
+
+
+def filleted_loop(corners_m: np.ndarray, radius_m: float, lane_offset_m: float = 0.0) -> Path2D:
+    """A closed path along a polygon's edges, offset into a lane, its corners rounded by arcs.
+
+    Parameters
+    ----------
+    corners_m : array_like, shape (n, 2)
+        The polygon's corners in driving order; the last edge runs back to the first corner.
+        Consecutive edges must turn (neither continue straight nor reverse).
+    radius_m : float
+        Radius of every corner's arc.
+    lane_offset_m : float
+        How far to the left of each edge the path runs (positive: drive on the left).
+
+    Returns
+    -------
+    Path2D
+        Starting where the first corner's arc ends, heading along the first edge.
+
+    Raises
+    ------
+    ValueError
+        If an edge is too short for the arcs at its two ends.
+    """
+    corners = np.asarray(corners_m, dtype=float)
+    edges = np.roll(corners, -1, axis=0) - corners
+    u_out = edges / np.hypot(edges[:, 0], edges[:, 1])[:, None]
+    u_in = np.roll(u_out, 1, axis=0)
+    n_out = np.column_stack([-u_out[:, 1], u_out[:, 0]])
+    n_in = np.roll(n_out, 1, axis=0)
+    cos_turn = np.sum(u_in * u_out, axis=1)
+    turn = np.arctan2(u_in[:, 0] * u_out[:, 1] - u_in[:, 1] * u_out[:, 0], cos_turn)
+    if np.any(np.abs(turn) < 1e-9) or np.any(np.abs(turn) > math.pi - 1e-6):
+        raise ValueError("consecutive edges must turn, neither continue straight nor reverse")
+    # the corner of the two offset edges (a mitre)
+    vertex = corners + lane_offset_m * (n_in + n_out) / (1.0 + cos_turn)[:, None]
+    tangent = radius_m * np.tan(np.abs(turn) / 2.0)
+    arc_start = vertex - tangent[:, None] * u_in
+    arc_end = vertex + tangent[:, None] * u_out
+    centre = arc_start + (np.sign(turn) * radius_m)[:, None] * n_in
+    segments: list[tuple] = []
+    for k in range(len(corners)):
+        j = (k + 1) % len(corners)
+        length = float(np.dot(arc_start[j] - arc_end[k], u_out[k]))
+        if length < 0.0:
+            raise ValueError(f"edge {k} is {-length:.2f} m too short for its corners' arcs")
+        segments.append(("line", (float(arc_end[k, 0]), float(arc_end[k, 1])),
+                         math.atan2(u_out[k, 1], u_out[k, 0]), length))
+        start_angle = math.atan2(arc_start[j, 1] - centre[j, 1], arc_start[j, 0] - centre[j, 0])
+        segments.append(("arc", (float(centre[j, 0]), float(centre[j, 1])), radius_m, start_angle,
+                         float(turn[j])))
+    return Path2D(segments)
 
 
 @dataclass(frozen=True)
@@ -199,7 +253,124 @@ def single_bearing() -> Scene:
     )
 
 
-SCENES = {"carpark": carpark, "single_bearing": single_bearing}
+#: The town's street grid: centrelines of the north-south and the east-west streets, metres.
+TOWN_STREETS_X_M = (0.0, 130.0, 280.0, 410.0, 560.0, 700.0)
+TOWN_STREETS_Y_M = (0.0, 120.0, 260.0, 390.0)
+#: The town's street cross-section: lateral offsets from a street's centreline, metres.
+TOWN_LANE_M = 2.0               # the driven lane (on the left)
+TOWN_PARKED_CAR_M = 5.0         # parked cars' centres, along the kerb
+TOWN_POST_M = 6.2               # lamp posts at the pavement's edge
+TOWN_TREE_M = 8.7               # trees on the pavement
+TOWN_FRONTAGE_M = 11.0          # the nearest building fronts
+TOWN_SETBACK_M = 2.0            # building fronts stand up to this much farther back
+TOWN_DEPTH_M = (10.0, 20.0)     # range of building depths
+TOWN_TURN_RADIUS_M = 9.0
+
+
+def _street_objects(rng: np.random.Generator, start_m: tuple[float, float], end_m: tuple[float, float],
+                    building_clearance_m: float) -> list[SceneObject]:
+    """Buildings, parked cars, trees and lamp posts along both sides of one axis-aligned street.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    start_m, end_m : tuple of float
+        The street's centreline from one intersection's centre to the next's.
+    building_clearance_m : float
+        Frontage kept free of buildings at each end of the street (the corner belongs to the
+        cross street's buildings, or stays open).
+    """
+    start, end = np.asarray(start_m, dtype=float), np.asarray(end_m, dtype=float)
+    length = float(np.hypot(*(end - start)))
+    along_x = abs(end[0] - start[0]) > abs(end[1] - start[1])
+    u = (end - start) / length
+    n = np.array([-u[1], u[0]])
+    heading = math.atan2(u[1], u[0])
+
+    def at(s: float, lateral: float) -> tuple[float, float]:
+        x, y = start + s * u + lateral * n
+        return float(x), float(y)
+
+    def block(s: float, lateral: float, along: float, across: float, snr_db: float) -> SceneObject:
+        half = (along / 2, across / 2) if along_x else (across / 2, along / 2)
+        return SceneObject("box", at(s, lateral), snr_db, half_size_m=half, multipath=True, label="building")
+
+    objects = []
+    clear = 14.0        # no street furniture within this of an intersection's centre
+    for side in (-1.0, 1.0):
+        s, stop = building_clearance_m + rng.uniform(0.0, 6.0), length - building_clearance_m
+        while stop - s > 8.0:
+            frontage = min(rng.uniform(12.0, 35.0), stop - s)
+            depth, setback = rng.uniform(*TOWN_DEPTH_M), rng.uniform(0.0, TOWN_SETBACK_M)
+            objects.append(block(s + frontage / 2, side * (TOWN_FRONTAGE_M + setback + depth / 2), frontage,
+                                 depth, 30.0 + rng.uniform(-2.0, 2.0)))
+            # now and then an empty lot
+            s += frontage + (rng.uniform(12.0, 25.0) if rng.random() < 0.1 else rng.uniform(2.0, 8.0))
+        for s in np.arange(clear, length - clear + 1e-9, 6.5):
+            if rng.random() < 0.3:
+                continue
+            objects.append(SceneObject("box", at(s + rng.uniform(-0.5, 0.5), side * TOWN_PARKED_CAR_M),
+                                       22.0 + rng.uniform(-3.0, 3.0), half_size_m=(2.25, 0.9),
+                                       yaw_rad=heading + rng.normal(0.0, 0.03), multipath=True, label="car"))
+        for s in np.arange(clear + 6.0, length - clear - 2.0, 18.0):
+            if rng.random() < 0.25:
+                continue
+            objects.append(SceneObject("circle", at(s + rng.uniform(-2.0, 2.0), side * TOWN_TREE_M), 8.0,
+                                       attenuation_db_per_m=2.0, radius_m=float(rng.uniform(1.5, 2.2)),
+                                       label="tree"))
+        for s in np.arange(clear + 3.0, length - clear, 30.0):
+            objects.append(SceneObject("circle", at(s, side * TOWN_POST_M), 22.0, radius_m=0.15,
+                                       label="lamp_post"))
+    return objects
+
+
+def town() -> Scene:
+    """A town of streets on a grid of blocks, and a drive of 2.67 km through it that closes a loop.
+
+    Six north-south streets (blocks 130 to 150 m wide) cross four east-west ones (120 to 140 m),
+    a town 700 m x 390 m between its outer streets. Along both sides of every street stand
+    buildings (opaque boxes, walls of 28 to 32 dB, fronts 11 to 13 m from the centreline, with
+    gaps and now and then an empty lot), parked cars along the kerbs (19 to 25 dB, about a
+    third of the places empty), trees on the pavement (penetrable, 2 dB/m) and lamp posts
+    (0.15 m, 22 dB); the street furniture stops 14 m short of every intersection. 1761 objects:
+    244 buildings, 878 cars, 347 trees, 292 lamp posts.
+
+    The vehicle drives on the left, 2 m from the centreline, turning on arcs of 9 m. From the
+    south-west corner it drives east, turns left up the street at x = 280 m, drives a clockwise
+    lobe of 420 m x 260 m to the east (four right turns) back into that street, drives up it
+    again in the same lane (the 242 m from y = 11 m to 253 m are driven twice), and closes a
+    counter-clockwise lobe of 280 m x 390 m to the west (four left turns in all) at its start
+    pose, (11, 2) heading east. 2669 m in all.
+
+    The defaults keep a whole drive to minutes: 10 m/s at the simulator's 4 revolutions a
+    second (2.5 m a scan), 1068 scans (the loop once round: the scene sets no scan count, so
+    the simulator drives it once at whatever speed is set) of 400 azimuths x 448 bins of 0.25 m
+    (112 m range).
+    """
+    layout = np.random.default_rng(20240611)
+    xs, ys = TOWN_STREETS_X_M, TOWN_STREETS_Y_M
+    # the buildings at a corner front the east-west street
+    deep = TOWN_FRONTAGE_M + TOWN_SETBACK_M + TOWN_DEPTH_M[1]
+    objects: list[SceneObject] = []
+    for y in ys:
+        for x0, x1 in pairwise(xs):
+            objects += _street_objects(layout, (x0, y), (x1, y), TOWN_FRONTAGE_M)
+    for x in xs:
+        for y0, y1 in pairwise(ys):
+            objects += _street_objects(layout, (x, y0), (x, y1), deep)
+    corners = [(0.0, 0.0), (280.0, 0.0), (280.0, 260.0), (700.0, 260.0), (700.0, 0.0), (280.0, 0.0),
+               (280.0, 390.0), (0.0, 390.0)]
+    path = filleted_loop(np.array(corners), TOWN_TURN_RADIUS_M, TOWN_LANE_M)
+    speed_mps = 10.0
+    return Scene(
+        objects=objects,
+        path=path,
+        defaults={"n_azimuths": 400, "n_bins": 448, "resolution_m": 0.25, "leakage_snr_db": None,
+                  "speed_mps": speed_mps},
+    )
+
+
+SCENES = {"carpark": carpark, "single_bearing": single_bearing, "town": town}
 
 
 def rasterize(objects: ObjectArrays, grid: GridSpec, supersample: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -215,7 +386,7 @@ def rasterize(objects: ObjectArrays, grid: GridSpec, supersample: int = 4) -> tu
     """
     n_y, n_x = grid.shape
     res = grid.resolution_m
-    coverage = np.zeros((n_y, n_x))
+    occupied = np.zeros((n_y, n_x), dtype=bool)
     solid = np.zeros((n_y, n_x), dtype=bool)
     offsets = (np.arange(supersample) + 0.5) / supersample
     for i in range(len(objects)):
@@ -235,18 +406,26 @@ def rasterize(objects: ObjectArrays, grid: GridSpec, supersample: int = 4) -> tu
             continue
         xs = grid.origin_m[0] + (np.arange(ix0, ix1)[:, None] + offsets).ravel() * res
         ys = grid.origin_m[1] + (np.arange(iy0, iy1)[:, None] + offsets).ravel() * res
-        px, py = np.meshgrid(xs - cx, ys - cy)
-        if objects.is_box[i]:
-            c, s = np.cos(objects.yaw_rad[i]), np.sin(objects.yaw_rad[i])
+        if objects.is_box[i] and objects.yaw_rad[i] == 0.0:
+            # an axis-aligned box (a wall, a building): inside is inside in x and in y
             hx, hy = objects.half_size_m[i]
-            inside = (np.abs(c * px + s * py) <= hx) & (np.abs(-s * px + c * py) <= hy)
+            in_x = (np.abs(xs - cx) <= hx).reshape(-1, supersample)
+            in_y = (np.abs(ys - cy) <= hy).reshape(-1, supersample)
+            touched = np.outer(in_y.any(axis=1), in_x.any(axis=1))
+            filled = np.outer(in_y.all(axis=1), in_x.all(axis=1))
         else:
-            inside = px * px + py * py <= objects.radius_m[i] ** 2
-        frac = inside.reshape(iy1 - iy0, supersample, ix1 - ix0, supersample).mean(axis=(1, 3))
-        coverage[iy0:iy1, ix0:ix1] = np.maximum(coverage[iy0:iy1, ix0:ix1], frac)
+            px, py = np.meshgrid(xs - cx, ys - cy)
+            if objects.is_box[i]:
+                c, s = np.cos(objects.yaw_rad[i]), np.sin(objects.yaw_rad[i])
+                hx, hy = objects.half_size_m[i]
+                inside = (np.abs(c * px + s * py) <= hx) & (np.abs(-s * px + c * py) <= hy)
+            else:
+                inside = px * px + py * py <= objects.radius_m[i] ** 2
+            inside = inside.reshape(iy1 - iy0, supersample, ix1 - ix0, supersample)
+            touched, filled = inside.any(axis=(1, 3)), inside.all(axis=(1, 3))
+        occupied[iy0:iy1, ix0:ix1] |= touched
         if np.isinf(objects.attenuation_db_per_m[i]):
-            solid[iy0:iy1, ix0:ix1] |= frac >= 1.0
-    occupied = coverage > 0
+            solid[iy0:iy1, ix0:ix1] |= filled
     padded = np.pad(occupied, 1, constant_values=False)
     surrounded = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
     return occupied, ~(solid & surrounded)

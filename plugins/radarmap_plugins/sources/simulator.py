@@ -47,9 +47,9 @@ class SimulatorSource(ScanSource):
         """
         Attributes
         ----------
-        scene : "carpark" or "single_bearing"
+        scene : "carpark", "single_bearing" or "town"
         n_scans : int
-            Scans the simulation has (carpark: one loop of the car park).
+            Scans the simulation has (carpark and town: one loop of the drive).
         n_azimuths, n_bins : int
             Scan shape.
         resolution_m : float
@@ -57,7 +57,7 @@ class SimulatorSource(ScanSource):
         noise_power_db : float
             Mean noise power, dB (linear power 10^(x/10)).
         speed_mps : float
-            Vehicle speed along the scene's path.
+            Vehicle speed along the scene's path (carpark 5, town 10).
         scan_rate_hz : float
             Revolutions per second; azimuths are spread over one revolution.
         beamwidth_deg : float
@@ -83,13 +83,13 @@ class SimulatorSource(ScanSource):
             UNIX time of the first scan.
         """
 
-        scene: Literal["carpark", "single_bearing"] = "carpark"
+        scene: Literal["carpark", "single_bearing", "town"] = "carpark"
         n_scans: int | SceneDefault = SCENE_DEFAULT
         n_azimuths: int | SceneDefault = SCENE_DEFAULT
         n_bins: int | SceneDefault = SCENE_DEFAULT
         resolution_m: float | SceneDefault = SCENE_DEFAULT
         noise_power_db: float = 10.0
-        speed_mps: float = 5.0
+        speed_mps: float | SceneDefault = SCENE_DEFAULT
         scan_rate_hz: float = 4.0
         beamwidth_deg: float = 1.8
         beam_rays: int = 5
@@ -104,16 +104,22 @@ class SimulatorSource(ScanSource):
 
         def __post_init__(self) -> None:
             super().__post_init__()
-            defaults = {"multipath_loss_db": 10.0, **SCENES[self.scene]().defaults}
+            scene = SCENES[self.scene]()
+            defaults = {"multipath_loss_db": 10.0, "speed_mps": 5.0, **scene.defaults}
             for name, value in defaults.items():
                 if getattr(self, name) == SCENE_DEFAULT:
                     object.__setattr__(self, name, value)
+            check_range("speed_mps", self.speed_mps, low=0.0)
+            check_range("scan_rate_hz", self.scan_rate_hz, low=0.0, low_open=True)
+            if self.n_scans == SCENE_DEFAULT:
+                # a scene without a scan count of its own is driven once round, at the speed set
+                if scene.path is None or self.speed_mps == 0:
+                    raise ParameterError("n_scans", f"scene {self.scene!r} needs a number of scans here")
+                object.__setattr__(self, "n_scans", math.ceil(scene.path.length_m * self.scan_rate_hz / self.speed_mps))
             check_range("n_scans", self.n_scans, low=1)
             check_range("n_azimuths", self.n_azimuths, low=1, high=100_000)
             check_range("n_bins", self.n_bins, low=1, high=100_000)
             check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
-            check_range("speed_mps", self.speed_mps, low=0.0)
-            check_range("scan_rate_hz", self.scan_rate_hz, low=0.0, low_open=True)
             check_range("beamwidth_deg", self.beamwidth_deg, low=0.0, high=90.0, low_open=True)
             check_range("beam_rays", self.beam_rays, low=1, high=64)
             check_range("range_spread_bins", self.range_spread_bins, low=0.0, high=50.0)
@@ -165,6 +171,10 @@ class SimulatorSource(ScanSource):
     def mean_snr(self, world_poses: np.ndarray) -> np.ndarray:
         """Mean SNR of every bin (before range spread) seen from one pose per azimuth.
 
+        Each azimuth's sub-rays are traced against only the objects they can meet within range
+        (:func:`radar_model.objects_in_view`): what lies farther returns in no bin, so the
+        result is the one that tracing every ray against every object gives.
+
         Parameters
         ----------
         world_poses : ndarray, shape (n_azimuths, 3)
@@ -179,9 +189,19 @@ class SimulatorSource(ScanSource):
         heading = (world_poses[:, 2] + self.azimuths_rad)[:, None] + offsets
         origins = np.repeat(world_poses[:, :2], n_sub, axis=0)
         directions = np.column_stack([np.cos(heading).ravel(), np.sin(heading).ravel()])
-        t_in, t_out = radar_model.ray_intervals(origins, directions, self._objects)
-        snr, ghost_range, ghost_snr = radar_model.ray_snr_profiles(t_in, t_out, self._objects, p.n_bins,
-                                                                   p.resolution_m)
+        # one bin of slack; a return beyond the last bin is dropped before the range spread
+        max_range = (p.n_bins + 1) * p.resolution_m
+        # the objects within range of the scan, then those in each azimuth's beam
+        in_range = radar_model.objects_in_view(self._objects, origins, heading.reshape(1, -1), max_range)[0]
+        scene = self._objects.take(np.flatnonzero(in_range))
+        n_rays = n_az * n_sub
+        snr, ghost_range, ghost_snr = np.zeros((n_rays, p.n_bins)), np.zeros(n_rays), np.zeros(n_rays)
+        if len(scene):
+            seen = radar_model.objects_in_view(scene, origins, heading, max_range)
+            candidates = np.repeat(radar_model.candidate_lists(seen), n_sub, axis=0)
+            t_in, t_out = radar_model.ray_intervals(origins, directions, scene, candidates)
+            snr, ghost_range, ghost_snr = radar_model.ray_snr_profiles(t_in, t_out, scene, p.n_bins, p.resolution_m,
+                                                                       candidates)
         if p.multipath_loss_db is not None:
             # each sub-ray's strongest wall or car return comes back again from twice its range
             snr = radar_model.add_multipath(snr, ghost_range, ghost_snr, p.multipath_loss_db, p.resolution_m)
