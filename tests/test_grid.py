@@ -236,3 +236,26 @@ def test_layers_computed_a_few_blocks_at_a_time_are_laid_out_as_whole_ones(spec)
     np.testing.assert_array_equal(a, store.dense(values, np.nan))
     np.testing.assert_array_equal(b, store.dense(counts, -1))
     assert b.dtype == np.int32
+
+
+def test_blocks_far_apart_are_found_and_allocated_in_key_order():
+    store = growing_store(block_cells=4)
+    ix = np.array([0, 40_000_000, -3, 5, 40_000_001, -40_000_000])
+    iy = np.array([0, -7, 12_000_000, 1, -7, 3])
+    cells = store.locate(ix, iy)                 # spans too many blocks for a table of them
+    back_x, back_y = store.lattice_cells(cells)
+    np.testing.assert_array_equal(back_x, ix)
+    np.testing.assert_array_equal(back_y, iy)
+    assert cells[1] // 16 == cells[4] // 16      # one block
+    # (0, 0), (1, 0), (1e7, -2), (-1, 3e6), (-1e7, 0), allocated by row, then column
+    np.testing.assert_array_equal(store.block_coordinates,
+                                  [[10_000_000, -2], [-10_000_000, 0], [0, 0], [1, 0], [-1, 3_000_000]])
+    np.testing.assert_array_equal(store.locate(ix, iy), cells)
+
+
+def test_pool_arrays_beyond_their_reservation_grow_by_doubling_and_keep_their_values():
+    array = PoolArray(np.int32, (), -1, reserve_bytes=8)            # room for two values
+    array.resize(2)[:] = [4, 5]
+    array.resize(9)
+    np.testing.assert_array_equal(array.values, [4, 5, -1, -1, -1, -1, -1, -1, -1])
+    assert array.nbytes == 36

@@ -183,10 +183,10 @@ class PoolArray:
         self.values = self._base[:0]
 
     def _reserve(self, rows: int) -> np.ndarray:
-        flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | _NORESERVE
         try:
+            flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | _NORESERVE
             region = mmap.mmap(-1, rows * self.row_bytes, flags=flags, prot=mmap.PROT_READ | mmap.PROT_WRITE)
-        except (OSError, ValueError, OverflowError):
+        except (AttributeError, OSError, ValueError, OverflowError):     # no POSIX mmap, or refused
             return np.empty((1024, *self.row_shape), dtype=self.dtype)
         return np.frombuffer(region, dtype=self.dtype).reshape(rows, *self.row_shape)
 
@@ -331,9 +331,18 @@ class BlockStore:
     def _slots_of(self, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
         if bx.size == 0:
             return np.empty(0, dtype=np.int64)
-        # a table over the blocks the query spans (a scan spans a few hundred), then a gather
+        # a table over the blocks the query spans (a scan spans a few hundred), then a gather;
+        # new blocks are allocated in key order (by row, then column) either way
         x0, y0 = int(bx.min()), int(by.min())
         n_x, n_y = int(bx.max()) - x0 + 1, int(by.max()) - y0 + 1
+        if n_x * n_y > 4 * bx.size + 65536:            # cells far apart: the distinct blocks instead
+            keys, inverse = np.unique(self._key(bx, by), return_inverse=True)
+            ubx, uby = keys % (1 << 32) - _KEY_OFFSET, keys // (1 << 32)
+            slots = self._find(ubx, uby)
+            new = np.flatnonzero(slots < 0)
+            if new.size:
+                slots[new] = self._add_blocks(np.column_stack([ubx[new], uby[new]]))
+            return slots[inverse.ravel()]
         local = (by - y0) * n_x + (bx - x0)
         touched = np.zeros(n_x * n_y, dtype=bool)
         touched[local] = True
@@ -342,13 +351,13 @@ class BlockStore:
         table[spanned] = self._find(spanned % n_x + x0, spanned // n_x + y0)
         new = spanned[table[spanned] < 0]
         if new.size:
-            coords = np.column_stack([new % n_x + x0, new // n_x + y0])
-            table[new] = self._add_blocks(coords)
+            table[new] = self._add_blocks(np.column_stack([new % n_x + x0, new // n_x + y0]))
         return table[local]
 
     @staticmethod
     def _key(bx: np.ndarray, by: np.ndarray) -> np.ndarray:
-        return (by + _KEY_OFFSET) * (1 << 32) + (bx + _KEY_OFFSET)
+        # by row, then column: block coordinates within +-2^31 fill a signed 64-bit key
+        return by * (1 << 32) + (bx + _KEY_OFFSET)
 
     def _find(self, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
         """Slots of blocks, -1 where not allocated."""
