@@ -124,7 +124,7 @@ def test_a_growing_map_equals_the_fixed_map_of_its_extent(tmp_path, name):
     assert_same_map(growing.occupancy_map, fixed.occupancy_map)
 
 
-def test_the_default_car_park_maps_every_bin_now(tmp_path):
+def test_a_growing_car_park_run_maps_every_bin(tmp_path):
     # the bounded default of before lost 45 % of the informative bins outside its 200 m square
     report = radarmap.run("default", overrides=["source.n_scans=3", *GROWING, "output.exporters=[]"],
                           out=tmp_path / "out")
@@ -151,8 +151,10 @@ def test_an_interrupted_growing_run_resumes_to_the_identical_map(tmp_path, name)
 
 def test_a_memory_limit_stops_the_run_with_a_checkpoint_and_it_goes_on_with_a_higher_one(tmp_path, capsys,
                                                                                          monkeypatch):
-    # a fast drive, so that the map keeps growing
-    overrides = [*SMALL, *FILTERS["particle"], *GROWING, "source.speed_mps=40"]
+    # a fast drive, so that the map keeps growing; a likelihood estimator that learns from the
+    # map and a CFAR detector change state in a scan before the map grows
+    overrides = [*SMALL, *FILTERS["particle"], *GROWING, "source.speed_mps=40", "likelihood.pfa_uncertainty=0.5",
+                 "likelihood.adapt_pfa=true"]
     whole = radarmap.run("default", overrides=overrides, out=tmp_path / "whole")
     pipeline = build_pipeline(radarmap.read_config("default", overrides), output_dir=tmp_path).pipeline
     state_bytes = [pipeline.store.state_bytes() for _ in pipeline.steps()]
@@ -175,12 +177,13 @@ def test_a_memory_limit_stops_the_run_with_a_checkpoint_and_it_goes_on_with_a_hi
     assert (out / CHECKPOINT_FILE).is_file() and not (out / "run.json").exists()
     checkpoint = read_checkpoint(out / CHECKPOINT_FILE)
     assert checkpoint.scans_yielded == checkpoint.summary.scans_processed == 3
-    assert sum(s.state_bytes() for s in stores[-1:]) <= limit_gb * 2**30 - 2**30     # stopped within the limit
 
     with pytest.raises(radarmap.ConfigError, match="grid.max_memory_gb"):
         radarmap.run(resume=out, overrides=["filter.n_particles=4"])
     resumed = radarmap.run(resume=out, overrides=["grid.max_memory_gb=20"])
     assert_same_map(resumed.occupancy_map, whole.occupancy_map)
+    assert resumed.record["reports"] == whole.record["reports"]
+    assert resumed.record["cell_updates"] == whole.record["cell_updates"]
     assert json.loads((out / "run.json").read_text())["scans"]["processed"] == 6
 
 

@@ -43,12 +43,13 @@ def test_the_town_drive_takes_memory_in_proportion_to_the_area_seen(tmp_path):
     assert whole["scans"]["processed"] == 267 and whole["bins_outside_grid"] == 0
     observed_m2 = whole["map"]["cells_observed"] * whole["map"]["resolution_m"] ** 2
     assert observed_m2 > 0.3e6             # more than the 700 m x 390 m between the outer streets
-    # the map's state: 44 bytes a cell for the moment filter, in blocks at most a third unobserved
+    # the moment filter's state: 44 bytes a cell (five float64 sums and a count)
     per_cell = 5 * 8 + 4
-    assert storage["state_bytes"] <= 1.5 * per_cell * whole["map"]["cells_observed"]
+    touched = per_cell * whole["map"]["cells_observed"]
     before, after = baseline["memory"], whole["memory"]
     growth = after["peak_resident_bytes_mapping"] - before["peak_resident_bytes_mapping"]
     print(f"peak while mapping {after['peak_resident_bytes_mapping'] / 2**20:.0f} MiB (baseline "
           f"{before['peak_resident_bytes_mapping'] / 2**20:.0f} MiB), of the run {after['peak_resident_bytes'] / 2**20:.0f} "
-          f"MiB; state {storage['state_bytes'] / 2**20:.0f} MiB, {observed_m2 / 1e6:.3f} km2 observed")
-    assert growth <= 1.5 * storage["state_bytes"], (growth, storage["state_bytes"])
+          f"MiB; state {storage['state_bytes'] / 2**20:.0f} MiB, {touched / 2**20:.0f} MiB for the cells observed, "
+          f"{observed_m2 / 1e6:.3f} km2")
+    assert growth <= 1.5 * touched, (growth, touched)

@@ -98,11 +98,12 @@ def restore_component(component: Any, state: dict[str, Any]) -> None:
 
 
 def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_file: str | None, *,
-                     scans_yielded: int | None = None) -> Path:
+                     scans_yielded: int | None = None, states: dict[str, dict[str, Any]] | None = None) -> Path:
     """Save the pipeline's state to ``path`` atomically (a file beside it, synced, then renamed).
 
-    ``scans_yielded`` (default: the source's count) is where a resumed run picks up. An
-    interrupted write leaves the previous checkpoint as it was.
+    ``scans_yielded`` (default: the source's count) is where a resumed run picks up, and
+    ``states`` (by slot) replace the components' current states, for a checkpoint taken as of
+    the start of a scan. An interrupted write leaves the previous checkpoint as it was.
     """
     arrays: dict[str, np.ndarray] = {}
     meta: dict[str, Any] = {
@@ -118,7 +119,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
     }
     for slot in SLOTS:
         plain = {}
-        for name, value in component_state(getattr(pipeline, slot)).items():
+        state = states[slot] if states is not None and slot in states else component_state(getattr(pipeline, slot))
+        for name, value in state.items():
             if isinstance(value, np.ndarray):
                 arrays[f"{slot}/{name}"] = value
             else:

@@ -127,7 +127,8 @@ class Likelihood(Protocol):
 class Filter(Protocol):
     """The occupancy filter: per cell a mean occupancy and a variance whose meaning it states.
 
-    It is built for the run's grid (``context.grid``) and addresses cells by flat index.
+    It keeps its state over the map's cells (``context.store``, a :class:`radarmap.BlockStore`:
+    ``store.layers(...)`` grow with the map) and addresses them by flat pool index.
     """
 
     def update(self, measurements: CellMeasurements) -> None:

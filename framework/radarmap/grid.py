@@ -25,7 +25,7 @@ import mmap
 import os
 import platform
 import resource
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +78,10 @@ class GridSpec:
         check_range("block_cells", self.block_cells, low=4, high=1024)
         if self.max_memory_gb is not None:
             check_range("max_memory_gb", self.max_memory_gb, low=0.0, low_open=True)
+        for name in ("resolution_m", "max_memory_gb"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ParameterError(name, f"must be finite, got {value!r}")
         if self.size_m is None:
             if self.origin_m is not None:
                 raise ParameterError("origin_m", "places a bounded grid: give size_m with it, or neither "
@@ -86,12 +90,12 @@ class GridSpec:
         if len(self.size_m) != 2:
             raise ParameterError("size_m", f"must have two entries (x, y), got {self.size_m!r}")
         for axis, size in zip("xy", self.size_m):
-            if not size > 0:
-                raise ParameterError("size_m", f"must be positive, got {size!r} for {axis}")
+            if not (size > 0 and math.isfinite(size)):
+                raise ParameterError("size_m", f"must be positive and finite, got {size!r} for {axis}")
         if self.origin_m is None:
             object.__setattr__(self, "origin_m", (-self.size_m[0] / 2.0, -self.size_m[1] / 2.0))
-        elif len(self.origin_m) != 2:
-            raise ParameterError("origin_m", f"must have two entries (x, y), got {self.origin_m!r}")
+        elif len(self.origin_m) != 2 or not all(math.isfinite(v) for v in self.origin_m):
+            raise ParameterError("origin_m", f"must be two finite numbers (x, y), got {self.origin_m!r}")
         object.__setattr__(self, "size_m", tuple(float(v) for v in self.size_m))
         object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
         if self.shape[0] * self.shape[1] > MAX_DENSE_CELLS:
@@ -117,6 +121,8 @@ class GridSpec:
 
     @property
     def n_cells(self) -> int:
+        """Cells of a bounded grid."""
+        self._require_bounds("n_cells")
         return self.shape[0] * self.shape[1]
 
     def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
@@ -129,6 +135,7 @@ class GridSpec:
 
     def extent_m(self) -> tuple[float, float, float, float]:
         """``(x_min, x_max, y_min, y_max)`` of the grid, for plotting."""
+        self._require_bounds("extent_m")
         n_y, n_x = self.shape
         x0, y0 = self.origin_m
         return x0, x0 + n_x * self.resolution_m, y0, y0 + n_y * self.resolution_m
@@ -190,6 +197,10 @@ class PoolArray:
             return np.empty((1024, *self.row_shape), dtype=self.dtype)
         return np.frombuffer(region, dtype=self.dtype).reshape(rows, *self.row_shape)
 
+    def __reduce__(self) -> tuple:
+        # the rows in use, not the reservation behind them
+        return _pool_array, (self.dtype.str, self.row_shape, self.fill, self.values.copy())
+
     @property
     def n(self) -> int:
         """Rows in use."""
@@ -213,6 +224,12 @@ class PoolArray:
         return self.values
 
 
+def _pool_array(dtype: str, row_shape: tuple[int, ...], fill: Any, values: np.ndarray) -> PoolArray:
+    array = PoolArray(dtype, row_shape, fill, reserve_bytes=max(values.nbytes, 1))
+    array.resize(values.shape[0])[:] = values
+    return array
+
+
 class Layers:
     """Per-cell arrays over a store's pool, by name: ``layers.log_odds`` is the current array.
 
@@ -223,10 +240,10 @@ class Layers:
         object.__setattr__(self, "_arrays", arrays)
 
     def __getattr__(self, name: str) -> np.ndarray:
-        try:
-            return self._arrays[name].values
-        except KeyError:
-            raise AttributeError(name) from None
+        arrays = self.__dict__.get("_arrays")                  # absent while copy or pickle builds one
+        if arrays is None or name not in arrays:
+            raise AttributeError(name)
+        return arrays[name].values
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"layer {name!r}: assign into the array (layers.{name}[cells] = ...)")
@@ -406,6 +423,10 @@ class BlockStore:
         b, res = self.block_shape[0], self.spec.resolution_m
         coords = self.block_coordinates if self.n_blocks else np.zeros((1, 2), dtype=np.int64)
         lo, hi = coords.min(axis=0), coords.max(axis=0) + 1
+        cells = int(np.prod((hi - lo) * b))
+        if cells > MAX_DENSE_CELLS:
+            raise MemoryLimitError(f"grid: the map's bounding box of {cells} cells is more than the {MAX_DENSE_CELLS} "
+                                   "radarmap lays out as one array")
         size = tuple(float((h - low) * b * res) for low, h in zip(lo, hi))
         origin = tuple(float(low * b * res) + a for low, a in zip(lo, self.anchor_m))
         return GridSpec(resolution_m=res, size_m=size, origin_m=origin)
@@ -431,6 +452,7 @@ class BlockStore:
             return values.reshape(self.block_shape).copy()
         b = self.block_shape[0]
         n_y, n_x = self.map_spec().shape
+        self.check_memory(n_y * n_x * values.itemsize, "the map laid out on its bounding box")
         out = np.full((n_y // b, b, n_x // b, b), fill, dtype=values.dtype)
         if self.n_blocks:
             rel = self.block_coordinates - self.block_coordinates.min(axis=0)
@@ -456,6 +478,7 @@ class BlockStore:
         tuple of ndarray, each shape (n_y, n_x) of :meth:`map_spec`
         """
         n_y, n_x = self.map_spec().shape
+        self.check_memory(n_y * n_x * sum(np.asarray(f).itemsize for f in fills), "the map laid out on its bounding box")
         outs = [np.full((n_y, n_x), fill) for fill in fills]
         if self.bounds is not None:                 # one block, laid out row-major already
             for first in range(0, self.n_cells, chunk_cells):
@@ -473,12 +496,6 @@ class BlockStore:
             for out, values in zip(outs, layers):
                 out.reshape(n_y // b, b, n_x // b, b)[rel[:, 1], :, rel[:, 0], :] = values.reshape(-1, b, b)
         return tuple(outs)
-
-    def blocks(self, values: np.ndarray) -> Iterator[tuple[int, int, np.ndarray]]:
-        """Each allocated block's values: ``(bx, by, array of shape block_shape)``, in slot order."""
-        for slot, (bx, by) in enumerate(self.block_coordinates):
-            start = slot * self.cells_per_block
-            yield int(bx), int(by), values[start:start + self.cells_per_block].reshape(self.block_shape)
 
     # --- state over the pool -----------------------------------------------------------------
 
@@ -557,6 +574,8 @@ class BlockStore:
         names = {key.partition("/")[2] for key in state if key.startswith("state/")}
         if names != set(self._arrays):
             raise ValueError(f"the checkpoint's map state holds {sorted(names)}, the map {sorted(self._arrays)}")
+        self.check_memory(sum(np.asarray(v).nbytes for k, v in state.items() if k.startswith("state/")),
+                          "restoring the checkpoint's map")
         if self.bounds is None:
             self._blocks.resize(0)
             self._keys = np.empty(0, dtype=np.int64)

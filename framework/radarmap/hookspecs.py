@@ -96,7 +96,7 @@ def radarmap_likelihoods() -> Iterable[type]:
 def radarmap_filters() -> Iterable[type]:
     """Return occupancy filter classes, selectable as ``filter.type``.
 
-    A filter is built for the run's grid (``context.grid``) and satisfies
+    A filter keeps its state over the map's cells (``context.store``) and satisfies
     :class:`radarmap.components.Filter`: ``update(measurements)``, ``mean_at(cells)`` and
     ``map() -> OccupancyMap`` (a mean occupancy and a variance whose meaning it states). One
     whose state is not in plain attributes is :class:`~radarmap.components.Checkpointable`.

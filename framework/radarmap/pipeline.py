@@ -65,6 +65,8 @@ class Pipeline:
         self.observers = list(observers)
         self.output_dir = output_dir
         self.summary = RunSummary()
+        #: called with each scan before any stage sees it (a run keeps the states to go back to)
+        self.scan_starting: Callable[[Scan], None] | None = None
         self._info: RunInfo | None = None
         self._origins: dict[int, Any] = {}
 
@@ -112,6 +114,8 @@ class Pipeline:
             scan = self._stage("source", timings, None, next, scans, None)
             if scan is None:
                 break
+            if self.scan_starting is not None:
+                self.scan_starting(scan)
             # whiten: measured power to unit-scale exponential power
             power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power, scan.ranges_m)
             # detect: the decision per bin, with its threshold and noise estimate

@@ -58,6 +58,8 @@ def project_to_grid(
         Cells holding bin centres first, then the cells crossed by beams, each part in
         lattice order (by row, then column), ``cells`` flat indices into the store's pool.
     """
+    if isinstance(grid, GridSpec) and not grid.bounded:
+        raise ValueError("project_to_grid: a growing grid's cells are a store's; pass the BlockStore")
     store = grid if isinstance(grid, BlockStore) else BlockStore(grid)
     bins = _BinValues(scan.power.shape, detections, likelihoods)
     poses = scan.poses_per_azimuth()

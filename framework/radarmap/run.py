@@ -8,6 +8,7 @@ run leaves the output folder as it was.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import platform
@@ -21,7 +22,9 @@ import numpy as np
 
 from .checkpoint import (
     CHECKPOINT_FILE,
+    SLOTS,
     Checkpoint,
+    component_state,
     read_checkpoint,
     restore,
     write_checkpoint,
@@ -248,23 +251,45 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     if resume is not None:
         restore(pipeline, resume)
         skip = 0 if isinstance(pipeline.source, LiveSource) and pipeline.source.live else resume.scans_yielded
+    # the states of the components a scan changes before the map grows (the filter grows the
+    # map before it changes), to checkpoint as of the start of a scan that hits the memory limit
+    starting: dict[str, dict[str, Any]] = {}
+
+    def scan_starting(scan) -> None:
+        starting.update({slot: copy.deepcopy(component_state(getattr(pipeline, slot))) for slot in SLOTS
+                         if slot != "filter"})
+
+    def stop_at_the_limit(exc: MemoryLimitError, during_scan: bool) -> MemoryLimitError:
+        assembly.output_dir.mkdir(parents=True, exist_ok=True)
+        if during_scan:
+            write_checkpoint(checkpoint_path, pipeline, config, config_file,
+                             scans_yielded=pipeline.source.n_scans_yielded - 1, states=starting)
+        else:
+            write_checkpoint(checkpoint_path, pipeline, config, config_file)
+        return MemoryLimitError(f"{exc}. Stopped after {pipeline.summary.scans_processed} scans with a "
+                                f"checkpoint: radarmap run --resume {assembly.output_dir} "
+                                f"--set {RESUMABLE_OVERRIDE}=N goes on")
+
+    if config is not None:
+        pipeline.scan_starting = scan_starting
     try:
         summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
                                after_step=save_checkpoint if checkpoint_every is not None else None)
     except MemoryLimitError as exc:
         if config is None:
             raise
-        # the scan that hit the limit changed no filter state: the checkpoint is taken before it
-        assembly.output_dir.mkdir(parents=True, exist_ok=True)
-        write_checkpoint(checkpoint_path, pipeline, config, config_file,
-                         scans_yielded=pipeline.source.n_scans_yielded - 1)
-        raise MemoryLimitError(f"{exc}. Stopped after {pipeline.summary.scans_processed} scans with a "
-                               f"checkpoint: radarmap run --resume {assembly.output_dir} "
-                               f"--set {RESUMABLE_OVERRIDE}=N goes on") from None
+        raise stop_at_the_limit(exc, during_scan=True) from None
+    finally:
+        pipeline.scan_starting = None
     if summary.scans_processed == 0:
         raise DataError(f"source {getattr(pipeline.source, 'name', '')!r} yielded no scans; nothing to map")
     peak_mapping = peak_resident_bytes()
-    occupancy_map = pipeline.filter.map()
+    try:
+        occupancy_map = pipeline.filter.map()
+    except MemoryLimitError as exc:
+        if config is None:
+            raise
+        raise stop_at_the_limit(exc, during_scan=False) from None
     truth = pipeline.source.ground_truth(occupancy_map.spec) if isinstance(pipeline.source, HasGroundTruth) else None
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
 

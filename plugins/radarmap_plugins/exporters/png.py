@@ -244,7 +244,9 @@ def _overview_extent_m(occupancy_map: OccupancyMap, k: int, reduced_shape: tuple
     return x0, x0 + reduced_shape[1] * k * cell_m, y0, y0 + reduced_shape[0] * k * cell_m
 
 
-def _scale_text(k: int, resolution_m: float) -> str:
+def _scale_text(k: int, resolution_m: float, upsample: int = 1) -> str:
+    if upsample > 1:
+        return f"{upsample} x {upsample} pixels = 1 cell ({resolution_m:g} m)"
     if k == 1:
         return f"1 pixel = 1 cell ({resolution_m:g} m)"
     return f"overview: 1 pixel = {k} x {k} cells ({k * resolution_m:g} m)"
@@ -272,5 +274,5 @@ def _png_metadata(occupancy_map: OccupancyMap, layer: str, k: int, upsample: int
         "data_box_px": list(box),
         "data_extent_m": list(extent_m),
     }
-    description = f"radarmap {layer}: {_scale_text(k, spec.resolution_m)}; reduction: {reduction}"
+    description = f"radarmap {layer}: {_scale_text(k, spec.resolution_m, upsample)}; reduction: {reduction}"
     return {"Description": description, PNG_METADATA_KEY: json.dumps(record)}

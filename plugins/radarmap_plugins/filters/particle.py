@@ -21,10 +21,11 @@ class ParticleFilter:
     ``full`` is the paper's mixing of N particles with M likelihood samples. The reported
     variance is the weighted variance of the particles: how uncertain P(occupied) remains given
     the uncertainty of the likelihoods. Particles live only for cells a scan has observed
-    (cells x particles), float64 and stored as the smaller of p and 1 - p (see
+    (cells x particles), float32 and stored as the smaller of p and 1 - p (see
     :mod:`.particle_kernels`), so that a cell certain after many detections or misses can still
-    be brought back by the opposite evidence; weights float32. The randomness comes from the
-    run's seed alone.
+    be brought back by the opposite evidence (float32 keeps 1e-38 at either end; the test that
+    forty misses undo five strong detections goes to 1e-26); weights float32. The randomness
+    comes from the run's seed alone.
     """
 
     name: ClassVar[str] = "particle"
@@ -62,7 +63,7 @@ class ParticleFilter:
         self.rng = context.rng
         n = params.n_particles
         # rows of particles and weights for the cells observed so far; each cell its row or -1
-        self.cells = self.store.layers(self.name, row=(np.int64, -1), observations=(np.int32, 0))
+        self.cells = self.store.layers(self.name, row=(np.int32, -1), observations=(np.int32, 0))
         self._particles = self.store.rows(f"{self.name}.particles", np.float32, (n,), 0.5)
         self._weights = self.store.rows(f"{self.name}.weights", np.float32, (n,), 1.0 / n)
 
