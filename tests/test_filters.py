@@ -80,10 +80,12 @@ def test_particle_filter_without_likelihood_uncertainty_is_the_binary_bayes_filt
     steps = history(11, uncertain=False)
     mean, variance = run(make("particle", n_cells=50, n_particles=64, mixing=mixing), steps)
     bayes_mean, _ = run(make("binary_bayes", n_cells=50, clamp_min=None, clamp_max=None), steps)
-    # particles are float32, stored as min(p, 1 - p): each step rounds that by at most 2^-24
-    # of itself, and Bayes steps scale the odds, so n steps leave at most (n + 1) 2^-24 of it
+    np.testing.assert_allclose(mean, bayes_mean, rtol=1e-12)
+    # float32 particles, stored as min(p, 1 - p): each step rounds that by at most 2^-24 of
+    # itself, and Bayes steps scale the odds, so n steps leave at most (n + 1) 2^-24 of it
+    single, _ = run(make("particle", n_cells=50, n_particles=64, mixing=mixing, storage="float32"), steps)
     bound = (len(steps) + 1) * 2.0**-24 * np.minimum(bayes_mean, 1.0 - bayes_mean)
-    assert np.all(np.abs(mean - bayes_mean) <= bound)
+    assert np.all(np.abs(single - bayes_mean) <= bound)
     np.testing.assert_allclose(variance, 0.0, atol=1e-10)
 
 

@@ -21,11 +21,10 @@ class ParticleFilter:
     ``full`` is the paper's mixing of N particles with M likelihood samples. The reported
     variance is the weighted variance of the particles: how uncertain P(occupied) remains given
     the uncertainty of the likelihoods. Particles live only for cells a scan has observed
-    (cells x particles), float32 and stored as the smaller of p and 1 - p (see
-    :mod:`.particle_kernels`), so that a cell certain after many detections or misses can still
-    be brought back by the opposite evidence (float32 keeps 1e-38 at either end; the test that
-    forty misses undo five strong detections goes to 1e-26); weights float32. The randomness
-    comes from the run's seed alone.
+    (cells x particles), float64 (or float32: ``storage``) and stored as the smaller of p and
+    1 - p (see :mod:`.particle_kernels`), so that a cell certain after many detections or misses
+    can still be brought back by the opposite evidence; weights float32. The randomness comes
+    from the run's seed alone.
     """
 
     name: ClassVar[str] = "particle"
@@ -44,6 +43,11 @@ class ParticleFilter:
         prior : "half" or "uniform"
             Every particle at 0.5 (method.md's default), or drawn from U(0, 1) (the paper's
             experiment).
+        storage : "float64" or "float32"
+            The particles' type. float32 halves their memory (800 bytes an observed cell at
+            N = 100 with the weights, against 1200), but keeps only 1e-38 at either end: on the
+            car park (tests/test_experiment2.py) cells seen a hundred times reach the floor and
+            tie, and ROC AUC falls from 0.754 to 0.540, so float64 is the default.
         """
 
         n_particles: int = 100
@@ -51,6 +55,7 @@ class ParticleFilter:
         n_likelihood_samples: int = 10
         resample_below: float = 0.5
         prior: Literal["half", "uniform"] = "half"
+        storage: Literal["float64", "float32"] = "float64"
 
         def __post_init__(self) -> None:
             check_range("n_particles", self.n_particles, low=1, high=100_000)
@@ -64,7 +69,7 @@ class ParticleFilter:
         n = params.n_particles
         # rows of particles and weights for the cells observed so far; each cell its row or -1
         self.cells = self.store.layers(self.name, row=(np.int32, -1), observations=(np.int32, 0))
-        self._particles = self.store.rows(f"{self.name}.particles", np.float32, (n,), 0.5)
+        self._particles = self.store.rows(f"{self.name}.particles", np.dtype(params.storage), (n,), 0.5)
         self._weights = self.store.rows(f"{self.name}.weights", np.float32, (n,), 1.0 / n)
 
     @property
