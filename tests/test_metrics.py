@@ -73,6 +73,31 @@ def test_uncertainty_correlation():
     assert math.isnan(uncertainty_correlation(np.ones(50), error))
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_ranks_and_spearman_equal_scipy_with_ties(seed):
+    from scipy import stats
+
+    from radarmap.metrics import average_ranks
+
+    rng = np.random.default_rng(seed)
+    a, b = np.round(rng.random(5000), 2), np.round(rng.normal(size=5000), 1)
+    b[::7] = a[::7]                      # correlated, with ties in both
+    np.testing.assert_array_equal(average_ranks(a), stats.rankdata(a))
+    assert uncertainty_correlation(a, b) == pytest.approx(stats.spearmanr(a, b).statistic, abs=1e-12)
+
+
+def test_auc_equals_the_rank_sum_on_a_large_tied_sample():
+    from scipy import stats
+
+    rng = np.random.default_rng(7)
+    scores = np.round(rng.beta(2, 5, 200_000), 3)
+    labels = rng.random(scores.size) < scores
+    n_pos = labels.sum()
+    n_neg = labels.size - n_pos
+    mann_whitney = (stats.rankdata(scores)[labels].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg)
+    assert roc_auc(scores, labels) == pytest.approx(mann_whitney, abs=1e-12)
+
+
 def test_evaluate_scores_only_observed_scorable_cells():
     grid = GridSpec(resolution_m=1.0, size_m=(4.0, 1.0))
     truth = GroundTruth(grid, np.array([[True, True, False, False]]), np.array([[True, False, True, True]]))

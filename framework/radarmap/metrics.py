@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import spatial, stats
+from scipy import spatial
 
 from .mapio import resample_truth
 from .types import GroundTruth, OccupancyMap
@@ -20,37 +20,68 @@ LOG_LOSS_EPS = 1e-6
 OCCUPIED_THRESHOLD = 0.65
 
 
+def _descending_counts(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """True and false positives above each distinct score threshold, from the highest down.
+
+    One sort serves ROC AUC, average precision and the ROC curve; no temporary is larger
+    than one integer per score.
+
+    Returns
+    -------
+    tp, fp : ndarray of int64, shape (n_thresholds,)
+        Cumulative counts of occupied and free cells with a score at or above each threshold.
+    """
+    order = np.argsort(scores)[::-1]      # ties in any order: only a tie group's totals count
+    ordered = scores[order]
+    hits = labels[order]
+    del order
+    last_of_each = np.flatnonzero(ordered[1:] != ordered[:-1])
+    del ordered
+    last_of_each = np.append(last_of_each, hits.size - 1)
+    tp = np.cumsum(hits, dtype=np.int64)[last_of_each]
+    return tp, (last_of_each + 1) - tp
+
+
+def _auc_of(tp: np.ndarray, fp: np.ndarray) -> float:
+    """Mann-Whitney U with ties half, from the counts of :func:`_descending_counts`, exactly.
+
+    ``2 U = sum_k (fp_k - fp_{k-1}) (tp_k + tp_{k-1})`` in integers (the trapezoidal area
+    under the ROC curve).
+    """
+    tp, fp = np.r_[0, tp], np.r_[0, fp]
+    twice_u = int(np.sum(np.diff(fp) * (tp[1:] + tp[:-1])))
+    return twice_u / (2 * int(tp[-1]) * int(fp[-1]))
+
+
+def _ap_of(tp: np.ndarray, fp: np.ndarray) -> float:
+    """Average precision from the counts of :func:`_descending_counts`."""
+    precision = tp / (tp + fp)
+    return float(np.sum(np.diff(np.r_[0, tp]) * precision) / tp[-1])
+
+
+def _as_scores(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(scores, dtype=float).ravel(), np.asarray(labels, dtype=bool).ravel()
+
+
 def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
     """Area under the ROC curve: P(score of an occupied cell > score of a free one), ties half.
 
-    Computed from the Mann-Whitney U statistic with average ranks. NaN if one class is empty.
+    The Mann-Whitney U statistic, counted in integers. NaN if one class is empty.
     """
-    scores = np.asarray(scores, dtype=float).ravel()
-    labels = np.asarray(labels, dtype=bool).ravel()
+    scores, labels = _as_scores(scores, labels)
     n_pos = int(labels.sum())
-    n_neg = labels.size - n_pos
-    if n_pos == 0 or n_neg == 0:
+    if n_pos == 0 or n_pos == labels.size:
         return math.nan
-    ranks = stats.rankdata(scores)
-    return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+    return _auc_of(*_descending_counts(scores, labels))
 
 
 def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     """Average precision: ``sum_n (R_n - R_{n-1}) P_n`` over the distinct score thresholds,
     from the highest down. NaN without occupied cells."""
-    scores = np.asarray(scores, dtype=float).ravel()
-    labels = np.asarray(labels, dtype=bool).ravel()
-    n_pos = int(labels.sum())
-    if n_pos == 0:
+    scores, labels = _as_scores(scores, labels)
+    if not labels.any():
         return math.nan
-    order = np.argsort(-scores, kind="stable")
-    s, y = scores[order], labels[order]
-    last_of_group = np.flatnonzero(np.r_[s[1:] != s[:-1], True])
-    tp = np.cumsum(y)[last_of_group]
-    fp = (last_of_group + 1) - tp
-    precision = tp / (tp + fp)
-    recall = tp / n_pos
-    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
+    return _ap_of(*_descending_counts(scores, labels))
 
 
 def brier_score(probability: np.ndarray, labels: np.ndarray) -> float:
@@ -61,9 +92,10 @@ def brier_score(probability: np.ndarray, labels: np.ndarray) -> float:
 
 def log_loss(probability: np.ndarray, labels: np.ndarray, eps: float = LOG_LOSS_EPS) -> float:
     """Mean negative log-likelihood, probabilities clipped to ``[eps, 1 - eps]``."""
-    p = np.clip(np.asarray(probability, dtype=float), eps, 1.0 - eps)
-    y = np.asarray(labels, dtype=bool)
-    return float(-np.mean(np.where(y, np.log(p), np.log1p(-p))))
+    p = np.asarray(probability, dtype=float)
+    likelihood = np.where(np.asarray(labels, dtype=bool), p, 1.0 - p)
+    np.clip(likelihood, eps, 1.0 - eps, out=likelihood)
+    return float(-np.mean(np.log(likelihood, out=likelihood)))
 
 
 def expected_calibration_error(probability: np.ndarray, labels: np.ndarray, n_bins: int = 10) -> float:
@@ -85,13 +117,53 @@ def rates_at(probability: np.ndarray, labels: np.ndarray, threshold: float) -> t
     return recall, fpr
 
 
+def average_ranks(values: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
+    """Ranks from 1, ties given the mean of the ranks they span (``scipy.stats.rankdata``).
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,)
+    out : ndarray of float64, shape (n,), optional
+        Where to write the ranks; may be ``values`` itself.
+
+    Returns
+    -------
+    ndarray of float64, shape (n,)
+    """
+    values = np.asarray(values, dtype=float).ravel()
+    n = values.size
+    index = np.int32 if n < 2**31 else np.int64          # a scored city is a few arrays of its cells
+    order = np.argsort(values).astype(index)
+    ordered = values[order]
+    starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]]).astype(index)
+    del ordered
+    bounds = np.append(starts, index(n))
+    del starts
+    midpoints = (bounds[:-1] + bounds[1:] + 1) / 2.0
+    counts = np.diff(bounds)
+    del bounds
+    ranks = np.empty(n) if out is None else out
+    ranks[order] = np.repeat(midpoints, counts)
+    return ranks
+
+
+def _spearman_consuming(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rho of two float64 arrays, overwriting both with their centred ranks."""
+    for values in (a, b):
+        average_ranks(values, out=values)
+        values -= values.mean()
+    return float(np.dot(a, b) / math.sqrt(np.dot(a, a) * np.dot(b, b)))
+
+
 def uncertainty_correlation(std: np.ndarray, abs_error: np.ndarray) -> float:
     """Spearman rank correlation between reported standard deviation and absolute error
-    (positive when the reported uncertainty is informative); NaN if either is constant."""
+    (positive when the reported uncertainty is informative); NaN if either is constant.
+
+    The Pearson correlation of the two :func:`average_ranks`, as ``scipy.stats.spearmanr``."""
     std, abs_error = np.asarray(std, dtype=float).ravel(), np.asarray(abs_error, dtype=float).ravel()
     if std.size < 3 or np.ptp(std) == 0 or np.ptp(abs_error) == 0:
         return math.nan
-    return float(stats.spearmanr(std, abs_error).statistic)
+    return _spearman_consuming(std.copy(), abs_error.copy())
 
 
 def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,17 +175,12 @@ def roc_curve(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.nd
         Starting at (0, 0) and ending at (1, 1); the trapezoidal area under them is
         :func:`roc_auc`. Empty arrays if one class is empty.
     """
-    scores = np.asarray(scores, dtype=float).ravel()
-    labels = np.asarray(labels, dtype=bool).ravel()
+    scores, labels = _as_scores(scores, labels)
     n_pos = int(labels.sum())
     n_neg = labels.size - n_pos
     if n_pos == 0 or n_neg == 0:
         return np.empty(0), np.empty(0)
-    order = np.argsort(-scores, kind="stable")
-    ordered, hits = scores[order], labels[order]
-    last_of_each = np.r_[np.flatnonzero(np.diff(ordered) != 0), ordered.size - 1]
-    tp = np.cumsum(hits)[last_of_each]
-    fp = (last_of_each + 1) - tp
+    tp, fp = _descending_counts(scores, labels)
     return np.r_[0.0, fp / n_neg], np.r_[0.0, tp / n_pos]
 
 
@@ -196,20 +263,24 @@ def evaluate(occupancy_map: OccupancyMap, truth: GroundTruth,
     scored = (occupancy_map.observations > 0) & truth.scorable
     p = occupancy_map.mean[scored]
     y = truth.occupied[scored]
+    n_pos = int(y.sum())
     recall, fpr = rates_at(p, y, threshold)
-    std = np.sqrt(np.maximum(occupancy_map.variance[scored], 0.0))
-    values = (
-        int(scored.sum()),
-        int(y.sum()),
-        roc_auc(p, y),
-        average_precision(p, y),
-        brier_score(p, y) if p.size else math.nan,
-        log_loss(p, y) if p.size else math.nan,
-        expected_calibration_error(p, y) if p.size else math.nan,
-        recall,
-        fpr,
-        uncertainty_correlation(std, np.abs(p - y)),
-    )
+    # one sort for ROC AUC and average precision; arrays freed as soon as they are spent, so
+    # that scoring a city-sized map needs a few arrays of its scored cells at a time
+    tp, fp = _descending_counts(p, y) if n_pos else (None, None)
+    auc = _auc_of(tp, fp) if 0 < n_pos < p.size else math.nan
+    ap = _ap_of(tp, fp) if n_pos else math.nan
+    del tp, fp
+    brier = brier_score(p, y) if p.size else math.nan
+    loss = log_loss(p, y) if p.size else math.nan
+    ece = expected_calibration_error(p, y) if p.size else math.nan
+    abs_error = np.abs(p - y)
+    del p
+    std = occupancy_map.variance[scored]
+    np.sqrt(np.maximum(std, 0.0, out=std), out=std)
+    spearman = (_spearman_consuming(std, abs_error)
+                if std.size >= 3 and np.ptp(std) > 0 and np.ptp(abs_error) > 0 else math.nan)
+    values = (int(scored.sum()), n_pos, auc, ap, brier, loss, ece, recall, fpr, spearman)
     return dict(zip(metric_names(threshold), values, strict=True))
 
 
