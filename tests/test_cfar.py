@@ -327,3 +327,66 @@ def test_the_so_term_by_horners_rule_equals_the_term_by_term_sum():
     fast, slow = theory._log_so_term(t, n1, n2), log_so_term_reference(t, n1, n2)
     assert np.array_equal(np.isneginf(fast), n2 == 0)
     np.testing.assert_allclose(fast[n2 > 0], slow[n2 > 0], rtol=1e-12, atol=1e-12)
+
+
+# -- the fused kernels against whole-array numpy ------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["ca", "os", "go", "so"])
+@pytest.mark.parametrize("data", ["float", "8-bit", "8-bit clipped"])
+@pytest.mark.parametrize("noise_floor", ["auto", None, 0.8])
+def test_detect_equals_whole_array_numpy_bit_for_bit(name, data, noise_floor):
+    from reference.cfar import detect_reference
+
+    rng = np.random.default_rng(11)
+    power = rng.exponential(1.0, (40, 300))
+    power[:, 100] += 80.0                         # a wall along every azimuth
+    if data != "float":
+        counts = np.clip(np.rint(10 * np.log10(power) / 0.5) + 40, 0, 255)
+        if data == "8-bit clipped":
+            counts = np.maximum(counts, 38)      # a clip level: ties at the bottom
+        power = 10 ** ((counts - 40) * 0.5 / 10)
+    d = detector(name, pfa=1e-3, n_train=12, n_guard=2, noise_floor=noise_floor, min_reference=4)
+    result = d.detect(power)
+    mask, threshold, noise, n_floored = detect_reference(d, power)
+    np.testing.assert_array_equal(result.noise_estimate, noise)
+    np.testing.assert_array_equal(result.threshold, threshold)
+    np.testing.assert_array_equal(result.mask, mask)
+    assert result.n_floored == n_floored
+
+
+@pytest.mark.parametrize("max_levels", [256, 1024])
+def test_histogram_ranking_equals_the_sorted_windows_at_every_rank_and_edge(max_levels):
+    from radarmap_plugins.detectors.levels import ordered_statistic_of_levels, quantize
+
+    rng = np.random.default_rng(5)
+    for n_bins, n_train, n_guard in [(300, 20, 2), (31, 6, 0), (17, 4, 3)]:
+        codes = rng.integers(0, max_levels, (25, n_bins))
+        levels_db = np.sort(rng.uniform(-20, 60, max_levels))
+        power = 10 ** (levels_db[codes] / 10)
+        quantized = quantize(power)
+        assert quantized is not None
+        codes_found, levels = quantized
+        np.testing.assert_array_equal(levels[codes_found], power)
+        assert np.all(np.diff(levels) > 0)
+        leading, lagging = window_sizes(n_bins, n_train, n_guard)
+        n = np.maximum(leading + lagging, 1)
+        for fraction in (0.0, 0.3, 0.75, 1.0):
+            rank_index = np.clip(np.rint(fraction * n).astype(int), 1, n) - 1
+            np.testing.assert_array_equal(
+                ordered_statistic_of_levels(codes_found, levels, n_train, n_guard, rank_index),
+                ordered_statistic(power, n_train, n_guard, rank_index))
+
+
+def test_quantize_gives_up_on_floating_point_data_and_keeps_signed_zero_apart():
+    from radarmap_plugins.detectors.levels import MAX_LEVELS, quantize
+
+    rng = np.random.default_rng(2)
+    assert quantize(rng.exponential(size=(10, 200))) is None
+    exactly_enough = rng.permutation(np.repeat(np.arange(MAX_LEVELS, dtype=float), 3)).reshape(3, -1)
+    assert quantize(exactly_enough)[1].size == MAX_LEVELS
+    assert quantize(exactly_enough, max_levels=MAX_LEVELS - 1) is None
+    zeros = np.array([[0.0, -0.0, 1.0, 0.0]])
+    codes, levels = quantize(zeros)
+    np.testing.assert_array_equal(levels[codes], zeros)
+    assert np.array_equal(np.signbit(levels[codes]), np.signbit(zeros))

@@ -74,3 +74,40 @@ def log_so_term_reference(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) ->
         log_term = gammaln(n1 + i) - gammaln(i + 1) - gammaln(n1) + i * np.log(a) - (n1 + i) * base
         terms.append(np.where(i < n2, log_term, -np.inf))
     return logsumexp(np.stack(terms), axis=0) if terms else np.full(factor.shape, -np.inf)
+
+
+def detect_reference(detector, power: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """A CFAR detector's decisions by whole-array numpy over the two-half window sums and the
+    sorted-window ordered statistic (the arithmetic the fused kernels must repeat bit for bit).
+
+    Returns
+    -------
+    mask, threshold, noise_estimate : ndarray, shape (n_azimuths, n_bins)
+    n_floored : int
+    """
+    from radarmap_plugins.detectors.windows import half_window_sums, ordered_statistic
+
+    g = detector.geometry(power.shape[1])
+    p = detector.params
+    if detector.name == "os":
+        noise = ordered_statistic(power, p.n_train, p.n_guard, g.rank_index)
+    else:
+        leading, lagging = half_window_sums(power, p.n_train, p.n_guard)
+        if detector.name == "ca":
+            noise = (leading + lagging) / np.maximum(g.n_reference, 1)
+        else:
+            lead_mean = leading / np.maximum(g.leading, 1)
+            lag_mean = lagging / np.maximum(g.lagging, 1)
+            pick = np.maximum if detector.name == "go" else np.minimum
+            noise = np.where(g.leading == 0, lag_mean,
+                             np.where(g.lagging == 0, lead_mean, pick(lead_mean, lag_mean)))
+    noise /= g.mean_of_statistic
+    floor = detector._floor(power)
+    n_floored = 0
+    if floor is not None:
+        low = noise < floor
+        n_floored = int(np.count_nonzero(low & g.tested))
+        noise[low] = floor
+    threshold = noise * (g.factor * g.mean_of_statistic)
+    threshold[:, ~g.tested] = np.inf
+    return power > threshold, threshold, noise, n_floored

@@ -23,7 +23,16 @@ import numpy as np
 from radarmap import BuildContext, ConfigError, Detections, check_range
 
 from . import cfar_theory as theory
-from .windows import half_window_sums, ordered_statistic, window_sizes
+from .decisions import decide
+from .levels import ordered_statistic_of_levels, quantize
+from .windows import (
+    CELL_AVERAGING,
+    GREATEST_OF,
+    SMALLEST_OF,
+    half_window_statistic,
+    ordered_statistic,
+    window_sizes,
+)
 
 #: Positive whitened values below this percentile set the "auto" noise floor.
 AUTO_FLOOR_PERCENTILE = 1.0
@@ -221,21 +230,12 @@ class CFARDetector:
             ``threshold_factor``.
         """
         g = self.geometry(power.shape[1])
-        noise = self._statistic(power, g)
-        noise /= g.mean_of_statistic
-        floor = self._floor(power)
-        n_floored = 0
-        if floor is not None:
-            low = noise < floor
-            n_floored = int(np.count_nonzero(low & g.tested))
-            if n_floored or low.any():
-                noise[low] = floor
-        threshold = noise * (g.factor * g.mean_of_statistic)
-        if not g.tested.all():
-            threshold[:, ~g.tested] = np.inf
+        power = np.ascontiguousarray(power, dtype=np.float64)
+        noise, threshold, mask, n_floored = decide(power, self._statistic(power, g), g.mean_of_statistic,
+                                                   g.factor, g.tested, self._floor(power))
         self.n_floored += n_floored
         return Detections(
-            mask=power > threshold,
+            mask=mask,
             threshold=threshold,
             noise_estimate=noise,
             n_reference=g.n_reference,
@@ -322,8 +322,7 @@ class CellAveragingCFAR(CFARDetector):
     Params = CFARDetector.Params
 
     def _statistic(self, power, g):
-        leading, lagging = half_window_sums(power, self.params.n_train, self.params.n_guard)
-        return (leading + lagging) / np.maximum(g.n_reference, 1)
+        return half_window_statistic(power, self.params.n_train, self.params.n_guard, CELL_AVERAGING)
 
     def _factors(self, g):
         return theory.ca_factor(self.params.pfa, g.n_reference)
@@ -381,6 +380,10 @@ class OrderedStatisticCFAR(CFARDetector):
         return k - 1
 
     def _statistic(self, power, g):
+        # 8-bit counts, whitened, have at most 256 values: rank by a sliding histogram of them
+        levels = quantize(power)
+        if levels is not None:
+            return ordered_statistic_of_levels(*levels, self.params.n_train, self.params.n_guard, g.rank_index)
         return ordered_statistic(power, self.params.n_train, self.params.n_guard, g.rank_index)
 
     def _factors(self, g):
@@ -410,12 +413,8 @@ class _HalfWindowCFAR(CFARDetector):
     Params = CFARDetector.Params
 
     def _statistic(self, power, g):
-        leading, lagging = half_window_sums(power, self.params.n_train, self.params.n_guard)
-        lead_mean = leading / np.maximum(g.leading, 1)
-        lag_mean = lagging / np.maximum(g.lagging, 1)
-        pick = np.maximum if self.greatest else np.minimum
-        # with one half empty (the first and last bins) the other half alone is the statistic
-        return np.where(g.leading == 0, lag_mean, np.where(g.lagging == 0, lead_mean, pick(lead_mean, lag_mean)))
+        kind = GREATEST_OF if self.greatest else SMALLEST_OF
+        return half_window_statistic(power, self.params.n_train, self.params.n_guard, kind)
 
     def _factors(self, g):
         solve = theory.go_factor if self.greatest else theory.so_factor

@@ -43,34 +43,94 @@ def window_sizes(n_bins: int, n_train: int, n_guard: int) -> tuple[np.ndarray, n
 RESUM = 32
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row_half_sums(row, n_train, n_guard, leading, lagging):
+    n_bins = row.size
+    lead = 0.0
+    lag = 0.0
+    for k in range(n_bins):
+        if k % RESUM == 0:
+            lead = 0.0
+            for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
+                lead += row[j]
+            lag = 0.0
+            for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
+                lag += row[j]
+        else:
+            # from bin k - 1 to k each window gains one cell and loses one, where they exist
+            if k - n_guard - 1 >= 0:
+                lead += row[k - n_guard - 1]
+            if k - n_guard - n_train - 1 >= 0:
+                lead -= row[k - n_guard - n_train - 1]
+            if k + n_guard <= n_bins - 1:
+                lag -= row[k + n_guard]
+            if k + n_guard + n_train <= n_bins - 1:
+                lag += row[k + n_guard + n_train]
+        # a running sum of non-negative values may round below zero; the true sum cannot
+        leading[k] = max(lead, 0.0)
+        lagging[k] = max(lag, 0.0)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _half_sums(power, n_train, n_guard, leading, lagging):
-    n_az, n_bins = power.shape
-    for a in range(n_az):
-        row = power[a]
-        lead = 0.0
-        lag = 0.0
+    for a in numba.prange(power.shape[0]):
+        _row_half_sums(power[a], n_train, n_guard, leading[a], lagging[a])
+
+
+#: :func:`half_window_statistic`'s statistics
+CELL_AVERAGING, GREATEST_OF, SMALLEST_OF = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _half_window_statistic(power, n_train, n_guard, kind, n_leading, n_lagging, out):
+    n_bins = power.shape[1]
+    for a in numba.prange(power.shape[0]):
+        leading = np.empty(n_bins)
+        lagging = np.empty(n_bins)
+        _row_half_sums(power[a], n_train, n_guard, leading, lagging)
+        row = out[a]
         for k in range(n_bins):
-            if k % RESUM == 0:
-                lead = 0.0
-                for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
-                    lead += row[j]
-                lag = 0.0
-                for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
-                    lag += row[j]
+            if kind == CELL_AVERAGING:
+                row[k] = (leading[k] + lagging[k]) / max(n_leading[k] + n_lagging[k], 1)
             else:
-                # from bin k - 1 to k each window gains one cell and loses one, where they exist
-                if k - n_guard - 1 >= 0:
-                    lead += row[k - n_guard - 1]
-                if k - n_guard - n_train - 1 >= 0:
-                    lead -= row[k - n_guard - n_train - 1]
-                if k + n_guard <= n_bins - 1:
-                    lag -= row[k + n_guard]
-                if k + n_guard + n_train <= n_bins - 1:
-                    lag += row[k + n_guard + n_train]
-            # a running sum of non-negative values may round below zero; the true sum cannot
-            leading[a, k] = max(lead, 0.0)
-            lagging[a, k] = max(lag, 0.0)
+                lead_mean = leading[k] / max(n_leading[k], 1)
+                lag_mean = lagging[k] / max(n_lagging[k], 1)
+                # with one half empty (the first and last bins) the other half alone is the statistic
+                if n_leading[k] == 0:
+                    row[k] = lag_mean
+                elif n_lagging[k] == 0:
+                    row[k] = lead_mean
+                elif kind == GREATEST_OF:
+                    row[k] = max(lead_mean, lag_mean)
+                else:
+                    row[k] = min(lead_mean, lag_mean)
+
+
+def half_window_statistic(power: np.ndarray, n_train: int, n_guard: int, kind: int) -> np.ndarray:
+    """The CA, GO or SO statistic of every bin, in one pass over the scan.
+
+    Parameters
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+        Whitened power, >= 0.
+    n_train, n_guard : int
+        Reference and guard cells on each side of the cell under test.
+    kind : int
+        :data:`CELL_AVERAGING` (the mean of both halves), :data:`GREATEST_OF` or
+        :data:`SMALLEST_OF` (the larger or smaller of the two half means; where one half is
+        empty, the other's mean).
+
+    Returns
+    -------
+    ndarray of float64, shape (n_azimuths, n_bins)
+        In the units of ``power``; equal bit for bit to the same arithmetic on
+        :func:`half_window_sums`. Rows are independent: the same for any number of threads.
+    """
+    power = np.ascontiguousarray(power, dtype=np.float64)
+    n_leading, n_lagging = window_sizes(power.shape[1], n_train, n_guard)
+    out = np.empty_like(power)
+    _half_window_statistic(power, n_train, n_guard, kind, n_leading, n_lagging, out)
+    return out
 
 
 def half_window_sums(power: np.ndarray, n_train: int, n_guard: int) -> tuple[np.ndarray, np.ndarray]:
@@ -151,15 +211,15 @@ def _select(a, na, b, nb, r):
     return best
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _ordered(power, n_train, n_guard, rank_index, out):
     # the leading and lagging windows are kept sorted apart (each slides by one cell per bin,
     # so each update moves half as many values as one window of both would); the ranked value
     # is then selected from the two
     n_az, n_bins = power.shape
-    lead = np.empty(n_train + 1)
-    lag = np.empty(n_train + 1)
-    for a in range(n_az):
+    for a in numba.prange(n_az):
+        lead = np.empty(n_train + 1)
+        lag = np.empty(n_train + 1)
         row = power[a]
         na, nb = 0, 0
         for j in range(n_guard + 1, min(n_guard + n_train, n_bins - 1) + 1):
