@@ -43,13 +43,15 @@ def test_swerling1_theta_d_is_the_detectors_curve_at_the_snr_estimate():
     snr_true[:, 30] = 20.0
     power = draw_power(snr_true, 1.0, 0.0, rng)
     detections = detector.detect(power)
-    estimator = radarmap.create("likelihood", "swerling1")
-    lik = estimator.estimate(power, detections, detector)
     s_hat = np.maximum(power / detections.noise_estimate - 1.0, 0.0)
-    np.testing.assert_allclose(lik.theta_d, detector.pd(s_hat, detections), rtol=1e-12)
     pd, slope = detector.pd_slope(s_hat, detections)
     relative = detector.noise_relative_variance(detections)
-    np.testing.assert_allclose(lik.theta_d_std, np.abs(slope) * (1 + s_hat) * np.sqrt(1 + relative), rtol=1e-12)
+    # the formula at every bin, and the tabulated curves (method.md 9) within 1e-9 of it
+    for pd_curve, tolerance in (("direct", {"rtol": 1e-12}), ("tabulated", {"rtol": 0, "atol": 1e-9})):
+        lik = radarmap.create("likelihood", {"type": "swerling1", "pd_curve": pd_curve}).estimate(
+            power, detections, detector)
+        np.testing.assert_allclose(lik.theta_d, detector.pd(s_hat, detections), **tolerance)
+        np.testing.assert_allclose(lik.theta_d_std, np.abs(slope) * (1 + s_hat) * np.sqrt(1 + relative), **tolerance)
     assert float(np.max(lik.theta_fa)) == 1e-4 and float(np.max(lik.theta_fa_std)) == 0.0
     # noise bins: S_hat ~ 0, so theta_d ~ theta_fa and a miss carries almost no evidence
     noise = ~detections.mask & (snr_true == 0)

@@ -31,6 +31,7 @@ from .components import (
     LiveSource,
     Reports,
     SkipsBadScans,
+    TabulatesPd,
     Validates,
 )
 from .config import packaged_configs, split_override
@@ -74,7 +75,7 @@ __all__ = [
     "BuildContext", "CellMeasurements", "Detections", "GridSpec", "GroundTruth", "Likelihoods",
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
     "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",
-    "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "Checkpointable",
+    "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "TabulatesPd", "Checkpointable",
 ]
 
 

@@ -272,6 +272,18 @@ class KnowsPdSlope(Protocol):
 
 
 @runtime_checkable
+class TabulatesPd(Protocol):
+    """A detector whose Swerling I curves are tabulated per window (method.md 9), for an
+    estimator that evaluates them at every bin in one pass."""
+
+    def pd_table(self, detections: Detections | None = None) -> Any:
+        """The tables for the bins of the scan of ``detections``: an object with
+        ``window_of_bin`` (n_bins,), ``pd``, ``pd_du``, ``pd_du2`` (n_windows, n_knots) on knots
+        ``u_step`` apart in ``u = log(1 + snr)`` (``radarmap_plugins.detectors.curves.PdTable``)."""
+        ...
+
+
+@runtime_checkable
 class Checkpointable(Protocol):
     """A component whose state is not in plain attributes saves and restores it itself.
 
@@ -289,4 +301,4 @@ class Checkpointable(Protocol):
 
 
 CAPABILITIES = (Validates, Reports, Describes, Closes, CountsScans, SkipsBadScans, LiveSource, HasGroundTruth,
-                LearnsFromMap, EstimatesNoise, KnowsPdSlope, Checkpointable)
+                LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable)

@@ -23,6 +23,7 @@ import numpy as np
 from radarmap import BuildContext, ConfigError, Detections, check_range
 
 from . import cfar_theory as theory
+from .curves import PdTable, tabulate
 from .decisions import decide
 from .levels import ordered_statistic_of_levels, quantize
 from .windows import (
@@ -118,6 +119,7 @@ class CFARDetector:
         self.pfa = params.pfa
         self.n_floored = 0
         self._geometries: dict[int, WindowGeometry] = {}
+        self._tables: dict[int, PdTable] = {}
         n = np.array([params.n_train])
         self._full_window = self._complete(n, n)
 
@@ -308,11 +310,42 @@ class CFARDetector:
         slope : ndarray, the same shape
             ``dPd / dS`` per unit of linear SNR, >= 0 (0 where not tested).
         """
-        g = self._window_of(detections)
+        return self._pd_slope_of(self._window_of(detections), snr)
+
+    def _pd_slope_of(self, g: WindowGeometry, snr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         one_plus = 1.0 + np.asarray(snr, dtype=float)
         x = g.factor / one_plus
         pd, slope = self._pfa_slope(x, g)
         return np.where(g.tested, pd, 0.0), np.where(g.tested, -slope * x / one_plus, 0.0)
+
+    def pd_table(self, detections: Detections | None = None) -> PdTable:
+        """The Swerling I curves of the scan's distinct windows, tabulated (method.md 9).
+
+        Parameters
+        ----------
+        detections : Detections or None
+            A scan this detector detected on, for its bins' own windows; None for the full
+            window alone.
+
+        Returns
+        -------
+        PdTable
+            One row per distinct window (cells on each side, rank), made once per scan length.
+        """
+        g = self._window_of(detections)
+        n_bins = g.n_reference.size
+        if n_bins not in self._tables:
+            keys = np.stack([g.leading, g.lagging, g.rank_index], axis=1)
+            _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+
+            def curve(snr: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+                one = [first[window]]
+                sub = WindowGeometry(*(getattr(g, f.name)[one] for f in dataclasses.fields(WindowGeometry)))
+                return self._pd_slope_of(sub, snr)
+
+            exact_slope = type(self)._pfa_slope is not CFARDetector._pfa_slope
+            self._tables[n_bins] = tabulate(curve, inverse.ravel(), first.size, exact_slope=exact_slope)
+        return self._tables[n_bins]
 
 
 class CellAveragingCFAR(CFARDetector):

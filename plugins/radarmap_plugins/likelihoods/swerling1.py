@@ -16,8 +16,11 @@ from radarmap import (
     KnowsPdSlope,
     Likelihoods,
     ParameterError,
+    TabulatesPd,
     check_range,
 )
+
+from .swerling1_kernels import estimate_rows
 
 #: With no detection to learn the targets' SNR from, the snr_prior mode assumes this (dB).
 FALLBACK_PRIOR_SNR_DB = 13.0
@@ -160,6 +163,10 @@ class Swerling1Likelihood:
             below ``empty_below``): a Beta-binomial count over their bins. Needs
             ``pfa_uncertainty``.
         empty_below : float
+        pd_curve : "tabulated" or "direct"
+            How each bin's Pd and slope are evaluated: from the detector's tabulated curves in
+            one compiled pass (within 1e-9 of its formula, method.md 9), where the detector
+            tabulates them (:class:`radarmap.TabulatesPd`); or by the formula at every bin.
         """
 
         non_detection: Literal["paper", "snr_prior"] = "paper"
@@ -168,6 +175,7 @@ class Swerling1Likelihood:
         pfa_uncertainty: float | None = None
         adapt_pfa: bool = False
         empty_below: float = 0.2
+        pd_curve: Literal["tabulated", "direct"] = "tabulated"
 
         def __post_init__(self) -> None:
             if self.pfa_uncertainty is not None:
@@ -219,29 +227,50 @@ class Swerling1Likelihood:
             per bin).
         """
         p = self.params
+        relative = detector.noise_relative_variance(detections) if isinstance(detector, EstimatesNoise) else 0.0
+        tested = np.broadcast_to(detections.tested, power.shape[-1:])
+        prior = strong = None
+        if p.non_detection == "snr_prior":
+            prior = self._prior(power, detections, detector, tested)
+            if p.shadow_snr_db is not None:
+                strong = 10.0 ** (p.shadow_snr_db / 10.0)
+        theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
+        if (p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd)
+                and np.shape(detections.noise_estimate) == power.shape):
+            theta_d, theta_d_std, informative = estimate_rows(
+                power, detections.noise_estimate, detections.mask, tested, detector.pd_table(detections),
+                relative, prior, strong)
+            return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
         snr = snr_estimate(power, detections.noise_estimate)
         theta_d, slope = pd_and_slope(detector, snr, detections)
-        relative = detector.noise_relative_variance(detections) if isinstance(detector, EstimatesNoise) else 0.0
         theta_d_std = np.abs(slope) * snr_std(snr, relative)
-        informative = np.broadcast_to(detections.tested, snr.shape)
-        if p.non_detection == "snr_prior":
+        informative = np.broadcast_to(tested, snr.shape)
+        if prior is not None:
             missed = ~detections.mask & informative
-            detected_snr = snr[detections.mask & informative]
-            prior_db = p.prior_snr_db if p.prior_snr_db is not None else (
-                10.0 * math.log10(max(float(np.median(detected_snr)), 1e-3)) if detected_snr.size
-                else FALLBACK_PRIOR_SNR_DB)
-            self.prior_snr_used.append(prior_db)
-            prior = np.full(snr.shape, 10.0 ** (prior_db / 10.0))
-            prior_pd, prior_slope = pd_and_slope(detector, prior, detections)
-            # the prior SNR is uncertain by its own size (first order)
-            theta_d = np.where(missed, prior_pd, theta_d)
-            theta_d_std = np.where(missed, np.abs(prior_slope) * prior, theta_d_std)
-            if p.shadow_snr_db is not None:
-                hidden = shadow(detections.mask, snr, 10.0 ** (p.shadow_snr_db / 10.0)) & missed
-                informative = informative & ~hidden
-        theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
+            theta_d = np.where(missed, prior[0], theta_d)
+            theta_d_std = np.where(missed, prior[1], theta_d_std)
+            if strong is not None:
+                informative = informative & ~(shadow(detections.mask, snr, strong) & missed)
         theta_d = np.clip(theta_d, 0.0, 1.0)
         return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
+
+    def _prior(self, power: np.ndarray, detections: Detections, detector: object,
+               tested: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """snr_prior: the Pd of missed bins and its spread, per bin of the row (n_bins,)."""
+        p = self.params
+        if p.prior_snr_db is not None:
+            prior_db = p.prior_snr_db
+        else:
+            detected = detections.mask & tested
+            noise = np.broadcast_to(detections.noise_estimate, power.shape)
+            detected_snr = snr_estimate(power[detected], noise[detected])
+            prior_db = (10.0 * math.log10(max(float(np.median(detected_snr)), 1e-3)) if detected_snr.size
+                        else FALLBACK_PRIOR_SNR_DB)
+        self.prior_snr_used.append(prior_db)
+        prior = np.full(power.shape[-1], 10.0 ** (prior_db / 10.0))
+        prior_pd, prior_slope = pd_and_slope(detector, prior, detections)
+        # the prior SNR is uncertain by its own size (first order)
+        return np.broadcast_to(prior_pd, prior.shape), np.abs(prior_slope) * prior
 
     def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
         """Count false alarms in the cells the map believed empty before this scan (adapt_pfa).
