@@ -303,3 +303,37 @@ def test_azimuth_lookup_agrees_with_a_brute_force_search():
         np.fill_diagonal(gaps, np.inf)
         half = gaps.min(axis=1)[index] / 2
         np.testing.assert_array_equal(within, distance.min(axis=1) <= half * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("case", ["non-uniform", "uniform", "partly informative", "window cut by bounds"])
+def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
+    from reference.projection import cells_of_bin_centres_reference
+
+    from radarmap.grid import BlockStore
+    from radarmap.projection import _BinValues, _cells_of_bin_centres, _Window
+
+    rng = np.random.default_rng(4)
+    n_az, n_bins = 90, 400
+    motion = np.cumsum(np.full((n_az, 3), [0.02, 0.01, 0.002]), axis=0) + [1.3, -0.7, 0.2]
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=0.05, azimuth_poses=motion)
+    mask = rng.random((n_az, n_bins)) < 0.05
+    # 8-bit-like likelihoods: many equal theta_d, so the strongest bin's ties matter
+    theta_d = np.round(rng.uniform(0.2, 0.9, (n_az, n_bins)), 2)
+    shape = (n_az, n_bins)
+    if case == "uniform":
+        lik = Likelihoods(np.array(0.7), np.array(0.0), np.array(1e-3), np.array(0.0), np.ones(1, bool))
+    else:
+        informative = rng.random(shape) < 0.8 if case == "partly informative" else np.ones(1, bool)
+        lik = Likelihoods(theta_d, rng.uniform(0, 0.1, shape), rng.uniform(1e-4, 1e-2, shape),
+                          np.full(shape, 1e-4), informative)
+    bounds = {"size_m": (9.0, 6.0), "origin_m": (-2.0, -3.0)} if case == "window cut by bounds" else {}
+    store = BlockStore(GridSpec(resolution_m=0.25, **bounds))
+    poses = scan.poses_per_azimuth()
+    window = _Window.of(scan, poses, store)
+    bins = _BinValues(shape, detections(mask), lik)
+    got = _cells_of_bin_centres(scan, poses, bins, window)
+    expected = cells_of_bin_centres_reference(scan, poses, bins, window)
+    np.testing.assert_array_equal(got[1], expected[1])
+    assert got[2:] == expected[2:]
+    for field in ("cells", "detected", "theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "n_bins"):
+        np.testing.assert_array_equal(getattr(got[0], field), getattr(expected[0], field))

@@ -29,6 +29,7 @@ import numpy as np
 
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
+from .projection_kernels import cells_of_bins, sums_per_cell
 from .se2 import wrap_angle
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
@@ -192,46 +193,29 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, windo
     n_x, n_y = window.n_x, window.n_y
     inv_res = 1.0 / window.resolution_m
     heading = poses[:, 2] + scan.azimuths_rad
-    ranges = scan.ranges_m.astype(np.float32)
-    # window coordinates of every bin centre, shape (n_azimuths, n_bins); float32 keeps a
-    # thousandth of a cell across any window
-    gx = np.multiply.outer((np.cos(heading) * inv_res).astype(np.float32), ranges)
-    gx += window.pose_x[:, None]
-    gy = np.multiply.outer((np.sin(heading) * inv_res).astype(np.float32), ranges)
-    gy += window.pose_y[:, None]
-    use = (gx >= window.lo_x) & (gx < window.lo_x + n_x) & (gy >= window.lo_y) & (gy < window.lo_y + n_y)
+    # window coordinates of every bin centre in float32 (a thousandth of a cell across any
+    # window), truncated to cells: every coordinate kept is non-negative
     n_informative = int(np.count_nonzero(bins.informative))
-    if n_informative < bins.informative.size:
-        use &= bins.informative
-    n_inside = int(np.count_nonzero(use))
-    # truncation is floor here: every coordinate kept is non-negative
-    flat = (gy[use].astype(np.intp) - window.lo_y) * n_x + (gx[use].astype(np.intp) - window.lo_x)
-
-    n_cells = n_x * n_y
-    counts = np.bincount(flat, minlength=n_cells)
+    cell, counts, n_inside = cells_of_bins(
+        (np.cos(heading) * inv_res).astype(np.float32), (np.sin(heading) * inv_res).astype(np.float32),
+        scan.ranges_m.astype(np.float32), window.pose_x, window.pose_y, window.lo_x, window.lo_y, n_x, n_y,
+        bins.informative if n_informative < bins.informative.size else None)
     cells = np.flatnonzero(counts)
     n_bins = counts[cells]
-
-    def cell_sum(values: np.ndarray) -> np.ndarray:
-        if np.ndim(values) == 0:
-            return n_bins * values
-        return np.bincount(flat, weights=values[use], minlength=n_cells)[cells]
-
-
-    detected = np.bincount(flat, weights=bins.mask[use], minlength=n_cells)[cells] > 0
-    log_q, fa_sensitivity = cell_sum(bins.log_keep), cell_sum(bins.fa_sensitivity)
+    shape = bins.shape
+    scalar_sums = np.ndim(bins.log_keep) == 0 and np.ndim(bins.fa_sensitivity) == 0
+    detected, log_q, fa_sensitivity, strongest = sums_per_cell(
+        cell, cells, counts.size, bins.mask, np.broadcast_to(bins.log_keep, shape),
+        np.broadcast_to(bins.fa_sensitivity, shape), np.broadcast_to(bins.theta_d, shape),
+        sum_values=not scalar_sums, strongest_score=not bins.uniform)
+    if np.ndim(bins.log_keep) == 0:
+        log_q = n_bins * bins.log_keep
+    if np.ndim(bins.fa_sensitivity) == 0:
+        fa_sensitivity = n_bins * bins.fa_sensitivity
     if bins.uniform:
         theta_d, theta_d_std, log_keep, fa_std = bins.theta_d, bins.theta_d_std, bins.log_keep, bins.theta_fa_std
     else:
-        # the strongest bin of each cell: highest theta_d (ties share the value, any one will do)
-        used = np.flatnonzero(use.ravel())
-        score = _value(bins.theta_d, used) * np.ones(used.size)
-        best = np.full(n_cells, -1.0)
-        np.maximum.at(best, flat, score)
-        chosen = np.flatnonzero(score == best[flat])
-        representative = np.empty(n_cells, dtype=np.intp)
-        representative[flat[chosen]] = chosen
-        strongest = used[representative[cells]]
+        # the strongest bin of each cell: highest theta_d (the last of equals)
         theta_d, theta_d_std = _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest)
         log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
     aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
@@ -286,7 +270,7 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
                       _value(bins.log_keep, strongest), bins.per_cell, _value(bins.theta_fa_std, strongest))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _span_totals(az, first, last, detected, informative, theta_d, log_keep, fa_sensitivity):
     """Per run of bins ``first..last`` (inclusive) of azimuth ``az``, over its informative bins:
     the bin count, detections, the sums of ``log(1 - theta_fa)`` and of the false-alarm
@@ -296,18 +280,21 @@ def _span_totals(az, first, last, detected, informative, theta_d, log_keep, fa_s
     count, n_detected = np.zeros(n_runs), np.zeros(n_runs)
     log_q, fa = np.zeros(n_runs), np.zeros(n_runs)
     best, best_score = np.empty(n_runs, dtype=np.int64), np.empty(n_runs)
-    for r in range(n_runs):
+    for r in numba.prange(n_runs):
         a = az[r]
+        # sums in locals, in the order of the bins (the outputs alias nothing the compiler can see)
+        c, d, q, f = 0.0, 0.0, 0.0, 0.0
         index, top = first[r], -np.inf
         for k in range(first[r], last[r] + 1):
             score = -1.0
             if informative[a, k]:
-                count[r] += 1.0
-                n_detected[r] += detected[a, k]
-                log_q[r] += log_keep[a, k]
-                fa[r] += fa_sensitivity[a, k]
+                c += 1.0
+                d += detected[a, k]
+                q += log_keep[a, k]
+                f += fa_sensitivity[a, k]
                 score = theta_d[a, k]
             if score > top:
                 index, top = k, score
+        count[r], n_detected[r], log_q[r], fa[r] = c, d, q, f
         best[r], best_score[r] = a * n_bins + index, top
     return count, n_detected, log_q, fa, best, best_score

@@ -1,0 +1,130 @@
+"""The compiled passes of :mod:`radarmap.projection` over a scan's bins.
+
+They repeat the whole-array arithmetic of ``tests/reference/projection.py`` bit for bit: the
+same float32 bin coordinates, the same truncation to cells, sums over a cell's bins in the
+order of the bins (row by row), and the strongest bin of a cell the last of its bins with the
+highest ``theta_d``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _cell_of_bin(cos_heading, sin_heading, ranges, pose_x, pose_y, lo_x, lo_y, n_x, n_y, informative,
+                 check_informative, cell):
+    # cos/sin_heading: float32 (n_az,), already divided by the cell size; ranges float32 (n_bins,)
+    n_az, n_bins = cell.shape
+    hi_x, hi_y = lo_x + n_x, lo_y + n_y
+    for a in numba.prange(n_az):
+        cx, cy, px, py = cos_heading[a], sin_heading[a], pose_x[a], pose_y[a]
+        for k in range(n_bins):
+            gx = np.float32(cx * ranges[k]) + px
+            gy = np.float32(cy * ranges[k]) + py
+            if gx >= lo_x and gx < hi_x and gy >= lo_y and gy < hi_y and (
+                    not check_informative or informative[a, k]):
+                cell[a, k] = (np.int64(gy) - lo_y) * n_x + (np.int64(gx) - lo_x)
+            else:
+                cell[a, k] = -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _count(cell, counts):
+    n_inside = 0
+    for c in cell.ravel():
+        if c >= 0:
+            counts[c] += 1
+            n_inside += 1
+    return n_inside
+
+
+@numba.njit(cache=True, nogil=True)
+def _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score,
+                detected, log_q, fa, best, strongest):
+    n_az, n_bins = cell.shape
+    for a in range(n_az):
+        for k in range(n_bins):
+            c = cell[a, k]
+            if c < 0:
+                continue
+            s = slot[c]
+            detected[s] |= mask[a, k]
+            if sum_values:
+                log_q[s] += log_keep[a, k]
+                fa[s] += fa_sensitivity[a, k]
+            if strongest_score:
+                score = theta_d[a, k]
+                if score >= best[s]:
+                    best[s] = score
+                    strongest[s] = a * n_bins + k
+
+
+def cells_of_bins(cos_heading, sin_heading, ranges, pose_x, pose_y, lo_x, lo_y, n_x, n_y, informative):
+    """The window cell of every bin centre, and the bins per cell.
+
+    Parameters
+    ----------
+    cos_heading, sin_heading : ndarray of float32, shape (n_azimuths,)
+        Direction of each beam in the map frame, divided by the cell size.
+    ranges : ndarray of float32, shape (n_bins,)
+        Bin centre ranges, metres.
+    pose_x, pose_y : ndarray of float32, shape (n_azimuths,)
+        Each azimuth's sensor position in cells from the window's corner.
+    lo_x, lo_y, n_x, n_y : int
+        The window.
+    informative : ndarray of bool, shape (n_azimuths, n_bins), or None
+        Bins left out where False (None: all are informative).
+
+    Returns
+    -------
+    cell : ndarray of int64, shape (n_azimuths, n_bins)
+        Window cell of each bin (row-major in the window), -1 for a bin outside it or left out.
+    counts : ndarray of int64, shape (n_y * n_x,)
+        Bins per window cell.
+    n_inside : int
+    """
+    shape = (cos_heading.size, ranges.size)
+    cell = np.empty(shape, dtype=np.int64)
+    check = informative is not None
+    _cell_of_bin(cos_heading, sin_heading, ranges, pose_x, pose_y, lo_x, lo_y, n_x, n_y,
+                 informative if check else np.ones((1, 1), dtype=np.bool_), check, cell)
+    counts = np.zeros(n_x * n_y, dtype=np.int64)
+    n_inside = _count(cell, counts)
+    return cell, counts, int(n_inside)
+
+
+def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d, *, sum_values, strongest_score):
+    """Per occupied cell: any detection, the sums of ``log_keep`` and ``fa_sensitivity`` over its
+    bins, and its strongest bin.
+
+    Parameters
+    ----------
+    cell : ndarray of int64, shape (n_azimuths, n_bins)
+        From :func:`cells_of_bins`.
+    cells : ndarray of intp, shape (m,)
+        The occupied window cells, ascending.
+    n_cells : int
+        Cells of the window.
+    mask, log_keep, fa_sensitivity, theta_d : ndarray, shape (n_azimuths, n_bins)
+        Per-bin values (broadcast views allowed).
+    sum_values, strongest_score : bool
+        Whether to sum the two false-alarm terms, and to find the strongest bins.
+
+    Returns
+    -------
+    detected : ndarray of bool, shape (m,)
+    log_q, fa_sensitivity : ndarray of float64, shape (m,)
+    strongest : ndarray of int64, shape (m,)
+        Flat (row-major) index of each cell's strongest bin.
+    """
+    slot = np.full(n_cells, -1, dtype=np.int64)
+    slot[cells] = np.arange(cells.size)
+    m = cells.size
+    detected = np.zeros(m, dtype=np.bool_)
+    log_q, fa = np.zeros(m), np.zeros(m)
+    best, strongest = np.full(m, -np.inf), np.zeros(m, dtype=np.int64)
+    _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score,
+                detected, log_q, fa, best, strongest)
+    return detected, log_q, fa, strongest

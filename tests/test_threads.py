@@ -1,0 +1,31 @@
+"""The ``threads`` setting: the compiled kernels' thread count, which never changes a result."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+import radarmap
+
+SHORT = ["source.max_scans=6", "detector.type=os", "detector.pfa=1e-6", "likelihood.type=swerling1",
+         "likelihood.non_detection=snr_prior", "filter.type=moment", "output.exporters=[]"]
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core")
+def test_a_run_maps_the_same_with_one_thread_and_with_two(tmp_path):
+    maps = [radarmap.run("default", overrides=[*SHORT, f"threads={n}"], out=tmp_path / str(n)).occupancy_map
+            for n in (1, 2)]
+    for field in ("mean", "variance", "observations"):
+        np.testing.assert_array_equal(getattr(maps[0], field), getattr(maps[1], field))
+
+
+def test_threads_is_checked_and_recorded(tmp_path):
+    with pytest.raises(radarmap.ConfigError, match="threads: must be a positive integer"):
+        radarmap.check("default", overrides=["threads=0"])
+    with pytest.raises(radarmap.ConfigError, match="threads"):
+        radarmap.check("default", overrides=["threads=two"])
+    report = radarmap.run("default", overrides=[*SHORT, "source.max_scans=1", "threads=1"], out=tmp_path)
+    assert report.record["config"]["threads"] == 1
+    assert "threads" not in radarmap.check("default")              # null: every core, not written
+    assert radarmap.check("default", overrides=["threads=2"])["threads"] == 2
