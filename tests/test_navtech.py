@@ -41,8 +41,10 @@ def from_file(path, **extra):
 
 
 def navtech(port: int, **extra):
+    """The source, with ``when_behind: block``: the emulator at rate 0 sends as fast as it is
+    read, and these tests expect every revolution (tests/test_live_source.py drops them)."""
     return build({"type": "navtech", "port": port, "read_timeout_s": 1.0, "backoff_s": 0.05,
-                  "start_fallback_s": 0.3, **extra})
+                  "start_fallback_s": 0.3, "when_behind": "block", **extra})
 
 
 def emulator(path, *, repeat=1, **options) -> Emulator:
@@ -78,7 +80,7 @@ def test_the_map_from_the_emulator_equals_the_map_from_the_log(log, tmp_path, ca
     with emulator(log) as emu:
         code = main(["run", str(log / "log.yaml"), "--quiet", "--out", str(tmp_path / "live"),
                      "--set", "source.type=navtech", "--set", f"source.port={emu.port}",
-                     "--set", f"source.max_scans={N_SCANS}"])
+                     "--set", f"source.max_scans={N_SCANS}", "--set", "source.when_behind=block"])
     assert code == 0, capsys.readouterr().err
     assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(tmp_path / "file"),
                  "--set", "source.poses=identity", "--set", "source.truth=null"]) == 0
@@ -88,6 +90,8 @@ def test_the_map_from_the_emulator_equals_the_map_from_the_log(log, tmp_path, ca
     record = json.loads((tmp_path / "live" / "run.json").read_text())
     assert record["reports"]["source"]["radar"] == f"127.0.0.1:{emu.port}"
     assert record["source"].startswith("navtech radar at")
+    assert record["reports"]["source"]["revolutions_dropped_behind"] == 0
+    assert record["latency_s"]["scans"] == N_SCANS
 
 
 def test_sixteen_bit_bins_arrive_as_sent(log):
@@ -213,6 +217,7 @@ def test_the_emulate_command_serves_radarmap_run(log, tmp_path):
         assert result.returncode == 0, result.stderr
         assert f"source    navtech radar at 127.0.0.1:{port}: {N_AZIMUTHS} azimuths" in result.stdout
         assert "processed 2 scans" in result.stdout
+        assert "latency   median " in result.stdout and "over 2 scans" in result.stdout
     finally:
         server.terminate()
         server.wait(10)

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import copy
 import time
+from array import array
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from .components import Closes, CountsScans, Describes, LearnsFromMap, Validates
@@ -30,6 +32,55 @@ from .types import BuildContext, RunInfo, RunSummary, Scan, StepResult
 #: The events observers are told of, in the order a run calls them, and the name of the
 #: argument (besides ``info``) that the event's hook ``radarmap_<event>`` receives.
 OBSERVER_ARGUMENTS = {"run_started": "info", "scan_done": "step", "run_finished": "summary"}
+#: Latencies kept for their median (70 hours of a radar at 4 Hz); the count and maximum cover all.
+MAX_LATENCIES = 1_000_000
+
+
+class Latencies:
+    """The latencies of a run's scans (see :attr:`radarmap.StepResult.latency_s`), in bounded memory.
+
+    Parameters
+    ----------
+    keep : int
+        Values kept for the median: the latest ``keep`` of them, 8 bytes each.
+
+    Attributes
+    ----------
+    count : int
+        Latencies added.
+    max_s, latest_s : float or None
+        The largest and the last latency added.
+    """
+
+    def __init__(self, keep: int = MAX_LATENCIES) -> None:
+        if keep < 1:
+            raise ValueError(f"keep: must be at least 1, got {keep}")
+        self.keep = keep
+        self.count = 0
+        self.max_s: float | None = None
+        self.latest_s: float | None = None
+        self._values = array("d")
+
+    def add(self, latency_s: float) -> None:
+        """Record one scan's latency, in seconds."""
+        if len(self._values) < self.keep:
+            self._values.append(latency_s)
+        else:
+            self._values[self.count % self.keep] = latency_s
+        self.count += 1
+        self.latest_s = latency_s
+        self.max_s = latency_s if self.max_s is None else max(self.max_s, latency_s)
+
+    @property
+    def median_s(self) -> float | None:
+        """The median of the latest ``keep`` latencies; None before the first."""
+        return float(np.median(np.frombuffer(self._values, dtype=float))) if self.count else None
+
+    def summary(self) -> dict[str, float | int] | None:
+        """``{"scans": n, "median": s, "max": s}`` as ``run.json`` records it; None if there is none."""
+        if not self.count:
+            return None
+        return {"scans": self.count, "median": round(self.median_s, 6), "max": round(self.max_s, 6)}
 
 
 class Pipeline:
@@ -53,7 +104,7 @@ class Pipeline:
 
     def __init__(self, source: Any, noise_model: Any, detector: Any, likelihood: Any, filter: Any,
                  store: BlockStore, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
-                 observers: Iterable[Any] = (), output_dir: Path | None = None) -> None:
+                 observers: Iterable[Any] = (), output_dir: Path | None = None, threads: int | None = None) -> None:
         self.source = source
         self.noise_model = noise_model
         self.detector = detector
@@ -64,7 +115,11 @@ class Pipeline:
         self.config = dict(config or {})
         self.observers = list(observers)
         self.output_dir = output_dir
+        #: threads of the compiled kernels (None: every core numba may use); results do not depend on it
+        self.threads = threads
         self.summary = RunSummary()
+        #: the latencies of the scans of the current (or last) iteration of :meth:`steps`
+        self.latencies = Latencies()
         #: called with each scan before any stage sees it (a run keeps the states to go back to)
         self.scan_starting: Callable[[Scan], None] | None = None
         self._info: RunInfo | None = None
@@ -101,8 +156,13 @@ class Pipeline:
     def steps(self, *, skip_scans: int = 0) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
 
-        ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward).
+        ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward). A
+        scan from a live source, which says when it arrived, has its latency measured after its
+        filter update (:attr:`StepResult.latency_s`, summed up in :attr:`latencies`).
         """
+        self.latencies = Latencies()
+        # numba's thread count is the calling thread's own setting
+        numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
         scans = iter(self.source)
         for done in range(skip_scans):
             if self._stage("source", {}, None, next, scans, None) is None:
@@ -132,9 +192,11 @@ class Pipeline:
                             self.filter.mean_at(measurements.cells))
             # update the occupancy filter
             self._stage("filter", timings, scan, self.filter.update, measurements)
+            # latency: from the arrival of the scan's last azimuth to the end of its update
+            latency_s = self._latency(scan)
 
             self._count(detections.mask, measurements)
-            step = StepResult(scan, detections, likelihoods, measurements, timings)
+            step = StepResult(scan, detections, likelihoods, measurements, timings, latency_s)
             self.notify("scan_done", step)
             yield step
 
@@ -187,6 +249,14 @@ class Pipeline:
         timings[stage] = timings.get(stage, 0.0) + elapsed
         self.summary.timings_s[stage] = self.summary.timings_s.get(stage, 0.0) + elapsed
         return result
+
+    def _latency(self, scan: Scan) -> float | None:
+        """Seconds since ``scan`` was complete at its source (the same monotonic clock), recorded."""
+        if scan.received_monotonic_s is None:
+            return None
+        latency_s = time.monotonic() - scan.received_monotonic_s
+        self.latencies.add(latency_s)
+        return latency_s
 
     def _count(self, mask: np.ndarray, measurements: Any) -> None:
         self.summary.scans_processed += 1
@@ -278,6 +348,9 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     seed = convert(data.get("seed", 0), int, "seed", None)
     if seed < 0:
         raise ConfigError(f"seed: must be a non-negative integer, got {seed}")
+    threads = None if data.get("threads") is None else convert(data["threads"], int, "threads", None)
+    if threads is not None and threads < 1:
+        raise ConfigError(f"threads: must be a positive integer (or null for every core), got {threads}")
     grid = params_from_mapping(GridSpec, _section(data, "grid"), "grid")
     output = params_from_mapping(OutputParams, _section(data, "output"), "output")
     registries = {kind.name: Registry(kind.name, host) for kind in SINGLE + LISTS}
@@ -295,7 +368,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
 
     parts: dict[str, Any] = {}
     entries: dict[str, ComponentEntry] = {}
-    effective: dict[str, Any] = {"seed": seed}
+    effective: dict[str, Any] = {"seed": seed, **({"threads": threads} if threads is not None else {})}
     for kind in SINGLE:
         entry, params = registries[kind.name].params(data[kind.key], kind.key, base_dir=config.base_dir)
         parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
@@ -328,7 +401,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
         elif plain[kind.name]:
             effective[kind.key] = plain[kind.name]
     pipeline = Pipeline(store=store, host=host, config=effective, observers=[*built["observer"], *observers],
-                        output_dir=out, **parts)
+                        output_dir=out, threads=threads, **parts)
     pipeline._origins = origins
     # components that depend on one another check the pairing now, before any data is read
     for component in [*parts.values(), *(c for kind in LISTS for c in built[kind.name])]:

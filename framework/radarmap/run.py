@@ -321,6 +321,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                                 for stage, seconds in summary.timings_s.items()},
         "wall_time_s": round(summary.wall_time_s, 6),
         "scans_per_second": round(processed / summary.wall_time_s, 3) if summary.wall_time_s > 0 else None,
+        # a live source's scans: from the arrival of the last azimuth to the end of the filter update
+        "latency_s": pipeline.latencies.summary(),
         "detections": summary.detections,
         "cell_updates": summary.cell_updates,
         "bins_inside_grid": summary.bins_inside_grid,

@@ -107,6 +107,10 @@ class Scan:
         Position of the scan in its source, counted from 0.
     label : str
         Where the scan came from (a file name), for messages.
+    received_monotonic_s : float or None
+        ``time.monotonic()`` when the scan was complete at the source (its last azimuth
+        arrived), for a live source; the pipeline measures the scan's latency from it. None
+        for a log.
     """
 
     power: np.ndarray
@@ -118,6 +122,7 @@ class Scan:
     azimuth_poses: np.ndarray | None = None
     index: int = 0
     label: str = ""
+    received_monotonic_s: float | None = None
 
     def __post_init__(self) -> None:
         label = self.label or f"scan {self.index}"
@@ -153,6 +158,8 @@ class Scan:
                              f"expected ({power.shape[0]}, 3)")
             if not np.all(np.isfinite(self.azimuth_poses)):
                 _fail(label, "azimuth_poses contains non-finite values")
+        if self.received_monotonic_s is not None and not math.isfinite(self.received_monotonic_s):
+            _fail(label, f"received_monotonic_s must be a finite time, got {self.received_monotonic_s!r}")
 
     @property
     def n_azimuths(self) -> int:
@@ -375,6 +382,10 @@ class StepResult:
         The stage outputs.
     timings_s : mapping of str to float
         Wall time of each stage for this scan.
+    latency_s : float or None
+        From the arrival of the scan's last azimuth (``scan.received_monotonic_s``) to the end
+        of its filter update, monotonic clock; None where the source does not say when the
+        scan arrived (a log).
     """
 
     scan: Scan
@@ -382,6 +393,7 @@ class StepResult:
     likelihoods: Likelihoods
     measurements: CellMeasurements
     timings_s: Mapping[str, float]
+    latency_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 import socket
+import threading
 import time
+from collections import deque
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-from radarmap import BuildContext, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
+from radarmap import (
+    BuildContext,
+    DataError,
+    ParameterError,
+    Pose2D,
+    Scan,
+    ScanSource,
+    SourceParams,
+    check_range,
+)
 from radarmap.formats import oxford
 
 from . import codec
@@ -19,6 +31,9 @@ from .counts import HighPrecisionCounts, counts_to_power
 _RECEIVE_BYTES = 65536
 _MAX_BACKOFF_S = 8.0
 _STOP_WAIT_S = 0.5
+#: the most revolutions ``queue_revolutions`` may hold (each up to 400 x 3768 x 2 bytes, 3 MB)
+MAX_QUEUE_REVOLUTIONS = 64
+WHEN_BEHIND = ("drop_oldest", "block")
 
 
 class ConnectionLost(Exception):
@@ -27,6 +42,124 @@ class ConnectionLost(Exception):
 
 class RadarStalled(Exception):
     """The radar sent no FFT data within the read timeout."""
+
+
+class _Halted(Exception):
+    """The consumer has stopped: the reader thread ends, quietly."""
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """A complete revolution, when the source had it, and the configuration it came under.
+
+    Attributes
+    ----------
+    revolution : Revolution
+    received_monotonic_s : float
+        ``time.monotonic()`` when its last azimuth arrived.
+    encoder_size : int
+        Encoder counts per turn.
+    bin_size_m : float
+        The radar's range bin size.
+    """
+
+    revolution: Revolution
+    received_monotonic_s: float
+    encoder_size: int
+    bin_size_m: float
+
+
+class RevolutionQueue:
+    """The bounded queue of complete revolutions between the socket reader and the pipeline.
+
+    One thread puts (the reader), one gets (the pipeline). When the queue is full,
+    ``when_behind`` decides: ``drop_oldest`` drops the oldest queued item and counts it in
+    :attr:`dropped`, so that the queue always holds the newest ones; ``block`` makes
+    :meth:`put` wait for room, losing nothing.
+
+    Parameters
+    ----------
+    capacity : int
+        Items the queue holds at most, at least 1.
+    when_behind : "drop_oldest" or "block"
+
+    Attributes
+    ----------
+    dropped : int
+        Items dropped to make room (``drop_oldest``).
+    peak : int
+        The most items the queue has held at once.
+    """
+
+    def __init__(self, capacity: int, when_behind: str = "drop_oldest") -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity: must be at least 1, got {capacity}")
+        if when_behind not in WHEN_BEHIND:
+            raise ValueError(f"when_behind: expected one of {', '.join(WHEN_BEHIND)}, got {when_behind!r}")
+        self.capacity = capacity
+        self.when_behind = when_behind
+        self.dropped = 0
+        self.peak = 0
+        self._items: deque = deque()
+        self._changed = threading.Condition()
+        self._finished = False
+        self._stopped = False
+        self._error: BaseException | None = None
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def put(self, item: object) -> bool:
+        """Queue ``item`` (the producer's side); False if the consumer has stopped.
+
+        With ``block``, waits while the queue is full; with ``drop_oldest``, never waits.
+        """
+        with self._changed:
+            while len(self._items) >= self.capacity and not self._stopped:
+                if self.when_behind == "drop_oldest":
+                    self._items.popleft()
+                    self.dropped += 1
+                else:
+                    self._changed.wait()
+            if self._stopped:
+                return False
+            self._items.append(item)
+            self.peak = max(self.peak, len(self._items))
+            self._changed.notify_all()
+            return True
+
+    def finish(self, error: BaseException | None = None) -> None:
+        """The producer has ended; ``error`` is raised by :meth:`get` once the queue is empty."""
+        with self._changed:
+            self._finished = True
+            self._error = error
+            self._changed.notify_all()
+
+    def get(self) -> object | None:
+        """The oldest item, waiting for one; None once the producer has finished.
+
+        Raises
+        ------
+        BaseException
+            The error the producer finished with, after the items queued before it.
+        """
+        with self._changed:
+            while not self._items and not self._finished:
+                self._changed.wait()
+            if self._items:
+                item = self._items.popleft()
+                self._changed.notify_all()
+                return item
+            if self._error is not None:
+                raise self._error
+            return None
+
+    def stop(self) -> None:
+        """The consumer's side: take no more items, and wake a producer waiting for room."""
+        with self._changed:
+            self._stopped = True
+            self._items.clear()
+            self._changed.notify_all()
 
 
 class NavtechSource(ScanSource):
@@ -40,6 +173,15 @@ class NavtechSource(ScanSource):
     radar's time. A revolution missing more than ``max_missing_azimuths`` azimuths, the first
     one joined mid-rotation and one cut by a lost connection are dropped and counted, never
     passed on.
+
+    A reader thread, started when iteration starts, reads the socket all the time into a
+    queue of at most ``queue_revolutions`` complete revolutions, so the radar's stream never
+    waits for the pipeline. When the pipeline is slower than the radar, ``when_behind:
+    drop_oldest`` drops the oldest queued revolution (counted in ``revolutions_dropped_behind``)
+    and the map keeps up with the newest ones; ``block`` stops reading until there is room
+    (nothing lost: for replaying a log through the emulator). Each scan carries the monotonic
+    time its last azimuth arrived (``received_monotonic_s``), from which the pipeline measures
+    its latency.
 
     A lost connection, and a stall (no FFT data for ``read_timeout_s``), are retried
     ``reconnect_attempts`` times with a doubling backoff from ``backoff_s``; bytes that break the
@@ -82,6 +224,11 @@ class NavtechSource(ScanSource):
             Range bin size; None takes the radar's configuration.
         max_payload_bytes : int
             Longest message accepted; a longer declared length is rejected, never allocated.
+        queue_revolutions : int
+            Complete revolutions the reader thread keeps for the pipeline, 1 to 64.
+        when_behind : "drop_oldest" or "block"
+            With the queue full: drop its oldest revolution (a live radar), or stop reading
+            until there is room (a log replayed through the emulator, without loss).
         """
 
         host: str = "127.0.0.1"
@@ -96,6 +243,8 @@ class NavtechSource(ScanSource):
         bins_big_endian: bool = True
         resolution_m: float | None = None
         max_payload_bytes: int = codec.MAX_PAYLOAD_BYTES
+        queue_revolutions: int = 2
+        when_behind: Literal["drop_oldest", "block"] = "drop_oldest"
 
         def __post_init__(self) -> None:
             super().__post_init__()
@@ -110,6 +259,10 @@ class NavtechSource(ScanSource):
             if self.resolution_m is not None:
                 check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
             check_range("max_payload_bytes", self.max_payload_bytes, low=1024, high=64 * 1024 * 1024)
+            check_range("queue_revolutions", self.queue_revolutions, low=1, high=MAX_QUEUE_REVOLUTIONS)
+            if self.when_behind not in WHEN_BEHIND:
+                raise ParameterError("when_behind", f"expected one of {', '.join(WHEN_BEHIND)}, "
+                                     f"got {self.when_behind!r}")
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         super().__init__(params, context=context)
@@ -124,6 +277,11 @@ class NavtechSource(ScanSource):
         self.started_with: int | None = None
         self._assembler: RevolutionAssembler | None = None
         self._description: str | None = None
+        self._halt = threading.Event()
+        self._queue: RevolutionQueue | None = None
+        self._reader: threading.Thread | None = None
+        self._dropped_behind = 0          # by the queues of earlier iterations
+        self._queue_peak = 0
 
     def describe(self) -> str:
         """Connect (if not yet) and say which radar answered, with its configuration."""
@@ -155,6 +313,8 @@ class NavtechSource(ScanSource):
             "reconnections": self.reconnections,
             "stalls": self.stalls,
             "revolutions_dropped": 0 if tally is None else tally.revolutions_dropped + tally.partial_revolutions,
+            "revolutions_dropped_behind": self.revolutions_dropped_behind,
+            "queue_peak_revolutions": max(self._queue_peak, 0 if self._queue is None else self._queue.peak),
             "azimuths_missing": 0 if tally is None else tally.azimuths_missing,
             "duplicate_rows": 0 if tally is None else tally.duplicate_rows,
             "messages_lost": self.messages_lost,
@@ -162,16 +322,70 @@ class NavtechSource(ScanSource):
             "bytes_skipped": self.bytes_skipped,
         }
 
+    @property
+    def revolutions_dropped_behind(self) -> int:
+        """Complete revolutions dropped because the pipeline was behind (``drop_oldest``)."""
+        return self._dropped_behind + (0 if self._queue is None else self._queue.dropped)
+
     def close(self) -> None:
+        """Stop and join the reader thread, then send stop (22) and close the connection."""
+        self._stop_reader()
         if self._session is not None:
             self._session.stop()
             self._session = None
+
+    # --- the reader thread ------------------------------------------------------------------
+
+    def _scans(self) -> Iterator[Scan]:
+        if self._session is None:
+            self._session = self._open()
+        queue = self._start_reader()
+        try:
+            while (arrival := queue.get()) is not None:
+                yield self._scan(arrival)
+        finally:
+            self.close()
+
+    def _start_reader(self) -> RevolutionQueue:
+        self._halt.clear()
+        self._queue = RevolutionQueue(self.params.queue_revolutions, self.params.when_behind)
+        self._reader = threading.Thread(target=self._read, args=(self._queue,), daemon=True,
+                                        name=f"navtech-reader {self.address}")
+        self._reader.start()
+        return self._queue
+
+    def _stop_reader(self) -> None:
+        if self._reader is None:
+            return
+        self._halt.set()
+        self._queue.stop()
+        self._reader.join()
+        self._reader = None
+        self._halt.clear()
+        self._dropped_behind += self._queue.dropped
+        self._queue_peak = max(self._queue_peak, self._queue.peak)
+        self._queue = None
+
+    def _read(self, queue: RevolutionQueue) -> None:
+        """The reader thread: every complete revolution into ``queue``, then the error, if any."""
+        error = None
+        try:
+            with closing(self._revolutions()) as revolutions:
+                for arrival in revolutions:
+                    if not queue.put(arrival):
+                        break
+        except _Halted:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - raised again by the consumer, as it was here
+            error = exc
+        finally:
+            queue.finish(error)
 
     # --- the session loop -------------------------------------------------------------------
 
     def _open(self) -> _Session:
         p = self.params
-        session = _Session(p, self.address)
+        session = _Session(p, self.address, self._halt)
         try:
             session.connect()
             config = session.wait_for_configuration()
@@ -197,10 +411,9 @@ class NavtechSource(ScanSource):
             self._assembler = RevolutionAssembler(config.azimuth_samples, config.encoder_size,
                                                   max_missing=self.params.max_missing_azimuths)
 
-    def _scans(self) -> Iterator[Scan]:
+    def _revolutions(self) -> Iterator[Arrival]:
+        """Every complete revolution, reconnecting as the parameters say (in the reader thread)."""
         p = self.params
-        if self._session is None:
-            self._session = self._open()
         failures = 0                     # consecutive sessions that ended without FFT data
         try:
             while True:
@@ -223,7 +436,8 @@ class NavtechSource(ScanSource):
                     if failures > p.reconnect_attempts:
                         raise DataError(f"navtech {self.address}: {reason}; gave up after {p.reconnect_attempts} "
                                         "reconnections without FFT data")
-                    time.sleep(min(p.backoff_s * 2 ** (failures - 1), _MAX_BACKOFF_S))
+                    if self._halt.wait(min(p.backoff_s * 2 ** (failures - 1), _MAX_BACKOFF_S)):
+                        raise _Halted
                     try:
                         self._session = self._open()
                     except DataError as exc:
@@ -233,7 +447,6 @@ class NavtechSource(ScanSource):
         finally:
             if self._session is not None:
                 self._account(self._session)
-            self.close()
 
     def _account(self, session: _Session) -> None:
         self.bytes_skipped += session.parser.bytes_skipped
@@ -242,7 +455,7 @@ class NavtechSource(ScanSource):
         self.bad_messages += session.bad_headers
         session.messages_lost = session.bad_headers = 0
 
-    def _stream(self, session: _Session) -> Iterator[Scan]:
+    def _stream(self, session: _Session) -> Iterator[Arrival]:
         p = self.params
         start = MessageType.START_NON_CONTOUR_FFT_DATA if p.start == "non_contour" else MessageType.START_FFT_DATA
         session.send(start)
@@ -256,7 +469,7 @@ class NavtechSource(ScanSource):
             elif kind in (MessageType.FFT_DATA, MessageType.HIGH_PRECISION_FFT_DATA):
                 revolution = self._row(session, message)
                 if revolution is not None:
-                    yield self._scan(revolution)
+                    yield Arrival(revolution, time.monotonic(), self.configuration.encoder_size, self._bin_size_m)
             elif kind == _FALLBACK:
                 session.send(MessageType.START_FFT_DATA)
                 self.started_with = int(MessageType.START_FFT_DATA)
@@ -279,17 +492,18 @@ class NavtechSource(ScanSource):
         session.rows_received += 1
         return self._assembler.add(row.azimuth, row.timestamp_ns // 1000, row.bins)
 
-    def _scan(self, revolution: Revolution) -> Scan:
-        p, config = self.params, self.configuration
+    def _scan(self, arrival: Arrival) -> Scan:
+        p, revolution = self.params, arrival.revolution
         index = self.n_scans_yielded
         return Scan(power=counts_to_power(revolution.counts, p.db_per_count, p.db_per_count_16bit),
-                    azimuths_rad=oxford.encoder_to_azimuth(revolution.encoders, config.encoder_size),
-                    resolution_m=p.resolution_m if p.resolution_m is not None else self._bin_size_m,
+                    azimuths_rad=oxford.encoder_to_azimuth(revolution.encoders, arrival.encoder_size),
+                    resolution_m=p.resolution_m if p.resolution_m is not None else arrival.bin_size_m,
                     timestamp_us=int(revolution.timestamps_us[0]),
                     pose=Pose2D(),
                     azimuth_timestamps_us=revolution.timestamps_us,
                     index=index,
-                    label=f"navtech {self.address} revolution {index}")
+                    label=f"navtech {self.address} revolution {index}",
+                    received_monotonic_s=arrival.received_monotonic_s)
 
 
 #: pseudo message type the session yields when the start fallback is due
@@ -299,9 +513,10 @@ _FALLBACK = -1
 class _Session:
     """One TCP connection to the radar: framing, timeouts, and the sweep counter."""
 
-    def __init__(self, params: NavtechSource.Params, address: str) -> None:
+    def __init__(self, params: NavtechSource.Params, address: str, halt: threading.Event | None = None) -> None:
         self.params = params
         self.address = address
+        self.halt = halt
         self.parser = codec.MessageParser(params.max_payload_bytes)
         self.sock: socket.socket | None = None
         self.messages_lost = 0
@@ -357,10 +572,11 @@ class _Session:
         data_deadline = time.monotonic() + p.read_timeout_s
         while True:
             for message in self._drain():
+                yield message
                 if message.message_type in (MessageType.FFT_DATA, MessageType.HIGH_PRECISION_FFT_DATA):
+                    # from after the yield: a wait for room in the queue is no stall of the radar
                     data_deadline = time.monotonic() + p.read_timeout_s
                     fallback_at = None
-                yield message
             now = time.monotonic()
             if fallback_at is not None and now >= fallback_at:
                 fallback_at = None
@@ -382,6 +598,8 @@ class _Session:
         self.bad_headers += 1
 
     def _receive(self) -> None:
+        if self.halt is not None and self.halt.is_set():
+            raise _Halted
         try:
             data = self.sock.recv(_RECEIVE_BYTES)
         except TimeoutError:

@@ -1,4 +1,5 @@
-"""A one-line progress display on the terminal: scans done, scans per second, time left.
+"""A one-line progress display on the terminal: scans done, scans per second, time left, and
+for a live source the latest scan's latency (from its last azimuth's arrival to the map).
 
 It draws only when standard error is a terminal, and not before a run has taken half a
 second. ``radarmap run --quiet`` blocks this plugin (pluggy's ``set_blocked``);
@@ -18,14 +19,28 @@ REFRESH_S = 0.2
 DELAY_S = 0.5
 
 
-def format_progress(done: int, total: int | None, elapsed_s: float) -> str:
-    """The progress line, e.g. ``scan 12/198  8.3 scans/s  0:22 left``."""
+def format_progress(done: int, total: int | None, elapsed_s: float, latency_s: float | None = None) -> str:
+    """The progress line, e.g. ``scan 12/198  8.3 scans/s  0:22 left``.
+
+    Parameters
+    ----------
+    done : int
+        Scans processed.
+    total : int or None
+        Scans expected, where known.
+    elapsed_s : float
+        Time since the run started.
+    latency_s : float or None
+        The latest scan's latency (a live source), shown as ``latency 0.42 s``.
+    """
     rate = done / elapsed_s if elapsed_s > 0 else 0.0
     count = f"scan {done}/{total}" if total else f"scan {done}"
     line = f"{count}  {rate:.1f} scans/s"
     if total and rate > 0 and done <= total:
         left = int(round((total - done) / rate))
         line += f"  {left // 60}:{left % 60:02d} left"
+    if latency_s is not None:
+        line += f"  latency {latency_s:.2f} s"
     return line
 
 
@@ -39,14 +54,17 @@ class ProgressLine:
         self.last = 0.0
         self.done = 0
         self.width = 0
+        self.latency_s: float | None = None
 
-    def update(self) -> None:
+    def update(self, latency_s: float | None = None) -> None:
+        """One more scan done; ``latency_s`` is its latency, where the source stamps its arrival."""
         self.done += 1
+        self.latency_s = latency_s
         now = time.monotonic()
         if now - self.start < DELAY_S or now - self.last < REFRESH_S:
             return
         self.last = now
-        self._draw(format_progress(self.done, self.total, now - self.start))
+        self._draw(format_progress(self.done, self.total, now - self.start, self.latency_s))
 
     def _draw(self, line: str) -> None:
         self.stream.write("\r" + line.ljust(self.width))
@@ -55,7 +73,7 @@ class ProgressLine:
 
     def close(self) -> None:
         if self.width:
-            self._draw(format_progress(self.done, self.total, time.monotonic() - self.start))
+            self._draw(format_progress(self.done, self.total, time.monotonic() - self.start, self.latency_s))
             self.stream.write("\n")
             self.stream.flush()
 
@@ -74,10 +92,10 @@ def radarmap_run_started(info):
 
 
 @hookimpl
-def radarmap_scan_done(info):
+def radarmap_scan_done(info, step):
     line = _lines.get(id(info))
     if line is not None:
-        line.update()
+        line.update(step.latency_s)
 
 
 @hookimpl
