@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import spatial
 
 from .mapio import resample_truth
 from .types import GroundTruth, OccupancyMap
@@ -295,5 +294,7 @@ def alignment_distance(points_a: np.ndarray, points_b: np.ndarray) -> float:
     ----------
     points_a, points_b : ndarray, shape (n, 2) and (m, 2)
     """
+    from scipy import spatial
+
     distance, _ = spatial.cKDTree(points_a).query(points_b)
     return float(np.median(distance))

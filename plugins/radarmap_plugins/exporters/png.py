@@ -22,18 +22,16 @@ import math
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar, Literal
 
-import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.cm import ScalarMappable
-from matplotlib.colors import Normalize
-from matplotlib.figure import Figure
 
 from radarmap import BuildContext, OccupancyMap, check_range
 from radarmap.files import atomic_write
 from radarmap.mapio import PNG_FORMAT_VERSION, PNG_METADATA_KEY
+
+if TYPE_CHECKING:                     # matplotlib is imported when a map is drawn, not with the plugins
+    from matplotlib.figure import Figure
 
 #: Colour of cells (or overview pixels) no scan observed.
 UNOBSERVED_COLOUR = "#b0b0b0"
@@ -125,6 +123,9 @@ def layer_rgba(values: np.ndarray, seen: np.ndarray, *, cmap: str, vmin: float, 
     ndarray of uint8, shape (m_y * upsample, m_x * upsample, 4)
         RGBA, row 0 at the highest y.
     """
+    import matplotlib
+    from matplotlib.colors import Normalize
+
     colours = matplotlib.colormaps[cmap].with_extremes(bad=UNOBSERVED_COLOUR)
     rgba = colours(Normalize(vmin, vmax)(np.ma.masked_where(~seen, values)), bytes=True)[::-1]
     if upsample > 1:
@@ -158,6 +159,11 @@ def map_figure(rgba: np.ndarray, extent_m: tuple[float, float, float, float], *,
     lines = [wrapped for line in title.splitlines()
              for wrapped in textwrap.wrap(line, max(20, figure_w // TITLE_CHAR_PX)) or [""]]
     figure_h = height + MARGIN_BOTTOM_PX + MARGIN_TOP_PX + TITLE_LINE_PX * len(lines)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+
     figure = Figure(figsize=(figure_w / DPI, figure_h / DPI), dpi=DPI)
     canvas = FigureCanvasAgg(figure)
     figure.figimage(rgba, xo=MARGIN_LEFT_PX, yo=MARGIN_BOTTOM_PX, origin="upper")

@@ -27,7 +27,6 @@ import math
 
 import numba
 import numpy as np
-from scipy import stats
 
 # Acklam's rational approximation of the standard normal quantile (relative error 1.15e-9).
 _A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02,
@@ -300,6 +299,7 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
     theta_d, theta_fa : ndarray, shape (n, size)
         The samples, probabilities in [0, 1].
     """
+    from scipy import stats
     theta_d, theta_d_std = np.asarray(theta_d, float)[:, None], np.asarray(theta_d_std, float)[:, None]
     theta_fa, theta_fa_std = np.asarray(theta_fa, float)[:, None], np.asarray(theta_fa_std, float)[:, None]
     shape = (theta_d.shape[0], size)

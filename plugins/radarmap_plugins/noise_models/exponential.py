@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-from scipy import stats
 
 from radarmap import BuildContext
 
 from .fit import goodness_of_fit
+
+if TYPE_CHECKING:
+    from scipy import stats
 
 
 class ExponentialNoise:
@@ -58,6 +60,7 @@ class ExponentialNoise:
         -------
         frozen scipy.stats distribution
         """
+        from scipy import stats
         return stats.expon(scale=float(np.mean(values)))
 
     def sample(self, shape: tuple[int, ...], rng: np.random.Generator, mean_power: float = 1.0) -> np.ndarray:
@@ -76,6 +79,7 @@ class ExponentialNoise:
         ndarray, shape ``shape``
             Power, linear (not dB).
         """
+        from scipy import stats
         return stats.expon(scale=mean_power).rvs(size=shape, random_state=rng)
 
     def fixed_pfa(self, threshold: np.ndarray, mean_power: float) -> np.ndarray:
@@ -93,6 +97,7 @@ class ExponentialNoise:
         ndarray, shape of ``threshold``
             Probability, in [0, 1].
         """
+        from scipy import stats
         return stats.expon(scale=mean_power).sf(threshold)
 
     def goodness_of_fit(self, values: np.ndarray) -> dict[str, float]:

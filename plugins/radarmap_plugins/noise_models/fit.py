@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy import stats
+
+if TYPE_CHECKING:
+    from scipy import stats
 
 
 def goodness_of_fit(values: np.ndarray, distribution: stats.rv_continuous) -> dict[str, float]:
@@ -24,6 +28,7 @@ def goodness_of_fit(values: np.ndarray, distribution: stats.rv_continuous) -> di
     dict
         ``ks`` (the largest distance between the empirical and the model CDF) and ``n``.
     """
+    from scipy import stats
     values = np.asarray(values, dtype=float).ravel()
     result = stats.kstest(values, distribution.cdf)
     return {"ks": float(result.statistic), "n": int(values.size)}

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-from scipy import stats
 
 from radarmap import BuildContext
 
 from .fit import goodness_of_fit
+
+if TYPE_CHECKING:
+    from scipy import stats
 
 
 def rayleigh(mean_square: float) -> stats.rv_continuous:
@@ -27,6 +29,7 @@ def rayleigh(mean_square: float) -> stats.rv_continuous:
     frozen scipy.stats distribution
         Of the envelope ``r``.
     """
+    from scipy import stats
     return stats.rayleigh(scale=math.sqrt(mean_square / 2.0))
 
 

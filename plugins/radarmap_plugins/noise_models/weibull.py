@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, TYPE_CHECKING
 
 import numpy as np
-from scipy import stats
 
 from radarmap import BuildContext, DataError, ParameterError, check_range
 
 from .fit import goodness_of_fit
+
+if TYPE_CHECKING:
+    from scipy import stats
 
 #: The shape is fitted on at most this many values of a scan, taken evenly.
 FIT_SAMPLE = 20_000
@@ -34,6 +36,7 @@ def fit_shape(values: np.ndarray) -> tuple[float, float]:
     scale : float
         Weibull scale ``b``, in the units of ``values``.
     """
+    from scipy import stats
     values = np.asarray(values, dtype=float).ravel()
     values = values[values > 0]
     if values.size > FIT_SAMPLE:
@@ -140,6 +143,7 @@ class WeibullNoise:
         frozen scipy.stats distribution
             ``weibull_min(c, scale=b)``.
         """
+        from scipy import stats
         if self.params.shape is None:
             shape, scale = fit_shape(values)
         else:
@@ -164,6 +168,7 @@ class WeibullNoise:
         ndarray, shape ``shape``
             Values of the measured quantity, linear (not dB).
         """
+        from scipy import stats
         c = self.params.shape if self.params.shape is not None else 2.0
         return stats.weibull_min(c, scale=scale).rvs(size=shape, random_state=rng)
 
@@ -182,6 +187,7 @@ class WeibullNoise:
         ndarray, shape of ``threshold``
             Probability, in [0, 1].
         """
+        from scipy import stats
         c = self.params.shape if self.params.shape is not None else 2.0
         return stats.weibull_min(c, scale=scale).sf(threshold)
 
