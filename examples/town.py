@@ -28,7 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "town.yaml"
 FILTERS = {"moment": ["filter.type=moment"],
-           "particle": ["filter.type=particle", "filter.n_particles=100", "filter.storage=float32"]}
+           "particle": ["filter.type=particle", "filter.n_particles=100"]}
 
 
 class Trace:
