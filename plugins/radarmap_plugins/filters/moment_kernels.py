@@ -108,7 +108,7 @@ def _lower_cdf(a):
     return 0.0 if a < -37.0 else 0.5 * math.erfc(-a / _SQRT2)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, parallel=True)
 def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, observations,
                   cells, detected, theta_d, theta_d_std, theta_fa, theta_fa_std):
     """Add one scan's terms to the per-cell sums in place.
@@ -133,7 +133,8 @@ def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, 
     -------
     None
     """
-    for k in range(cells.size):
+    # the cells are distinct: each iteration writes its own cell, in any order and thread
+    for k in numba.prange(cells.size):
         c = cells[k]
         hit = detected[k]
         m = min(max(theta_d[k], 0.0), 1.0)

@@ -1,0 +1,155 @@
+"""Every stage of the pipeline on one full-size real scan, on one core and on two, beside its
+whole-array numpy baseline in the same process (issue 12's table).
+
+    python bench/stages.py [--repeats 7] [--scan 0]
+
+Reads scan ``--scan`` of the real Oxford scans in ../shared/data/real (400 x 3768 8-bit
+counts; the script stops with a message where they are absent). The pipeline is the issue's:
+OS-CFAR (N = 40, 2 guard, rank 30, Pfa 1e-6), Swerling I likelihoods with misses at a learned
+prior, a growing 0.5 m grid. Prints, per stage, the median milliseconds with 1 and 2 threads
+and the baseline's, then the whole pipeline over the 11 scans (moment and particle filters).
+
+Baselines: ``sliding_window_view`` + ``np.partition`` (OS) and ``scipy.ndimage.correlate1d``
+(CA, a mean only: less work than the detectors do); the estimator's whole-array path
+(``pd_curve: direct``); the projection's whole-array numpy bin-centre pass
+(``tests/reference/projection.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy import ndimage
+
+import radarmap
+from radarmap.grid import BlockStore
+from radarmap.pipeline import build_pipeline
+from radarmap.projection import _BinValues, _cells_of_bin_centres, _Window, project_to_grid
+
+REPO = Path(__file__).resolve().parents[1]
+OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
+N_TRAIN, N_GUARD, RANK = 20, 2, 30
+PIPELINE = ["detector.type=os", "detector.pfa=1e-6", f"detector.rank={RANK}", "likelihood.type=swerling1",
+            "likelihood.non_detection=snr_prior", "filter.type=moment", "output.exporters=[]",
+            f"source.path={OXFORD}"]
+THREADS = (1, 2)
+
+
+def median_ms(function, repeats: int) -> float:
+    function()                                        # warm-up: compilation, caches
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def partition_os(power: np.ndarray) -> np.ndarray:
+    windows = sliding_window_view(power, 2 * (N_TRAIN + N_GUARD) + 1, axis=1)
+    reference = np.concatenate([windows[..., :N_TRAIN], windows[..., N_TRAIN + 2 * N_GUARD + 1:]], axis=-1)
+    return np.partition(reference, RANK - 1, axis=-1)[..., RANK - 1]
+
+
+def correlate_ca(power: np.ndarray) -> np.ndarray:
+    kernel = np.ones(2 * (N_TRAIN + N_GUARD) + 1)
+    kernel[N_TRAIN:N_TRAIN + 2 * N_GUARD + 1] = 0.0
+    return ndimage.correlate1d(power, kernel / kernel.sum(), axis=1, mode="constant")
+
+
+def per_thread(function, repeats: int) -> list[float]:
+    out = []
+    for threads in THREADS:
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        out.append(median_ms(function, repeats))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return out
+
+
+def stage_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str, float | None]]:
+    sys.path.insert(0, str(REPO / "tests"))
+    from reference.projection import cells_of_bin_centres_reference
+
+    assembly = build_pipeline(radarmap.read_config("oxford", PIPELINE), output_dir=Path("/tmp/radarmap-bench"))
+    p = assembly.pipeline
+    scans = iter(p.source)
+    for _ in range(scan_index + 1):
+        scan = next(scans)
+    power = p.noise_model.whiten(scan.power, scan.ranges_m)
+    rows: list[tuple[str, list[float], str, float | None]] = []
+    partition = median_ms(lambda: partition_os(power), max(3, repeats // 2))
+    correlate = median_ms(lambda: correlate_ca(power), repeats)
+    for name in ("os", "ca", "go", "so"):
+        params = {"type": name, "pfa": 1e-6, "n_train": N_TRAIN, "n_guard": N_GUARD, **({"rank": RANK} if name == "os" else {})}
+        detector = radarmap.create("detector", params)
+        baseline = ("sliding_window_view + partition", partition) if name == "os" else ("correlate1d mean", correlate)
+        rows.append((f"`{name}` detect", per_thread(lambda d=detector: d.detect(power), repeats), *baseline))
+    detections = p.detector.detect(power)
+    direct = radarmap.create("likelihood", {**assembly.effective_config["likelihood"], "pd_curve": "direct"})
+    rows.append(("swerling1 likelihoods (OS)", per_thread(lambda: p.likelihood.estimate(power, detections, p.detector),
+                                                          repeats),
+                 "the same, Pd by the formula per bin",
+                 median_ms(lambda: direct.estimate(power, detections, p.detector), max(3, repeats // 2))))
+    likelihoods = p.likelihood.estimate(power, detections, p.detector)
+    for resolution_m in (0.5, 0.25):
+        store = BlockStore(radarmap.GridSpec(resolution_m=resolution_m))
+        project_to_grid(scan, detections, likelihoods, store)           # the blocks, allocated once
+        poses = scan.poses_per_azimuth()
+        window = _Window.of(scan, poses, store)
+        bins = _BinValues(scan.power.shape, detections, likelihoods)
+        rows.append((f"projection, {resolution_m} m",
+                     per_thread(lambda s=store: project_to_grid(scan, detections, likelihoods, s), repeats), "", None))
+        rows.append((f"  its bin-centre pass, {resolution_m} m",
+                     per_thread(lambda: _cells_of_bin_centres(scan, poses, bins, window), repeats),
+                     "whole-array numpy pass",
+                     median_ms(lambda: cells_of_bin_centres_reference(scan, poses, bins, window), repeats)))
+    for name, section in (("moment", "{type: moment}"), ("binary_bayes", "{type: binary_bayes}"),
+                          ("particle (100, paired)", "{type: particle, n_particles: 100}")):
+        q = build_pipeline(radarmap.read_config("oxford", [*PIPELINE, f"filter={section}"]),
+                           output_dir=Path("/tmp/radarmap-bench")).pipeline
+        measurements = project_to_grid(scan, detections, likelihoods, q.store)
+        rows.append((f"{name} update of {len(measurements)} cells",
+                     per_thread(lambda q=q, m=measurements: q.filter.update(m), max(3, repeats // 2)), "", None))
+    return rows
+
+
+def pipeline_rates() -> list[tuple[str, list[float]]]:
+    rows = []
+    for name, extra in (("moment", []), ("particle (100)", ["filter.type=particle", "filter.n_particles=100"])):
+        rates = []
+        for threads in THREADS:
+            report = radarmap.run("oxford", overrides=[*PIPELINE, *extra, f"threads={threads}"],
+                                  out=Path("/tmp/radarmap-bench") / name.split()[0])
+            rates.append(report.record["scans_per_second"])
+        rows.append((f"whole pipeline, {name}, scans/s (11 scans)", rates))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--scan", type=int, default=0)
+    args = parser.parse_args()
+    if not OXFORD.is_dir():
+        raise SystemExit(f"bench/stages.py: the real Oxford scans are not in {OXFORD}")
+    rows = stage_rows(args.scan, args.repeats)
+    print(f"one real Oxford scan (400 x 3768), median of {args.repeats} runs, numba threads {THREADS}\n")
+    print("| stage | 1 thread, ms | 2 threads, ms | baseline | baseline, ms | 1 thread vs baseline |")
+    print("|---|---|---|---|---|---|")
+    for name, (one, two), baseline, baseline_ms in rows:
+        ratio = f"{baseline_ms / one:.1f}x faster" if baseline_ms else ""
+        print(f"| {name} | {one:.1f} | {two:.1f} | {baseline} | {'' if baseline_ms is None else f'{baseline_ms:.1f}'} "
+              f"| {ratio} |")
+    for name, (one, two) in pipeline_rates():
+        print(f"| {name} | {one:.2f} | {two:.2f} | | | |")
+
+
+if __name__ == "__main__":
+    main()
