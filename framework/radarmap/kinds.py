@@ -70,7 +70,7 @@ SINGLE: tuple[Kind, ...] = tuple(kind for kind in KINDS if not kind.many)
 LISTS: tuple[Kind, ...] = tuple(kind for kind in KINDS if kind.many)
 
 #: Every top-level config key, in the order an effective config is written.
-TOP_LEVEL_KEYS: tuple[str, ...] = ("seed", "threads", *(kind.key for kind in SINGLE), "grid", "output",
+TOP_LEVEL_KEYS: tuple[str, ...] = ("seed", *(kind.key for kind in SINGLE), "grid", "output", "threads",
                                    *(kind.key for kind in LISTS if "." not in kind.key))
 
 

@@ -368,7 +368,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
 
     parts: dict[str, Any] = {}
     entries: dict[str, ComponentEntry] = {}
-    effective: dict[str, Any] = {"seed": seed, **({"threads": threads} if threads is not None else {})}
+    effective: dict[str, Any] = {"seed": seed}
     for kind in SINGLE:
         entry, params = registries[kind.name].params(data[kind.key], kind.key, base_dir=config.base_dir)
         parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
@@ -394,6 +394,8 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     out = Path(output_dir if output_dir is not None else output.dir)
     effective["grid"] = to_plain(grid)
     effective["output"] = {"dir": str(out)}
+    if threads is not None:
+        effective["threads"] = threads
     for kind in LISTS:
         section, _, field = kind.key.rpartition(".")
         if section:
