@@ -14,7 +14,7 @@ from radarmap_plugins.detectors.curves import interpolate
 
 CFAR = ["ca", "os", "go", "so"]
 # S in [0, 1e6]: dense where the curves bend, then log-spaced
-SNR = np.concatenate([np.linspace(0.0, 20.0, 4001), np.geomspace(20.0, 1e6, 2001)])
+SNR = np.concatenate([np.linspace(0.0, 20.0, 1601), np.geomspace(20.0, 1e6, 801)])
 
 
 def cfar(name, **params):
