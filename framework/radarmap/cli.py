@@ -8,10 +8,13 @@ traceback instead.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
+import re
 import sys
+import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +22,7 @@ from pathlib import Path
 import yaml
 
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint
-from .config import load_config, locate_config, packaged_configs
+from .config import RawConfig, load_config, locate_config, packaged_configs
 from .errors import ConfigError, DataError, MemoryLimitError, MissingExtra, PluginError, RadarmapError
 from .files import check_writable_folder
 from .kinds import KINDS
@@ -29,11 +32,20 @@ from .pipeline import OBSERVER_ARGUMENTS
 from .plugin_manager import PluginHost, own_distribution
 from .registry import Registry
 from .run import check, run
-from .types import RunInfo
+from .types import RunInfo, StepResult
 
 PROG = "radarmap"
 #: The built-in progress display, which ``radarmap run --quiet`` blocks.
 PROGRESS_PLUGIN = "radarmap_plugins.observers.progress"
+#: ``radarmap run --view`` with no value: start a viewer.
+VIEW_SPAWN = "<spawn a viewer>"
+VIEW_HELP = ("watch the run in the Rerun viewer (needs pip install 'radarmap[view]'): --view alone starts a "
+             "viewer; --view FILE.rrd saves the recording in the output folder instead (watch it with "
+             "rerun OUT/FILE.rrd, also while the run goes on); --view HOST:PORT streams to a viewer already "
+             "running there (start one with: rerun). Takes the place of a rerun observer in the config; "
+             "give the config before --view")
+#: How often a run from a live source prints its latency when standard output is no terminal.
+LIVE_REPORT_EVERY_S = 10.0
 
 
 def _parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
@@ -56,6 +68,7 @@ def _parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
     run.add_argument("--checkpoint-every", type=int, metavar="N",
                      help="save the complete map state to OUT/checkpoint.npz every N scans")
     run.add_argument("--resume", metavar="DIR", help="continue the interrupted run whose output folder is DIR")
+    run.add_argument("--view", nargs="?", const=VIEW_SPAWN, metavar="FILE.rrd|HOST:PORT", help=VIEW_HELP)
 
     check = commands.add_parser("check", help="validate a config and build its components, reading no data")
     check.add_argument("config", help="a YAML config file or a packaged config's name")
@@ -127,6 +140,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         path = locate_config(args.config)
         config = load_config(path)
+    if args.view is not None:
+        if checkpoint is not None:
+            raise ConfigError("--view: a resumed run keeps the observers saved in its checkpoint; "
+                              "give --view to a new run")
+        config = with_view(config, view_observer(args.view))
     resumed = None if checkpoint is None else f"after scan {checkpoint.scans_yielded} of the checkpoint in {args.resume}"
     report = run(config, overrides=args.overrides, out=args.out if checkpoint is None else args.out or args.resume,
                  host=host, observers=[] if args.quiet else [_Console(path, resumed)],
@@ -135,6 +153,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     times = ", ".join(f"{stage} {value:.2f} s" for stage, value in record["timings_s"].items())
     _say(args, f"processed {record['scans']['processed']} scans in {record['wall_time_s']:.1f} s "
                f"({record['scans_per_second']} scans/s): {times}")
+    latency = record.get("latency_s")
+    if latency:
+        _say(args, f"latency   median {latency['median']:.3f} s, max {latency['max']:.3f} s over "
+                   f"{latency['scans']} scans (last azimuth received to map updated)")
     if record["scans"]["skipped"]:
         _say(args, f"skipped   {record['scans']['skipped']} bad scans (on_bad_scan: skip), the first: "
                    f"{record['scans']['skipped_errors'][0]}")
@@ -150,14 +172,56 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def view_observer(value: str) -> dict[str, object]:
+    """The ``rerun`` observer that ``radarmap run --view [VALUE]`` asks for.
+
+    Parameters
+    ----------
+    value : str
+        :data:`VIEW_SPAWN` (``--view`` alone), a ``.rrd`` file or a viewer's ``HOST:PORT`` or URL.
+
+    Returns
+    -------
+    dict
+        The observer's config entry: ``spawn``, ``save`` or ``connect``, and nothing else.
+
+    Raises
+    ------
+    ConfigError
+        For a value that is none of these (a config file given after ``--view``).
+    """
+    if value == VIEW_SPAWN:
+        return {"type": "rerun", "spawn": True, "save": None}
+    if value.endswith(".rrd"):
+        return {"type": "rerun", "save": value}
+    if "://" in value or re.fullmatch(r"[^/\\\s]+:\d+", value):
+        return {"type": "rerun", "connect": value, "save": None}
+    raise ConfigError(f"--view: expected nothing (start a viewer), FILE.rrd or HOST:PORT, got {value!r} "
+                      "(a config goes before --view: radarmap run CONFIG --view)")
+
+
+def with_view(config: RawConfig, observer: dict[str, object]) -> RawConfig:
+    """``config`` with ``observer`` in place of any ``rerun`` observer it lists."""
+    listed = config.data.get("observers") or []
+    if not isinstance(listed, list):
+        return config                   # not a list: the run's validation says so
+    kept = [o for o in listed if not (o == "rerun" or isinstance(o, dict) and o.get("type") == "rerun")]
+    return dataclasses.replace(config, data={**config.data, "observers": [*kept, observer]})
+
+
 class _Console:
-    """Says what a run is about to read and compute, once every component is built."""
+    """Says what a run is about to read and compute, once every component is built.
+
+    From a live source, with standard output no terminal (a log file; on a terminal the
+    progress line shows it), it also prints the latest latency every ``LIVE_REPORT_EVERY_S``.
+    """
 
     name = "console"
 
     def __init__(self, config_file: object, resumed: str | None) -> None:
         self.config_file = config_file
         self.resumed = resumed
+        self._next_report_s = 0.0
 
     def run_started(self, info: RunInfo) -> None:
         stages = " -> ".join(list(info.components.values())[1:])      # the first is the source
@@ -170,8 +234,13 @@ class _Console:
         if self.resumed:
             print(f"resume    {self.resumed}", flush=True)
 
-    def scan_done(self, step: object) -> None:
-        pass
+    def scan_done(self, step: StepResult) -> None:
+        if step.latency_s is None or sys.stdout.isatty():
+            return
+        now = time.monotonic()
+        if now >= self._next_report_s:
+            self._next_report_s = now + LIVE_REPORT_EVERY_S
+            print(f"live      scan {step.scan.index}: latency {step.latency_s:.3f} s", flush=True)
 
     def run_finished(self, summary: object) -> None:
         pass

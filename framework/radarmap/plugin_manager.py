@@ -30,6 +30,7 @@ BUILTIN_PLUGINS = (
     "radarmap_plugins.filters",
     "radarmap_plugins.exporters",
     "radarmap_plugins.observers.progress",
+    "radarmap_plugins.observers.rerun",
 )
 
 ENV_DISABLE_AUTOLOAD = "RADARMAP_DISABLE_PLUGIN_AUTOLOAD"
