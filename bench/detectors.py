@@ -13,43 +13,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from numpy.lib.stride_tricks import sliding_window_view  # noqa: E402
+from baselines import N_GUARD, N_TRAIN, RANK, correlate_ca, median_ms, partition_os  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
 import radarmap  # noqa: E402
 
 N_AZIMUTHS, N_BINS = 400, 3768
-N_TRAIN, N_GUARD, RANK = 20, 2, 30
-
-
-def median_ms(function, repeats: int) -> float:
-    function()                                        # warm-up: compilation, caches
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
-
-def partition_os(power: np.ndarray) -> np.ndarray:
-    windows = sliding_window_view(power, 2 * (N_TRAIN + N_GUARD) + 1, axis=1)
-    reference = np.concatenate([windows[..., :N_TRAIN], windows[..., N_TRAIN + 2 * N_GUARD + 1:]], axis=-1)
-    return np.partition(reference, RANK - 1, axis=-1)[..., RANK - 1]
-
-
-def correlate_ca(power: np.ndarray) -> np.ndarray:
-    kernel = np.ones(2 * (N_TRAIN + N_GUARD) + 1)
-    kernel[N_TRAIN:N_TRAIN + 2 * N_GUARD + 1] = 0.0
-    return ndimage.correlate1d(power, kernel / kernel.sum(), axis=1, mode="constant")
 
 
 def rank_filter_os(power: np.ndarray) -> np.ndarray:

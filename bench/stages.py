@@ -18,15 +18,11 @@ Baselines: ``sliding_window_view`` + ``np.partition`` (OS) and ``scipy.ndimage.c
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numba
-import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
-from scipy import ndimage
+from baselines import N_GUARD, N_TRAIN, RANK, correlate_ca, median_ms, partition_os
 
 import radarmap
 from radarmap.grid import BlockStore
@@ -35,33 +31,10 @@ from radarmap.projection import _BinValues, _cells_of_bin_centres, _Window, proj
 
 REPO = Path(__file__).resolve().parents[1]
 OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
-N_TRAIN, N_GUARD, RANK = 20, 2, 30
 PIPELINE = ["detector.type=os", "detector.pfa=1e-6", f"detector.rank={RANK}", "likelihood.type=swerling1",
             "likelihood.non_detection=snr_prior", "filter.type=moment", "output.exporters=[]",
             f"source.path={OXFORD}"]
 THREADS = (1, 2)
-
-
-def median_ms(function, repeats: int) -> float:
-    function()                                        # warm-up: compilation, caches
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
-
-def partition_os(power: np.ndarray) -> np.ndarray:
-    windows = sliding_window_view(power, 2 * (N_TRAIN + N_GUARD) + 1, axis=1)
-    reference = np.concatenate([windows[..., :N_TRAIN], windows[..., N_TRAIN + 2 * N_GUARD + 1:]], axis=-1)
-    return np.partition(reference, RANK - 1, axis=-1)[..., RANK - 1]
-
-
-def correlate_ca(power: np.ndarray) -> np.ndarray:
-    kernel = np.ones(2 * (N_TRAIN + N_GUARD) + 1)
-    kernel[N_TRAIN:N_TRAIN + 2 * N_GUARD + 1] = 0.0
-    return ndimage.correlate1d(power, kernel / kernel.sum(), axis=1, mode="constant")
 
 
 def per_thread(function, repeats: int) -> list[float]:
@@ -87,7 +60,8 @@ def stage_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], st
     partition = median_ms(lambda: partition_os(power), max(3, repeats // 2))
     correlate = median_ms(lambda: correlate_ca(power), repeats)
     for name in ("os", "ca", "go", "so"):
-        params = {"type": name, "pfa": 1e-6, "n_train": N_TRAIN, "n_guard": N_GUARD, **({"rank": RANK} if name == "os" else {})}
+        params = {"type": name, "pfa": 1e-6, "n_train": N_TRAIN, "n_guard": N_GUARD,
+                  **({"rank": RANK} if name == "os" else {})}
         detector = radarmap.create("detector", params)
         baseline = ("sliding_window_view + partition", partition) if name == "os" else ("correlate1d mean", correlate)
         rows.append((f"`{name}` detect", per_thread(lambda d=detector: d.detect(power), repeats), *baseline))
