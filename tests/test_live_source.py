@@ -299,7 +299,8 @@ def test_ctrl_c_stops_radarmap_run_cleanly(log, tmp_path):
                     break
             assert emu.clients, "radarmap run is not connected"
             run.send_signal(signal.SIGINT)
-            _, err = run.communicate(timeout=60)
+            # generous: a clean CI runs this beside the longest tests, on a fresh numba cache
+            _, err = run.communicate(timeout=180)
         finally:
             if run.poll() is None:
                 run.kill()
