@@ -31,6 +31,8 @@ from .counts import HighPrecisionCounts, counts_to_power
 _RECEIVE_BYTES = 65536
 _MAX_BACKOFF_S = 8.0
 _STOP_WAIT_S = 0.5
+#: the pipeline's wait for a revolution wakes this often, so that Ctrl-C is taken at once
+_GET_POLL_S = 0.2
 #: the most revolutions ``queue_revolutions`` may hold (each up to 400 x 3768 x 2 bytes, 3 MB)
 MAX_QUEUE_REVOLUTIONS = 64
 WHEN_BEHIND = ("drop_oldest", "block")
@@ -145,7 +147,9 @@ class RevolutionQueue:
         """
         with self._changed:
             while not self._items and not self._finished:
-                self._changed.wait()
+                # a wait without timeout is not woken by a signal another thread received: Ctrl-C
+                # would then wait for the next revolution, or forever if the radar has stopped
+                self._changed.wait(_GET_POLL_S)
             if self._items:
                 item = self._items.popleft()
                 self._changed.notify_all()
