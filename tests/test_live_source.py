@@ -292,15 +292,17 @@ def test_ctrl_c_stops_radarmap_run_cleanly(log, tmp_path):
         run = subprocess.Popen([sys.executable, "-m", "radarmap.cli", "run", str(log / "log.yaml"),
                                 "--out", str(tmp_path / "out"), "--set", "source.type=navtech",
                                 "--set", f"source.port={emu.port}"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                               # a child inherits an ignored SIGINT (as a shell's background job has
+                               # it, and as an earlier test may leave this worker): give it Ctrl-C's own
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         try:
             for line in run.stdout:                 # the console's first latency line: mapping live
                 if line.startswith("live      scan"):
                     break
             assert emu.clients, "radarmap run is not connected"
             run.send_signal(signal.SIGINT)
-            # generous: a clean CI runs this beside the longest tests, on a fresh numba cache
-            _, err = run.communicate(timeout=180)
+            _, err = run.communicate(timeout=60)
         finally:
             if run.poll() is None:
                 run.kill()
