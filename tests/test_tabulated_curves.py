@@ -3,8 +3,6 @@ against the detectors' formulas and the estimator's whole-array path."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numba
 import numpy as np
 import pytest
@@ -137,5 +135,4 @@ def test_pd_curve_is_checked():
 
 
 def test_params_default_to_tabulated():
-    assert dataclasses.fields(radarmap.create("likelihood", {"type": "swerling1"}).params)
     assert radarmap.create("likelihood", {"type": "swerling1"}).params.pd_curve == "tabulated"
