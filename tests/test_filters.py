@@ -21,6 +21,8 @@ from radarmap_plugins.filters.evidential import dempster, sensor_masses
 from radarmap_plugins.filters.moment import truncated_mean, truncated_variance
 from radarmap_plugins.filters.moment_kernels import digamma, trigamma
 from radarmap_plugins.filters.particle_kernels import _stratified
+from radarmap_plugins.filters.streams import draws, uniform
+from radarmap_plugins.filters.streams import seed as stream_seed
 
 from reference.moment import moment_update_reference
 from reference.particles import full_update_reference, stratified_reference, systematic_reference
@@ -212,23 +214,27 @@ def _feed_filterpy(monkeypatch, uniforms: np.ndarray) -> None:
     monkeypatch.setattr(filterpy_resampling, "random", random)
 
 
+def _state(words):
+    """A stream's state as numba returned it to Python (ints), as uint64 again."""
+    return tuple(np.uint64(w) for w in words)
+
+
 @pytest.mark.parametrize("kind", ["dyadic", "float"])
 @pytest.mark.parametrize("size", [1, 7, 100, 1000])
 def test_stratified_resampling_equals_filterpys_on_the_same_uniforms(monkeypatch, kind, size):
     for seed in range(5):
         weights = _weights(kind, size, np.random.default_rng(100 * size + seed))
-        uniforms = np.random.default_rng(seed).random(size)
-        _feed_filterpy(monkeypatch, uniforms)
+        # the particle filter's kernel: it draws one uniform per stratum from its stream
+        key = np.uint64(977 + seed)
+        _feed_filterpy(monkeypatch, draws(0, key, 5, size, 1.0, 1.0))
         expected = filterpy_resampling.stratified_resample(weights)
-        # the particle filter's kernel: it draws one uniform per stratum from the generator
-        rng = np.random.default_rng(seed)
         chosen = np.empty(size, dtype=np.int64)
-        _stratified(np.cumsum(weights), size, rng, chosen)
-        after = np.random.default_rng(seed)
-        after.random(size)
-        assert rng.random() == after.random()         # it drew exactly those uniforms
+        after = _stratified(np.cumsum(weights), size, _state(stream_seed(key, 5)), chosen)
+        assert uniform(_state(after))[0] == draws(0, key, 5, size + 1, 1.0, 1.0)[size]     # it drew exactly those
         np.testing.assert_array_equal(chosen, expected)
-        # and the numpy reference the tests use
+        # and the numpy reference the tests use, on a Generator's uniforms
+        _feed_filterpy(monkeypatch, np.random.default_rng(seed).random(size))
+        expected = filterpy_resampling.stratified_resample(weights)
         reference = stratified_reference(weights[None, :], size, np.random.default_rng(seed))[0]
         np.testing.assert_array_equal(reference, expected)
         assert (weights[chosen] > 0).all()
@@ -398,19 +404,25 @@ def test_evidential_filter_stays_a_mass_function_through_long_opposing_sequences
 
 
 def test_the_kernels_truncated_gaussian_sampler_is_exact():
+    """Both of its ways: rejection of ziggurat normals where [0, 1] holds at least 1/4 of the
+    Gaussian's mass, inversion of the distribution function where it holds less."""
     import numba
 
-    from radarmap_plugins.filters.particle_kernels import _truncated_normal, _truncation
+    from radarmap_plugins.filters.particle_kernels import _REJECT_ABOVE, _truncated_normal, _truncation
 
     @numba.njit
-    def draw(mean, std, n, rng):
+    def draw(mean, std, n, key):
         out = np.empty(n)
         low, span = _truncation(mean, std)
+        state = stream_seed(key, 0)
         for i in range(n):
-            out[i] = _truncated_normal(mean, std, low, span, rng)
-        return out
+            out[i], state = _truncated_normal(mean, std, low, span, state)
+        return out, span
 
-    rng = np.random.default_rng(12)
-    for mean, std in ((1e-4, 6e-4), (0.6, 0.15), (0.98, 0.1), (0.0, 0.3)):
+    ways = set()
+    for k, (mean, std) in enumerate(((1e-4, 6e-4), (0.6, 0.15), (0.98, 0.1), (0.0, 0.3), (0.5, 2.5), (1.0, 6.0))):
         reference = stats.truncnorm(-mean / std, (1 - mean) / std, loc=mean, scale=std)
-        assert stats.kstest(draw(mean, std, 100_000, rng), reference.cdf).pvalue > 1e-3
+        sample, span = draw(mean, std, 100_000, np.uint64(12 + k))
+        ways.add(span >= _REJECT_ABOVE)
+        assert stats.kstest(sample, reference.cdf).pvalue > 1e-3
+    assert ways == {True, False}

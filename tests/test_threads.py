@@ -13,8 +13,11 @@ SHORT = ["source.max_scans=6", "detector.type=os", "detector.pfa=1e-6", "likelih
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core")
-def test_a_run_maps_the_same_with_one_thread_and_with_two(tmp_path):
-    maps = [radarmap.run("default", overrides=[*SHORT, f"threads={n}"], out=tmp_path / str(n)).occupancy_map
+@pytest.mark.parametrize("filter_section", ["{type: moment}", "{type: particle, n_particles: 20}",
+                                            "{type: particle, n_particles: 10, mixing: full, n_likelihood_samples: 3}"])
+def test_a_run_maps_the_same_with_one_thread_and_with_two(tmp_path, filter_section):
+    maps = [radarmap.run("default", overrides=[*SHORT, f"filter={filter_section}", f"threads={n}"],
+                         out=tmp_path / str(n)).occupancy_map
             for n in (1, 2)]
     for field in ("mean", "variance", "observations"):
         np.testing.assert_array_equal(getattr(maps[0], field), getattr(maps[1], field))

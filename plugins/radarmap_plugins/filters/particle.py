@@ -10,6 +10,7 @@ import numpy as np
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, check_range
 
 from .particle_kernels import decode, encode, full_update, paired_update
+from .streams import draw_key
 
 
 class ParticleFilter:
@@ -24,7 +25,8 @@ class ParticleFilter:
     (cells x particles), float64 (or float32: ``storage``) and stored as the smaller of p and
     1 - p (see :mod:`.particle_kernels`), so that a cell certain after many detections or misses
     can still be brought back by the opposite evidence; weights float32. The randomness comes
-    from the run's seed alone.
+    from the run's seed alone: one key per update, each cell a stream of it, so that cells are
+    updated in parallel with the same result for any thread count.
     """
 
     name: ClassVar[str] = "particle"
@@ -122,10 +124,10 @@ class ParticleFilter:
                   for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)]
         if self.params.mixing == "paired":
             paired_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
-                          self.params.resample_below, self.rng)
+                          self.params.resample_below, draw_key(self.rng))
         else:
             full_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
-                        self.params.n_likelihood_samples, self.rng)
+                        self.params.n_likelihood_samples, draw_key(self.rng))
         self.cells.observations[m.cells] += 1
 
     def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,8 +17,9 @@ misses could bring it back.
 ``theta_d`` is Gaussian truncated to [0, 1] (drawn by its inverse distribution function);
 ``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling
 is stratified: one uniform draw per stratum, so that candidates laid out row by row cannot
-collapse onto one likelihood sample (method.md 5.2's trap of systematic resampling). The tests
-compare the kernels with plain numpy versions in ``tests/reference/particles.py``.
+collapse onto one likelihood sample (method.md 5.2's trap of systematic resampling). Cells are
+updated in parallel, each drawing from its own stream of the update's key (:mod:`.streams`).
+The tests compare the kernels with plain numpy versions in ``tests/reference/particles.py``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ import math
 
 import numba
 import numpy as np
+
+from .streams import beta, normal, seed, uniform
 
 # Acklam's rational approximation of the standard normal quantile (relative error 1.15e-9).
 _A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02,
@@ -60,16 +63,26 @@ def _normal_cdf(x):
     return 0.5 * math.erfc(-x / math.sqrt(2.0))
 
 
+_REJECT_ABOVE = 0.25  # mass of [0, 1] from which rejection of normal draws beats inversion
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
-def _truncated_normal(mean, std, low_cdf, cdf_span, rng):
-    """A draw from N(mean, std) truncated to [0, 1] by its inverse distribution function;
-    ``low_cdf`` and ``cdf_span`` are the standard normal CDF at (0 - mean)/std and the mass of
-    [0, 1], computed once per cell (rejection sampling costs four times as much here)."""
+def _truncated_normal(mean, std, low_cdf, cdf_span, state):
+    """A draw from N(mean, std) truncated to [0, 1]: by rejection of ziggurat normals where the
+    mass ``cdf_span`` of [0, 1] is at least 1/4, else by the inverse distribution function
+    from ``low_cdf``, the standard normal CDF at (0 - mean)/std. Both computed once per cell.
+    Returns the draw and the stream's advanced state."""
     if std <= 0.0 or cdf_span <= 0.0:
-        return min(max(mean, 0.0), 1.0)
-    q = low_cdf + rng.random() * cdf_span
-    q = min(max(q, 1e-300), 1.0 - 1e-16)
-    return min(max(mean + std * _normal_quantile(q), 0.0), 1.0)
+        return min(max(mean, 0.0), 1.0), state
+    if cdf_span >= _REJECT_ABOVE:
+        while True:
+            z, state = normal(state)
+            x = mean + std * z
+            if 0.0 <= x <= 1.0:
+                return x, state
+    u, state = uniform(state)
+    q = min(max(low_cdf + u * cdf_span, 1e-300), 1.0 - 1e-16)
+    return min(max(mean + std * _normal_quantile(q), 0.0), 1.0), state
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -81,11 +94,18 @@ def _truncation(mean, std):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _beta(mean, std, rng):
-    if std <= 0.0:
-        return mean
+def _beta_shapes(mean, std):
+    """Beta's (a, b) of a mean and a standard deviation > 0, each floored at 1e-9 as in
+    :func:`draw_likelihoods`."""
     common = mean * (1.0 - mean) / (std * std) - 1.0
-    return rng.beta(mean * common, (1.0 - mean) * common)
+    return max(mean * common, 1e-9), max((1.0 - mean) * common, 1e-9)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _beta(mean, std, a, b, state):
+    if std <= 0.0:
+        return mean, state
+    return beta(a, b, state)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -114,22 +134,64 @@ def _bayes(x, l1, l0):
 
 
 @numba.njit(cache=True, nogil=True)
-def _stratified(cumulative, n, rng, out):
-    """Fill ``out`` with ``n`` indices into the increasing ``cumulative`` weights (total last)."""
+def _stratified(cumulative, n, state, out):
+    """Fill ``out`` with ``n`` indices into the increasing ``cumulative`` weights (total last),
+    one uniform of the stream ``state`` per stratum; returns the advanced state."""
     total = cumulative[cumulative.size - 1]
     j = 0
     for k in range(n):
-        u = (k + rng.random()) / n * total
+        v, state = uniform(state)
+        u = (k + v) / n * total
         while j < cumulative.size - 1 and cumulative[j] < u:
             j += 1
         out[k] = j
+    return state
+
+
+_CHUNK = 256  # cells per parallel task, each task with its own scratch arrays
 
 
 @numba.njit(cache=True, nogil=True)
+def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, resample_below, state,
+                 p_new, w_new, cumulative, chosen):
+    """One cell's paired update (see :func:`paired_update`), in place, from stream ``state``."""
+    n_particles = particles.shape[1]
+    low, span = _truncation(td_mean, td_std)
+    a, b = _beta_shapes(tf_mean, tf_std) if tf_std > 0.0 else (1.0, 1.0)
+    total = 0.0
+    square = 0.0
+    for i in range(n_particles):
+        td, state = _truncated_normal(td_mean, td_std, low, span, state)
+        tf, state = _beta(tf_mean, tf_std, a, b, state)
+        p_new[i], gamma = _bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
+        w_new[i] = weights[r, i] * gamma
+        total += w_new[i]
+        square += w_new[i] * w_new[i]
+    if total <= 0.0:
+        return
+    scale = 1.0 / total
+    if total * total / square < resample_below * n_particles:     # the effective sample size
+        running = 0.0
+        for i in range(n_particles):
+            running += w_new[i]
+            cumulative[i] = running
+        _stratified(cumulative, n_particles, state, chosen)
+        for i in range(n_particles):
+            particles[r, i] = p_new[chosen[i]]
+            weights[r, i] = 1.0 / n_particles
+    else:
+        for i in range(n_particles):
+            particles[r, i] = p_new[i]
+            weights[r, i] = w_new[i] * scale
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
-                  resample_below, rng):
+                  resample_below, key):
     """Each particle draws its own likelihoods (M = 1); a cell is resampled when its effective
-    sample size falls below ``resample_below * N``. Updates ``particles`` and ``weights`` in place.
+    sample size falls below ``resample_below * N``. Updates ``particles`` and ``weights`` in
+    place, cells in parallel, cell ``c`` from stream ``c`` of ``key`` (:mod:`.streams`): the
+    same result for any thread count.
 
     Parameters
     ----------
@@ -147,56 +209,58 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
         Mean and standard deviation of the Beta of theta_fa (a fixed value where the std is 0).
     resample_below : float
         Fraction of ``N``, in [0, 1].
-    rng : numpy.random.Generator
-        The only source of randomness.
+    key : uint64
+        The update's key (:func:`.streams.draw_key`), the only source of randomness.
 
     Returns
     -------
     None
     """
     n_particles = particles.shape[1]
-    p_new = np.empty(n_particles)
-    w_new = np.empty(n_particles)
-    cumulative = np.empty(n_particles)
-    chosen = np.empty(n_particles, dtype=np.int64)
-    for c in range(rows.size):
-        r = rows[c]
-        hit = detected[c]
-        total = 0.0
-        low, span = _truncation(theta_d[c], theta_d_std[c])
-        for i in range(n_particles):
-            td = _truncated_normal(theta_d[c], theta_d_std[c], low, span, rng)
-            tf = _beta(theta_fa[c], theta_fa_std[c], rng)
-            p_new[i], gamma = _bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
-            w_new[i] = weights[r, i] * gamma
-            total += w_new[i]
-        if total <= 0.0:
-            continue
-        square = 0.0
-        for i in range(n_particles):
-            w_new[i] /= total
-            square += w_new[i] * w_new[i]
-        if 1.0 / square < resample_below * n_particles:
-            running = 0.0
-            for i in range(n_particles):
-                running += w_new[i]
-                cumulative[i] = running
-            _stratified(cumulative, n_particles, rng, chosen)
-            for i in range(n_particles):
-                particles[r, i] = p_new[chosen[i]]
-                weights[r, i] = 1.0 / n_particles
-        else:
-            for i in range(n_particles):
-                particles[r, i] = p_new[i]
-                weights[r, i] = w_new[i]
+    for chunk in numba.prange((rows.size + _CHUNK - 1) // _CHUNK):
+        p_new = np.empty(n_particles)
+        w_new = np.empty(n_particles)
+        cumulative = np.empty(n_particles)
+        chosen = np.empty(n_particles, dtype=np.int64)
+        for c in range(chunk * _CHUNK, min(rows.size, (chunk + 1) * _CHUNK)):
+            _paired_cell(particles, weights, rows[c], detected[c], theta_d[c], theta_d_std[c], theta_fa[c],
+                         theta_fa_std[c], resample_below, seed(key, c), p_new, w_new, cumulative, chosen)
 
 
 @numba.njit(cache=True, nogil=True)
+def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, state,
+               candidates, cumulative, l1s, l0s, chosen):
+    """One cell's full-mixing update (see :func:`full_update`), in place, from stream ``state``."""
+    n_particles, n_samples = particles.shape[1], l1s.size
+    low, span = _truncation(td_mean, td_std)
+    a, b = _beta_shapes(tf_mean, tf_std) if tf_std > 0.0 else (1.0, 1.0)
+    for j in range(n_samples):
+        td, state = _truncated_normal(td_mean, td_std, low, span, state)
+        tf, state = _beta(tf_mean, tf_std, a, b, state)
+        l1s[j] = td if hit else 1.0 - td
+        l0s[j] = tf if hit else 1.0 - tf
+    running = 0.0
+    for i in range(n_particles):
+        x = particles[r, i]
+        for j in range(n_samples):
+            k = i * n_samples + j
+            candidates[k], gamma = _bayes(x, l1s[j], l0s[j])
+            running += weights[r, i] * gamma / n_samples
+            cumulative[k] = running
+    if running <= 0.0:
+        return
+    _stratified(cumulative, n_particles, state, chosen)
+    for i in range(n_particles):
+        particles[r, i] = candidates[chosen[i]]
+        weights[r, i] = 1.0 / n_particles
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
-                n_samples, rng):
+                n_samples, key):
     """The paper's mixing: M likelihood samples, all N x M pairs through the Bayes step with
     weights ``w_i gamma_ij / M``, stratified resampling back to N equal weights. Updates
-    ``particles`` and ``weights`` in place.
+    ``particles`` and ``weights`` in place, cells in parallel as :func:`paired_update` does.
 
     Parameters
     ----------
@@ -204,42 +268,23 @@ def full_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_
         As :func:`paired_update` takes them.
     n_samples : int
         M, the likelihood samples per cell, >= 1.
-    rng : numpy.random.Generator
-        The only source of randomness.
+    key : uint64
+        The update's key (:func:`.streams.draw_key`), the only source of randomness.
 
     Returns
     -------
     None
     """
     n_particles = particles.shape[1]
-    candidates = np.empty(n_particles * n_samples)
-    cumulative = np.empty(n_particles * n_samples)
-    l1s = np.empty(n_samples)
-    l0s = np.empty(n_samples)
-    chosen = np.empty(n_particles, dtype=np.int64)
-    for c in range(rows.size):
-        r = rows[c]
-        hit = detected[c]
-        low, span = _truncation(theta_d[c], theta_d_std[c])
-        for j in range(n_samples):
-            td = _truncated_normal(theta_d[c], theta_d_std[c], low, span, rng)
-            tf = _beta(theta_fa[c], theta_fa_std[c], rng)
-            l1s[j] = td if hit else 1.0 - td
-            l0s[j] = tf if hit else 1.0 - tf
-        running = 0.0
-        for i in range(n_particles):
-            x = particles[r, i]
-            for j in range(n_samples):
-                k = i * n_samples + j
-                candidates[k], gamma = _bayes(x, l1s[j], l0s[j])
-                running += weights[r, i] * gamma / n_samples
-                cumulative[k] = running
-        if running <= 0.0:
-            continue
-        _stratified(cumulative, n_particles, rng, chosen)
-        for i in range(n_particles):
-            particles[r, i] = candidates[chosen[i]]
-            weights[r, i] = 1.0 / n_particles
+    for chunk in numba.prange((rows.size + _CHUNK - 1) // _CHUNK):
+        candidates = np.empty(n_particles * n_samples)
+        cumulative = np.empty(n_particles * n_samples)
+        l1s = np.empty(n_samples)
+        l0s = np.empty(n_samples)
+        chosen = np.empty(n_particles, dtype=np.int64)
+        for c in range(chunk * _CHUNK, min(rows.size, (chunk + 1) * _CHUNK)):
+            _full_cell(particles, weights, rows[c], detected[c], theta_d[c], theta_d_std[c], theta_fa[c],
+                       theta_fa_std[c], seed(key, c), candidates, cumulative, l1s, l0s, chosen)
 
 
 # -- in numpy: the storage encoding of whole arrays, and likelihood samples by scipy -----------
