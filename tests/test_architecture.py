@@ -103,7 +103,7 @@ def test_the_framework_holds_no_plugins_subject():
 def test_built_in_plugins_import_only_the_public_api():
     public = {"radarmap", "radarmap.se2", "radarmap.geometry", "radarmap.projection", "radarmap.metrics",
               "radarmap.mapio", "radarmap.files", "radarmap.formats", "radarmap.formats.oxford",
-              "radarmap.components", "radarmap.kinds"}
+              "radarmap.components", "radarmap.kinds", "radarmap.trajectory", "radarmap.trajectory_metrics"}
     private = set()
     for path in PLUGINS.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):

@@ -1,9 +1,9 @@
 """Checkpoints of a run: the complete map state, saved atomically, from which a run resumes.
 
 A checkpoint (``checkpoint.npz`` in the output folder) holds the configuration as the run read
-it, how many scans the source had yielded, the run's counters, the map's blocks and the state
-arrays over them (:meth:`radarmap.grid.BlockStore.checkpoint_state`), and the state of the noise
-model, detector, likelihood estimator and filter: every attribute that is an array, a number,
+it, how many scans the source had yielded, the run's counters and trajectory, the map's blocks
+and the state arrays over them (:meth:`radarmap.grid.BlockStore.checkpoint_state`), and the
+state of the odometry, noise model, detector, likelihood estimator and filter: every attribute that is an array, a number,
 a string, a list of those, or a ``numpy.random.Generator`` (its bit generator's state). Other
 attributes are caches a component rebuilds, or its parameters. A component whose state lives
 elsewhere is :class:`radarmap.Checkpointable`: ``checkpoint_state() -> dict`` and
@@ -39,6 +39,8 @@ FORMAT = 2
 SLOTS = tuple(kind.key for kind in SINGLE if kind.checkpointed)
 #: Where the map's storage goes in the checkpoint, beside the components.
 STORE = "grid"
+#: Where the run's trajectory so far goes.
+TRAJECTORY = "trajectory"
 _SKIPPED = frozenset({"params", "spec", "context"})
 _META = "__meta__"
 
@@ -119,6 +121,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
     }
     for slot in SLOTS:
         plain = {}
+        if getattr(pipeline, slot) is None:
+            continue
         state = states[slot] if states is not None and slot in states else component_state(getattr(pipeline, slot))
         for name, value in state.items():
             if isinstance(value, np.ndarray):
@@ -128,6 +132,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         meta["states"][slot] = plain
     for name, value in pipeline.store.checkpoint_state().items():
         arrays[f"{STORE}/{name}"] = value
+    for name, value in pipeline.trajectory.state().items():
+        arrays[f"{TRAJECTORY}/{name}"] = value
     arrays[_META] = np.array(json.dumps(meta, default=str))
 
     def write(tmp: str) -> None:
@@ -157,7 +163,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
     if meta.get("format") != FORMAT:
         raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
-    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE)}
+    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY)}
     for key, value in arrays.items():
         slot, _, name = key.partition("/")
         states[slot][name] = value
@@ -183,13 +189,20 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     # goes on with a higher one); everything else that makes the map may not
     for config in (effective, saved):
         config.get("grid", {}).pop("max_memory_gb", None)
+    # a checkpoint from before a kind existed used that kind's default component
+    for kind in SINGLE:
+        if kind.default is not None and kind.key not in saved and effective.get(kind.key) == {"type": kind.default}:
+            saved[kind.key] = effective[kind.key]
     differ = sorted(k for k in set(effective) | set(saved) if k != "output" and effective.get(k) != saved.get(k))
     if differ:
         raise ConfigError(f"the checkpoint's configuration differs from the one rebuilt from it in "
                           f"{', '.join(differ)} (were plugins upgraded?); cannot resume")
     for slot in SLOTS:
-        restore_component(getattr(pipeline, slot), checkpoint.states[slot])
+        if getattr(pipeline, slot) is not None:
+            restore_component(getattr(pipeline, slot), checkpoint.states[slot])
     pipeline.store.restore_state(checkpoint.states[STORE])
+    if checkpoint.states[TRAJECTORY]:
+        pipeline.trajectory.restore(checkpoint.states[TRAJECTORY])
 
 
 def _is_plain(value: Any) -> bool:

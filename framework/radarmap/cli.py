@@ -1,4 +1,5 @@
-"""The ``radarmap`` command line: run, check, plugins, evaluate, sweep, plot, and the plugins' commands.
+"""The ``radarmap`` command line: run, check, plugins, evaluate, evaluate-trajectory, sweep, plot, and
+the plugins' commands.
 
 Errors meant for the user are printed as one line and exit with status 1 (2 for usage
 errors, 3 for a run stopped at its memory limit, with a checkpoint); ``--debug`` shows the
@@ -32,6 +33,8 @@ from .pipeline import OBSERVER_ARGUMENTS
 from .plugin_manager import PluginHost, own_distribution
 from .registry import Registry
 from .run import check, run
+from .trajectory import read_tum
+from .trajectory_metrics import DEFAULT_LENGTHS_M, evaluate_trajectory
 from .types import RunInfo, StepResult
 
 PROG = "radarmap"
@@ -80,6 +83,17 @@ def _parser(host: PluginHost | None = None) -> argparse.ArgumentParser:
     evaluate.add_argument("map", help="a map.npz written by radarmap run")
     evaluate.add_argument("truth", help="a truth.npz (occupied, resolution_m, origin_m), e.g. from radarmap simulate")
     evaluate.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    trajectory = commands.add_parser(
+        "evaluate-trajectory", help="compare an estimated trajectory with a reference: relative pose error per "
+        "frame, absolute trajectory error after SE(2) alignment, KITTI-style drift (TUM files)")
+    trajectory.add_argument("estimate", help="a TUM trajectory, e.g. OUT/trajectory.tum of radarmap run")
+    trajectory.add_argument("reference", help="the reference TUM trajectory (ground truth)")
+    trajectory.add_argument("--lengths", default=",".join(f"{v:g}" for v in DEFAULT_LENGTHS_M), metavar="L1,L2,...",
+                            help="the drift's sub-sequence lengths in metres (default: %(default)s)")
+    trajectory.add_argument("--max-difference", type=float, default=0.01, metavar="SECONDS",
+                            help="the largest time difference of a matched pair of poses (default: %(default)s)")
+    trajectory.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
     sweep = commands.add_parser("sweep", help="run a config over a grid of parameters and seeds on Dask")
     sweep.add_argument("config", help="the base config: a YAML file or a packaged config's name")
@@ -294,6 +308,33 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate_trajectory(args: argparse.Namespace) -> int:
+    try:
+        lengths = tuple(float(v) for v in args.lengths.split(",") if v.strip())
+    except ValueError:
+        raise ConfigError(f"--lengths: expected metres separated by commas, e.g. 10,50,100; got {args.lengths!r}") from None
+    if not lengths or not all(math.isfinite(v) and v > 0 for v in lengths):
+        raise ConfigError(f"--lengths: expected positive lengths in metres, got {args.lengths!r}")
+    if not (math.isfinite(args.max_difference) and args.max_difference >= 0):
+        raise ConfigError(f"--max-difference: expected seconds >= 0, got {args.max_difference}")
+    result = evaluate_trajectory(read_tum(args.estimate), read_tum(args.reference), lengths_m=lengths,
+                                 max_difference_s=args.max_difference)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    rpe, ate, drift = result["rpe_per_frame"], result["ate"]["translation_m"], result["drift"]
+    print(f"matched poses        {result['matched_poses']} over {result['reference_path_m']:.1f} m of the reference")
+    print(f"RPE per frame        {_fmt(rpe['translation_m']['mean'])} m mean, {_fmt(rpe['translation_m']['max'])} m max; "
+          f"{_fmt(rpe['rotation_deg']['mean'])} deg mean, {_fmt(rpe['rotation_deg']['max'])} deg max")
+    print(f"ATE (SE(2) aligned)  {_fmt(ate['rmse'])} m RMSE, {_fmt(ate['max'])} m max")
+    print(f"drift                {_fmt(drift['translation_pct'])} %, {_fmt(drift['rotation_deg_per_100m'])} deg/100 m "
+          f"over sub-sequences of {', '.join(f'{v:g}' for v in drift['lengths_m'])} m")
+    for length, row in drift["per_length"].items():
+        print(f"  {length:>6} m           {row['pairs']} pairs: {_fmt(row['translation_pct'])} %, "
+              f"{_fmt(row['rotation_deg_per_100m'])} deg/100 m")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .study.sweep import parse_grid, run_sweep
 
@@ -330,7 +371,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 EXIT_MEMORY_LIMIT = 3
 
 COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
-            "sweep": cmd_sweep, "plot": cmd_plot}
+            "evaluate-trajectory": cmd_evaluate_trajectory, "sweep": cmd_sweep, "plot": cmd_plot}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

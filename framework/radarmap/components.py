@@ -1,7 +1,7 @@
 """The contracts of components: one Protocol per kind, and small Protocols for what is optional.
 
-A kind's Protocol (:class:`Source`, :class:`NoiseModel`, :class:`Detector`, :class:`Likelihood`,
-:class:`Filter`, :class:`Exporter`, :class:`Observer`) lists what every component of that kind
+A kind's Protocol (:class:`Source`, :class:`Odometry`, :class:`NoiseModel`, :class:`Detector`,
+:class:`Likelihood`, :class:`Filter`, :class:`Exporter`, :class:`Observer`) lists what every component of that kind
 has; the registry checks each registered class against it and names what is missing. The
 capability Protocols (:class:`Validates`, :class:`Reports`, :class:`LearnsFromMap`, ...) are
 what a component *may* have; the framework asks ``isinstance(component, Reports)`` rather
@@ -55,6 +55,20 @@ class Source(Protocol):
     n_scans_yielded: int
 
     def __iter__(self) -> Iterator[Scan]: ...
+
+
+@runtime_checkable
+class Odometry(Protocol):
+    """Gives every scan its poses, from the scans themselves (radar odometry) or the source's.
+
+    It sees each scan before any other stage, in time order, and returns it with
+    ``azimuth_poses`` (and ``pose``) in the map frame: that of the first scan, for an odometry
+    that estimates the poses. It may keep state from scan to scan; it never changes the power.
+    """
+
+    def estimate(self, scan: Scan) -> Scan:
+        """Return ``scan`` with its poses (a new :class:`radarmap.Scan`, or ``scan`` itself)."""
+        ...
 
 
 @runtime_checkable

@@ -24,6 +24,8 @@ from .typecheck import CommandLineValue, suggest
 
 #: The config keys of the kinds with one component each (``source``, ``detector``, ...).
 COMPONENT_SLOTS = tuple(kind.key for kind in SINGLE)
+#: Those a config must name (the others have a default component).
+REQUIRED_SLOTS = tuple(kind.key for kind in SINGLE if kind.default is None)
 
 
 class ConfigLoader(yaml.SafeLoader):
@@ -214,6 +216,6 @@ def check_top_level(data: Mapping[str, Any], origin: str) -> None:
         if key not in TOP_LEVEL_KEYS:
             raise ConfigError(f"{key}: unknown top-level key{suggest(str(key), list(TOP_LEVEL_KEYS))} "
                               f"in {origin}; accepted: {', '.join(TOP_LEVEL_KEYS)}")
-    for slot in COMPONENT_SLOTS:
+    for slot in REQUIRED_SLOTS:
         if slot not in data:
-            raise ConfigError(f"{slot}: missing in {origin}; every config names its {', '.join(COMPONENT_SLOTS)}")
+            raise ConfigError(f"{slot}: missing in {origin}; every config names its {', '.join(REQUIRED_SLOTS)}")

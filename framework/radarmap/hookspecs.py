@@ -50,6 +50,19 @@ def radarmap_sources() -> Iterable[type]:
 
 
 @hookspec
+def radarmap_odometry() -> Iterable[type]:
+    """Return odometry classes, selectable as ``odometry.type`` (default ``none``: the source's poses).
+
+    An odometry satisfies :class:`radarmap.components.Odometry`: ``estimate(scan) -> Scan``
+    gives each scan, in time order, its poses per azimuth in the map frame. One that counts
+    what it could not do (degenerate scans) says so in ``report()``; one whose state is not in
+    plain attributes is :class:`~radarmap.components.Checkpointable`.
+
+    :returns: the odometry classes this plugin provides; ``[]`` for none.
+    """
+
+
+@hookspec
 def radarmap_noise_models() -> Iterable[type]:
     """Return noise model classes, selectable as ``noise_model.type``.
 

@@ -38,6 +38,9 @@ class Kind:
     checkpointed : bool
         Whether a checkpoint saves the component's state (a source's is rebuilt by reading it
         again up to where the checkpoint was taken).
+    default : str or None
+        The component a config that does not name one gets (a single kind only); None: every
+        config must name it.
     """
 
     name: str
@@ -47,12 +50,14 @@ class Kind:
     many: bool = False
     params_base: type | None = None
     checkpointed: bool = True
+    default: str | None = None
 
 
 #: Every kind, in pipeline order: the single components first, then the lists.
 KINDS: tuple[Kind, ...] = (
     Kind("source", "source", "radarmap_sources", components.Source, params_base=SourceParams,
          checkpointed=False),
+    Kind("odometry", "odometry", "radarmap_odometry", components.Odometry, default="none"),
     Kind("noise_model", "noise_model", "radarmap_noise_models", components.NoiseModel),
     Kind("detector", "detector", "radarmap_detectors", components.Detector),
     Kind("likelihood", "likelihood", "radarmap_likelihoods", components.Likelihood),
@@ -62,6 +67,7 @@ KINDS: tuple[Kind, ...] = (
 )
 
 BY_NAME: dict[str, Kind] = {kind.name: kind for kind in KINDS}
+BY_KEY: dict[str, Kind] = {kind.key: kind for kind in KINDS}
 
 #: The kinds with one component per run, which the pipeline calls in this order.
 SINGLE: tuple[Kind, ...] = tuple(kind for kind in KINDS if not kind.many)

@@ -1,4 +1,4 @@
-"""The pipeline: source -> noise model -> detector -> likelihoods -> grid projection -> filter.
+"""The pipeline: source -> odometry -> noise model -> detector -> likelihoods -> grid projection -> filter.
 
 A :class:`Pipeline` can be built from component objects directly (tests, notebooks) or from a
 configuration by :func:`build_pipeline`, which validates the whole configuration and constructs
@@ -27,6 +27,7 @@ from .projection import project_to_grid
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
 from .grid import BlockStore, GridSpec
+from .trajectory import TrajectoryRecorder, reference_pose
 from .types import BuildContext, RunInfo, RunSummary, Scan, StepResult
 
 #: The events observers are told of, in the order a run calls them, and the name of the
@@ -90,6 +91,9 @@ class Pipeline:
     ----------
     source, noise_model, detector, likelihood, filter
         The components (see :mod:`radarmap.components` for what each provides).
+    odometry
+        Gives each scan its poses (:class:`radarmap.components.Odometry`); None keeps the
+        source's.
     store : BlockStore
         The map's cells; the filter must have been built on it (``context.store``).
     host : PluginHost or None
@@ -104,8 +108,10 @@ class Pipeline:
 
     def __init__(self, source: Any, noise_model: Any, detector: Any, likelihood: Any, filter: Any,
                  store: BlockStore, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
-                 observers: Iterable[Any] = (), output_dir: Path | None = None, threads: int | None = None) -> None:
+                 observers: Iterable[Any] = (), output_dir: Path | None = None, threads: int | None = None,
+                 odometry: Any = None) -> None:
         self.source = source
+        self.odometry = odometry
         self.noise_model = noise_model
         self.detector = detector
         self.likelihood = likelihood
@@ -120,6 +126,8 @@ class Pipeline:
         self.summary = RunSummary()
         #: the latencies of the scans of the current (or last) iteration of :meth:`steps`
         self.latencies = Latencies()
+        #: one pose per scan processed, at its reference time (mid-revolution), in the map frame
+        self.trajectory = TrajectoryRecorder()
         #: called with each scan before any stage sees it (a run keeps the states to go back to)
         self.scan_starting: Callable[[Scan], None] | None = None
         self._info: RunInfo | None = None
@@ -131,8 +139,8 @@ class Pipeline:
         return self.store.spec
 
     def components(self) -> dict[str, Any]:
-        """The pipeline's components by config key, in pipeline order."""
-        return {kind.key: getattr(self, kind.key) for kind in SINGLE}
+        """The pipeline's components by config key, in pipeline order (an odometry only if it has one)."""
+        return {kind.key: getattr(self, kind.key) for kind in SINGLE if getattr(self, kind.key) is not None}
 
     @property
     def run_info(self) -> RunInfo:
@@ -176,6 +184,9 @@ class Pipeline:
                 break
             if self.scan_starting is not None:
                 self.scan_starting(scan)
+            # poses: from the radar itself, or the source's passed through
+            if self.odometry is not None:
+                scan = self._stage("odometry", timings, scan, self.odometry.estimate, scan)
             # whiten: measured power to unit-scale exponential power
             power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power, scan.ranges_m)
             # detect: the decision per bin, with its threshold and noise estimate
@@ -194,6 +205,7 @@ class Pipeline:
             self._stage("filter", timings, scan, self.filter.update, measurements)
             # latency: from the arrival of the scan's last azimuth to the end of its update
             latency_s = self._latency(scan)
+            self.trajectory.add(*reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us))
 
             self._count(detections.mask, measurements)
             step = StepResult(scan, detections, likelihoods, measurements, timings, latency_s)
@@ -214,6 +226,8 @@ class Pipeline:
             Called with each step once the filter has taken it (checkpointing).
         """
         self.summary = resume if resume is not None else RunSummary()
+        if resume is None:
+            self.trajectory = TrajectoryRecorder()
         earlier_s = self.summary.wall_time_s
         self._info = self.info()
         self.notify("run_started")
@@ -370,7 +384,8 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     entries: dict[str, ComponentEntry] = {}
     effective: dict[str, Any] = {"seed": seed}
     for kind in SINGLE:
-        entry, params = registries[kind.name].params(data[kind.key], kind.key, base_dir=config.base_dir)
+        section = data[kind.key] if kind.key in data or kind.default is None else kind.default
+        entry, params = registries[kind.name].params(section, kind.key, base_dir=config.base_dir)
         parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
         entries[kind.key] = entry
         effective[kind.key] = {"type": entry.name, **to_plain(params)}

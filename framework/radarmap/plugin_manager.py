@@ -24,6 +24,7 @@ BUILTIN_PLUGINS = (
     "radarmap_plugins.sources",
     "radarmap_plugins.navtech",
     "radarmap_plugins.rosbag",
+    "radarmap_plugins.odometry",
     "radarmap_plugins.noise_models",
     "radarmap_plugins.detectors",
     "radarmap_plugins.likelihoods",

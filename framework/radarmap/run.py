@@ -36,6 +36,7 @@ from .grid import peak_resident_bytes
 from .files import atomic_write, check_writable_folder, staging_directory
 from .metrics import evaluate
 from .pipeline import Assembly, build_pipeline
+from .trajectory import write_tum
 from .plugin_manager import PluginHost, own_distribution
 from .types import GroundTruth, OccupancyMap
 
@@ -100,7 +101,7 @@ def check(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str 
 def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | Path | None = None,
         base_dir: str | Path | None = None, host: PluginHost | None = None, observers: Iterable[Any] = (),
         checkpoint_every: int | None = None, resume: str | Path | Checkpoint | None = None) -> RunReport:
-    """Run a config into a folder: the map files, the metrics and ``run.json``.
+    """Run a config into a folder: the map files, the metrics, ``trajectory.tum`` and ``run.json``.
 
     Parameters
     ----------
@@ -168,6 +169,8 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
 
 
 RUN_FILE = "run.json"
+#: The run's poses, one per scan at mid-revolution, in TUM format (evo reads it).
+TRAJECTORY_FILE = "trajectory.tum"
 #: The one setting a resumed run may change: how much memory the map may take.
 RESUMABLE_OVERRIDE = "grid.max_memory_gb"
 #: the errors of at most this many skipped scans are listed in run.json (all are counted)
@@ -354,6 +357,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                     raise PluginError(f"{entry.plugin}: exporter {exporter.name!r} failed: "
                                       f"{type(exc).__name__}: {exc}") from exc
                 outputs.extend(out / Path(p).name for p in written)
+            if len(pipeline.trajectory):
+                write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
+                outputs.append(out / TRAJECTORY_FILE)
             outputs.append(out / RUN_FILE)
             record["outputs"] = [p.name for p in outputs]
             # the process's peak so far: the mapping, the map laid out, scoring, the exports

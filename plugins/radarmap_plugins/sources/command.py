@@ -1,4 +1,6 @@
-"""``radarmap simulate``: write a simulated log in the Oxford format, with its ground truth."""
+"""``radarmap simulate``: write a simulated log in the Oxford format, with its ground truth (the
+map's, ``truth.npz``, and the trajectory's, ``trajectory.tum``: the true pose of every scan at
+mid-revolution, in the frame of ``truth.npz``)."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from radarmap import ConfigError
 from radarmap.files import check_writable_folder, staging_directory
 from radarmap.formats.oxford import write_log
 from radarmap.mapio import write_truth_npz
+from radarmap.trajectory import TrajectoryRecorder, reference_pose, write_tum
 
 from .scenes import SCENES
 from .simulator import SimulatorSource
@@ -38,7 +41,7 @@ def add_simulate_command(subparsers: argparse._SubParsersAction) -> None:
 
 
 def simulate_command(args: argparse.Namespace) -> int:
-    """Run ``radarmap simulate``: the log, ``truth.npz`` and a ``log.yaml`` that maps them.
+    """Run ``radarmap simulate``: the log, ``truth.npz``, ``trajectory.tum`` and a ``log.yaml`` that maps them.
 
     Parameters
     ----------
@@ -76,11 +79,20 @@ def simulate_command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise ConfigError(f"--truth-resolution: {exc}") from exc
     print(f"simulating {source.describe()}", flush=True)
+    truth = TrajectoryRecorder()
+
+    def recorded(scans):
+        for scan in scans:
+            truth.add(*reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us))
+            yield scan
+
     with staging_directory(out) as stage:
-        n = write_log(source, stage, db_per_count=args.db_per_count)
+        n = write_log(recorded(source), stage, db_per_count=args.db_per_count)
         write_truth_npz(stage / "truth.npz", source.ground_truth(truth_grid))
+        write_tum(stage / "trajectory.tum", truth.trajectory())
         (stage / "log.yaml").write_text(_log_config(args, source), encoding="utf-8")
-    print(f"wrote {n} scans to {out}/radar, {out}/gt/radar_odometry.csv, {out}/truth.npz; "
+    print(f"wrote {n} scans to {out}/radar, {out}/gt/radar_odometry.csv, {out}/truth.npz, "
+          f"{out}/trajectory.tum (the true poses); "
           f"map it with: radarmap run {out / 'log.yaml'}")
     return 0
 

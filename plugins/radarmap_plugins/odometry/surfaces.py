@@ -1,0 +1,196 @@
+"""CFEAR's input (method.md 10, steps 1-3): the k strongest returns of every azimuth, moved to
+the scan's reference time, and the oriented surface points they make.
+
+Points are arrays of shape (n, 2) in metres with a weight per point (the return's power in dB
+above ``z_min_db``); surface points carry a unit normal each, shape (m, 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from radarmap.se2 import compose, se2_exp
+
+
+@numba.njit(cache=True, nogil=True)
+def _strongest_per_row(power, first, k, threshold, bins, values, counts):
+    """Per row, the k largest values at or above ``threshold`` from column ``first`` on, in
+    descending order, ties to the lower column (a row scanned once, a sorted buffer of k)."""
+    n_rows, n_columns = power.shape
+    for a in range(n_rows):
+        count = 0
+        for b in range(first, n_columns):
+            v = power[a, b]
+            if not v >= threshold:             # also NaN
+                continue
+            if count == k and v <= values[a, k - 1]:
+                continue
+            i = count if count < k else k - 1
+            while i > 0 and values[a, i - 1] < v:
+                values[a, i] = values[a, i - 1]
+                bins[a, i] = bins[a, i - 1]
+                i -= 1
+            values[a, i] = v
+            bins[a, i] = b
+            if count < k:
+                count += 1
+        counts[a] = count
+
+
+def k_strongest(power: np.ndarray, ranges_m: np.ndarray, k: int, z_min_db: float,
+                min_range_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k`` strongest bins of every azimuth at or above ``z_min_db``, beyond ``min_range_m``
+    (of equal powers, the nearer first).
+
+    Parameters
+    ----------
+    power : ndarray, shape (n_azimuths, n_bins)
+        Linear power (the strongest bins are found on it, and only theirs converted to dB).
+        NaN bins are never kept.
+    ranges_m : ndarray, shape (n_bins,)
+        Bin centres.
+    k : int
+        Returns kept per azimuth, at most.
+    z_min_db, min_range_m : float
+
+    Returns
+    -------
+    azimuth_index, bin_index : ndarray of int, shape (n,)
+        The kept bins, azimuth by azimuth, strongest first.
+    excess_db : ndarray, shape (n,)
+        Their power in dB above ``z_min_db``, >= 0.
+    """
+    n_azimuths, n_bins = power.shape
+    first = int(np.searchsorted(ranges_m, min_range_m, side="left"))
+    k = min(k, max(n_bins - first, 0))
+    if k < 1:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0)
+    bins = np.zeros((n_azimuths, k), dtype=np.int64)
+    values = np.zeros((n_azimuths, k), dtype=power.dtype)
+    counts = np.zeros(n_azimuths, dtype=np.int64)
+    _strongest_per_row(np.ascontiguousarray(power), first, k, power.dtype.type(10.0 ** (z_min_db / 10.0)),
+                       bins, values, counts)
+    keep = np.arange(k)[None, :] < counts[:, None]
+    rows = np.broadcast_to(np.arange(n_azimuths)[:, None], bins.shape)
+    return rows[keep], bins[keep], np.maximum(10.0 * np.log10(values[keep].astype(float)) - z_min_db, 0.0)
+
+
+def returns_at_reference(azimuths_rad: np.ndarray, ranges_m: np.ndarray, azimuth_index: np.ndarray,
+                         bin_index: np.ndarray, dt_s: np.ndarray | None, velocity: np.ndarray) -> np.ndarray:
+    """Positions of returns in the sensor frame at the scan's reference time (motion compensation).
+
+    A return measured ``dt`` seconds after the reference time was seen from the pose
+    ``exp(dt * velocity)`` of the reference (constant velocity over the revolution).
+
+    Parameters
+    ----------
+    azimuths_rad : ndarray, shape (n_azimuths,)
+    ranges_m : ndarray, shape (n_bins,)
+    azimuth_index, bin_index : ndarray of int, shape (n,)
+    dt_s : ndarray, shape (n_azimuths,), or None
+        Each azimuth's time after the reference time; None: no compensation.
+    velocity : ndarray, shape (3,)
+        ``[v_x_mps, v_y_mps, omega_radps]`` in the sensor frame.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+    """
+    angle, r = azimuths_rad[azimuth_index], ranges_m[bin_index]
+    local = np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+    if dt_s is None or not np.any(velocity):
+        return local
+    seen_from = se2_exp(dt_s[azimuth_index, None] * velocity[None, :])
+    return compose(seen_from, np.column_stack([local, np.zeros(len(local))]))[:, :2]
+
+
+@dataclass(frozen=True)
+class Surfaces:
+    """A scan's oriented surface points.
+
+    Attributes
+    ----------
+    points : ndarray, shape (m, 2)
+        Weighted means of the returns near each occupied cell's centroid, metres.
+    normals : ndarray, shape (m, 2)
+        Unit normals: the eigenvector of each neighbourhood's smaller covariance eigenvalue.
+    weights : ndarray, shape (m,)
+        The neighbourhoods' summed return weights.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    weights: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def moved(self, pose: np.ndarray) -> Surfaces:
+        """The same surface points seen from the frame in which ``pose`` is the scan's."""
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        rotation = np.array([[c, -s], [s, c]])
+        return Surfaces(self.points @ rotation.T + pose[:2], self.normals @ rotation.T, self.weights)
+
+    @staticmethod
+    def concatenate(parts: list[Surfaces]) -> Surfaces:
+        if not parts:
+            return Surfaces(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+        return Surfaces(np.concatenate([p.points for p in parts]), np.concatenate([p.normals for p in parts]),
+                        np.concatenate([p.weights for p in parts]))
+
+
+def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_points: int = 6,
+                   max_condition: float = 1e4) -> Surfaces:
+    """Oriented surface points of a scan's returns (CFEAR's step 3).
+
+    The points are gridded at ``grid_m``; for every occupied cell, the points within ``grid_m``
+    of the cell's centroid (at least ``min_points``) give a weighted mean and covariance, and the
+    normal is the covariance's eigenvector of the smaller eigenvalue. Neighbourhoods whose
+    covariance has a condition number above ``max_condition`` are dropped.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+    weights : ndarray, shape (n,)
+        Positive.
+    grid_m : float
+    min_points : int
+    max_condition : float
+
+    Returns
+    -------
+    Surfaces
+    """
+    from scipy.spatial import cKDTree
+
+    if len(points) < min_points:
+        return Surfaces.concatenate([])
+    cell = np.floor(points / grid_m).astype(np.int64)
+    key = (cell[:, 0] - cell[:, 0].min()) * (int(cell[:, 1].max() - cell[:, 1].min()) + 1) + (cell[:, 1] - cell[:, 1].min())
+    _, owner = np.unique(key, return_inverse=True)
+    count = np.bincount(owner)
+    centroids = np.column_stack([np.bincount(owner, points[:, 0]), np.bincount(owner, points[:, 1])]) / count[:, None]
+    pairs = cKDTree(centroids).sparse_distance_matrix(cKDTree(points), grid_m, output_type="ndarray")
+    centre, member = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    m = len(centroids)
+    n_near = np.bincount(centre, minlength=m)
+    w = weights[member]
+    total = np.bincount(centre, w, minlength=m)
+    x, y = points[member, 0], points[member, 1]
+    mean_x = np.bincount(centre, w * x, minlength=m) / np.maximum(total, 1e-300)
+    mean_y = np.bincount(centre, w * y, minlength=m) / np.maximum(total, 1e-300)
+    dx, dy = x - mean_x[centre], y - mean_y[centre]
+    sxx = np.bincount(centre, w * dx * dx, minlength=m) / np.maximum(total, 1e-300)
+    sxy = np.bincount(centre, w * dx * dy, minlength=m) / np.maximum(total, 1e-300)
+    syy = np.bincount(centre, w * dy * dy, minlength=m) / np.maximum(total, 1e-300)
+    # eigenvalues of [[sxx, sxy], [sxy, syy]]
+    half_trace, spread = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
+    large, small = half_trace + spread, half_trace - spread
+    keep = (n_near >= min_points) & (total > 0) & (small > 0) & (large <= max_condition * small)
+    # the larger eigenvalue's direction is at 0.5 * atan2(2 sxy, sxx - syy); the normal is across it
+    along = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    normals = np.column_stack([-np.sin(along), np.cos(along)])
+    return Surfaces(np.column_stack([mean_x, mean_y])[keep], normals[keep], total[keep])

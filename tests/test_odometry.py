@@ -1,0 +1,222 @@
+"""The odometry kind: ``none`` passes the source's poses through, ``cfear`` estimates them from
+the scans (method.md 10), on synthetic scenes with exact truth, on degenerate input, on the
+simulated car park and on the real Oxford scans."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import radarmap
+from radarmap import BuildContext, GridSpec, Pose2D, Scan
+from radarmap.pipeline import build_pipeline
+from radarmap.se2 import compose, inverse, se2_exp
+from radarmap.trajectory import Trajectory, read_tum, reference_pose
+from radarmap.trajectory_metrics import evaluate_trajectory, relative_errors
+
+OXFORD = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
+N_AZIMUTHS, N_BINS, RESOLUTION_M, PERIOD_US = 400, 400, 0.25, 250_000
+
+
+def _room() -> np.ndarray:
+    """Walls of a 60 x 40 m yard with a few pillars, sampled every 5 cm: world points, (n, 2)."""
+    edges = [((-20, -15), (40, -15)), ((40, -15), (40, 25)), ((40, 25), (-20, 25)), ((-20, 25), (-20, -15)),
+             ((5, 5), (12, 5)), ((20, -5), (20, 3))]
+    parts = []
+    for (x0, y0), (x1, y1) in edges:
+        n = int(math.hypot(x1 - x0, y1 - y0) / 0.05)
+        t = np.linspace(0.0, 1.0, n)
+        parts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)]))
+    return np.concatenate(parts)
+
+
+def _scan(world: np.ndarray, twist_per_s: np.ndarray, start_pose: np.ndarray, start_us: int, index: int) -> tuple[Scan, np.ndarray]:
+    """One revolution seen while moving with a constant body-frame twist; returns the scan (its
+    poses the identity, as a source without odometry gives) and the true azimuth poses."""
+    azimuths = np.linspace(0.0, 2 * np.pi, N_AZIMUTHS, endpoint=False)
+    times = start_us + np.arange(N_AZIMUTHS) * (PERIOD_US // N_AZIMUTHS)
+    poses = compose(start_pose, se2_exp(((times - start_us) * 1e-6)[:, None] * twist_per_s))
+    power = np.ones((N_AZIMUTHS, N_BINS))
+    step = 2 * np.pi / N_AZIMUTHS
+    for a in range(N_AZIMUTHS):
+        local = compose(inverse(poses[a]), np.column_stack([world, np.zeros(len(world))]))[:, :2]
+        bearing = np.arctan2(local[:, 1], local[:, 0]) % (2 * np.pi)
+        near = np.abs((bearing - azimuths[a] + np.pi) % (2 * np.pi) - np.pi) < step / 2
+        bins = (np.hypot(local[near, 0], local[near, 1]) / RESOLUTION_M).astype(int)
+        bins = bins[bins < N_BINS]
+        power[a, bins] = 1e4                          # 40 dB over a 0 dB floor
+    scan = Scan(power=power, azimuths_rad=azimuths, resolution_m=RESOLUTION_M, timestamp_us=int(times[0]),
+                pose=Pose2D(), azimuth_timestamps_us=times.astype(np.int64), index=index)
+    return scan, poses
+
+
+def _drive(n: int, twists: list[np.ndarray]) -> tuple[list[Scan], list[np.ndarray]]:
+    world = _room()
+    pose, scans, truths = np.array([-10.0, 0.0, 0.0]), [], []
+    for i in range(n):
+        scan, poses = _scan(world, twists[i], pose, 1_600_000_000_000_000 + i * PERIOD_US, i)
+        scans.append(scan)
+        truths.append(poses)
+        pose = compose(pose, se2_exp(twists[i] * PERIOD_US * 1e-6))
+    return scans, truths
+
+
+def _cfear(**params):
+    return radarmap.create("odometry", {"type": "cfear", "z_min_db": 20.0, "min_range_m": 1.0, **params},
+                           context=BuildContext(GridSpec(), np.random.default_rng(0)))
+
+
+def _mid(scan: Scan) -> tuple[float, np.ndarray]:
+    return reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us)
+
+
+def _relative_to_first(poses: np.ndarray) -> np.ndarray:
+    return compose(inverse(poses[0]), poses)
+
+
+def test_none_is_the_default_and_passes_the_source_poses_through(tmp_path):
+    overrides = ["source.max_scans=5", "output.exporters=[npz]"]
+    implicit = radarmap.run("default", overrides=overrides, out=tmp_path / "a")
+    explicit = radarmap.run("default", overrides=[*overrides, "odometry.type=none"], out=tmp_path / "b")
+    assert implicit.record["config"]["odometry"] == {"type": "none"}
+    for field in ("mean", "variance", "observations"):
+        np.testing.assert_array_equal(getattr(implicit.occupancy_map, field), getattr(explicit.occupancy_map, field))
+    # and a pipeline built from objects, without any odometry, maps the same
+    assembly = build_pipeline(radarmap.read_config("default", overrides))
+    assembly.pipeline.odometry = None
+    assembly.pipeline.run()
+    np.testing.assert_array_equal(assembly.pipeline.filter.map().mean, implicit.occupancy_map.mean)
+    # every run writes its trajectory: here the simulator's true poses at mid-revolution
+    trajectory = read_tum(tmp_path / "a" / "trajectory.tum")
+    assert len(trajectory) == 5 and "trajectory.tum" in implicit.record["outputs"]
+    steps = np.hypot(*np.diff(trajectory.poses[:, :2], axis=0).T)
+    np.testing.assert_allclose(steps, 5.0 * 0.25, rtol=1e-6)      # 5 m/s at 4 Hz
+
+
+def test_cfear_follows_a_car_from_a_cold_start_and_through_a_turn():
+    twists = [np.array([8.0, 0.0, 0.0])] * 8 + [np.array([6.0, 0.0, 0.3])] * 8
+    scans, truths = _drive(16, twists)
+    odometry = _cfear()
+    estimated = np.array([_mid(odometry.estimate(scan))[1] for scan in scans])
+    truth = _relative_to_first(np.array([_mid(Scan(s.power, s.azimuths_rad, s.resolution_m, s.timestamp_us, Pose2D(),
+                                                   s.azimuth_timestamps_us, t))[1] for s, t in zip(scans, truths)]))
+    pairs = np.column_stack([np.arange(15), np.arange(1, 16)])
+    t_err, r_err = relative_errors(estimated, truth, pairs)
+    # a car already moving 2 m a scan is found from the first pair on (not stuck at zero motion)
+    assert t_err[0] < 0.1, t_err
+    # the scan where the turn begins is the worst: measured 0.07 m and 0.31 deg
+    assert t_err.max() < 0.1 and r_err.max() < 0.5, (t_err, r_err)
+    report = odometry.report()
+    assert report["cold_starts"] == 1 and report["degenerate"] == 0 and report["scans"] == 16
+    # the identity (no odometry) is wrong by the whole motion
+    identity_error, _ = relative_errors(np.zeros_like(truth), truth, pairs)
+    assert identity_error.min() > 1.4
+
+
+def test_cfear_falls_back_on_degenerate_scans_without_nan_or_jumps():
+    twists = [np.array([4.0, 0.0, 0.0])] * 12
+    scans, _ = _drive(12, twists)
+    odometry = _cfear()
+    poses = [_mid(odometry.estimate(scan))[1] for scan in scans[:6]]
+    # no return above z_min (fog): the motion model's prediction, counted
+    empty = Scan(np.ones_like(scans[6].power), scans[6].azimuths_rad, RESOLUTION_M, scans[6].timestamp_us, Pose2D(),
+                 scans[6].azimuth_timestamps_us, index=6)
+    poses.append(_mid(odometry.estimate(empty))[1])
+    assert odometry.report()["degenerate"] == 1
+    # a scan of NaNs (a broken decoder): the same
+    broken = Scan(np.ones_like(scans[7].power), scans[7].azimuths_rad, RESOLUTION_M, scans[7].timestamp_us, Pose2D(),
+                  scans[7].azimuth_timestamps_us, index=7)
+    object.__setattr__(broken, "power", np.full_like(broken.power, np.nan))
+    out = odometry.estimate(broken)
+    poses.append(_mid(out)[1])
+    assert odometry.report()["degenerate"] == 2 and np.isfinite(out.azimuth_poses).all()
+    # a single straight wall: ill-conditioned along it
+    wall = np.column_stack([np.linspace(-30, 40, 1400), np.full(1400, 8.0)])
+    start = compose(np.array([-10.0, 0.0, 0.0]), se2_exp(np.array([4.0, 0.0, 0.0]) * 8 * 0.25))
+    lone, _ = _scan(wall, twists[8], start, scans[8].timestamp_us, 8)
+    poses.append(_mid(odometry.estimate(lone))[1])
+    assert odometry.report()["degenerate"] == 3
+    # a jump in the timestamps, backwards and then 30 s ahead: counted, the velocity found again
+    back = Scan(scans[9].power, scans[9].azimuths_rad, RESOLUTION_M, scans[3].timestamp_us, Pose2D(),
+                scans[3].azimuth_timestamps_us, index=9)
+    poses.append(_mid(odometry.estimate(back))[1])
+    ahead = Scan(scans[10].power, scans[10].azimuths_rad, RESOLUTION_M, scans[10].timestamp_us + 30_000_000, Pose2D(),
+                 scans[10].azimuth_timestamps_us + 30_000_000, index=10)
+    poses.append(_mid(odometry.estimate(ahead))[1])
+    report = odometry.report()
+    assert report["timestamp_jumps"] == 2
+    poses = np.array(poses)
+    assert np.isfinite(poses).all()
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    assert steps.max() < 2.5, steps            # nothing jumps: the car moves 1 m a scan
+
+
+def test_cfear_state_survives_a_checkpoint():
+    scans, _ = _drive(6, [np.array([6.0, 0.0, 0.1])] * 6)
+    a = _cfear()
+    for scan in scans[:4]:
+        a.estimate(scan)
+    b = _cfear()
+    b.restore_state({k: (np.array(v) if isinstance(v, np.ndarray) else v) for k, v in a.checkpoint_state().items()})
+    for scan in scans[4:]:
+        np.testing.assert_array_equal(a.estimate(scan).azimuth_poses, b.estimate(scan).azimuth_poses)
+    assert a.report() == b.report()
+
+
+def test_cfear_parameters_are_checked():
+    with pytest.raises(radarmap.ConfigError, match="surface_grid_m"):
+        radarmap.check("default", overrides=["odometry.type=cfear", "odometry.surface_grid_m=0"])
+    with pytest.raises(radarmap.ConfigError, match="measurement_std"):
+        radarmap.check("default", overrides=["odometry.type=cfear", "odometry.measurement_std=[1, 2]"])
+
+
+def test_a_run_with_cfear_reports_its_fallbacks_and_writes_its_trajectory(tmp_path):
+    report = radarmap.run("default", overrides=["source.max_scans=8", "output.exporters=[]", "odometry.type=cfear",
+                                               "odometry.z_min_db=20"], out=tmp_path)
+    odometry = report.record["reports"]["odometry"]
+    assert odometry["scans"] == 8 and odometry["cold_starts"] == 1 and odometry["degenerate"] == 0
+    trajectory = read_tum(tmp_path / "trajectory.tum")
+    steps = np.hypot(*np.diff(trajectory.poses[:, :2], axis=0).T)
+    np.testing.assert_allclose(steps[1:], 1.25, atol=0.1)          # 5 m/s at 4 Hz, from the radar alone
+
+
+@pytest.mark.slow
+def test_cfear_drift_on_the_simulated_car_park(tmp_path):
+    """The whole 247 m loop with four turns. Measured (this change): drift 0.71 % and
+    1.2 deg/100 m over 10-100 m, ATE 0.32 m, the map's ROC AUC 0.839 against 0.952 with the true
+    poses (issue 13 asks 0.5 %, 0.5 deg/100 m, 0.3 m and 0.01: not met). The bounds are about
+    twice the measured errors (the AUC's gap plus a third), and the identity's drift (no
+    odometry) is 100 %."""
+    estimate = radarmap.run("default", overrides=["output.exporters=[]", "odometry.type=cfear", "odometry.z_min_db=20"],
+                            out=tmp_path / "cfear")
+    truth = radarmap.run("default", overrides=["output.exporters=[]"], out=tmp_path / "truth")
+    est, ref = read_tum(tmp_path / "cfear" / "trajectory.tum"), read_tum(tmp_path / "truth" / "trajectory.tum")
+    result = evaluate_trajectory(est, ref, lengths_m=(10.0, 20.0, 50.0, 100.0))
+    identity = evaluate_trajectory(Trajectory(ref.timestamps_s, np.zeros_like(ref.poses)), ref, lengths_m=(10.0, 20.0, 50.0, 100.0))
+    assert result["matched_poses"] == 198
+    assert result["drift"]["translation_pct"] < 1.5 and result["drift"]["rotation_deg_per_100m"] < 2.5, result["drift"]
+    assert result["ate"]["translation_m"]["rmse"] < 0.7
+    assert identity["drift"]["translation_pct"] > 50 * result["drift"]["translation_pct"]
+    auc = estimate.record["metrics"]["roc_auc"], truth.record["metrics"]["roc_auc"]
+    assert auc[0] > auc[1] - 0.15, auc
+
+
+@pytest.mark.skipif(not OXFORD.is_dir(), reason="the real Oxford scans are not in ../shared/data/real")
+def test_cfear_on_the_real_oxford_scans_from_a_cold_start(tmp_path):
+    """The 11 real scans, against the dataset's ground truth. Measured (this change): 11 cm and
+    0.07 deg per frame on average, at most 19 cm (issue 13 asks 8 cm and 15 cm: not met); the
+    bounds below are the measured figures with a third more."""
+    common = [f"source.path={OXFORD}", "output.exporters=[]"]
+    radarmap.run("oxford", overrides=[*common, "odometry.type=cfear"], out=tmp_path / "cfear")
+    radarmap.run("oxford", overrides=common, out=tmp_path / "truth")
+    est, ref = read_tum(tmp_path / "cfear" / "trajectory.tum"), read_tum(tmp_path / "truth" / "trajectory.tum")
+    ref = Trajectory(ref.timestamps_s, _relative_to_first(ref.poses))
+    pairs = np.column_stack([np.arange(len(ref) - 1), np.arange(1, len(ref))])
+    t_err, r_err = relative_errors(est.poses, ref.poses, pairs)
+    assert len(est) == 11
+    assert t_err[0] < 0.25, t_err                     # the cold start: the car moves 2.4 m in it
+    assert t_err.mean() < 0.15 and t_err.max() < 0.25, t_err
+    assert r_err.mean() < 0.15 and r_err.max() < 0.3, r_err
