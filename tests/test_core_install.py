@@ -24,7 +24,7 @@ def radarmap(installed, *args: str) -> subprocess.CompletedProcess:
 def test_the_extras_are_not_installed(fresh_install):
     tmp, bin_dir, env = fresh_install
     probe = completed([str(bin_dir / "python"), "-c", "import importlib.util as u; "
-                       "print([m for m in ('rosbags', 'dask', 'distributed') if u.find_spec(m)])"], env=env)
+                       "print([m for m in ('rosbags', 'dask', 'distributed', 'kiss_icp') if u.find_spec(m)])"], env=env)
     assert probe.stdout.strip() == "[]"
 
 
@@ -54,6 +54,13 @@ def test_a_rosbag_config_says_which_extra_it_needs(fresh_install):
     assert result.stderr == ("radarmap: source.type: rosbag needs the optional package rosbags: "
                              "pip install 'radarmap[ros]'\n")
     assert not (fresh_install[0] / "bag").exists()
+
+
+def test_the_kiss_icp_odometry_says_which_extra_it_needs(fresh_install):
+    result = radarmap(fresh_install, "run", "--set", "odometry.type=kiss_icp", "--out", str(fresh_install[0] / "kiss"))
+    assert result.returncode == 1
+    assert result.stderr == ("radarmap: odometry.type: kiss_icp needs the optional package kiss-icp: "
+                             "pip install 'radarmap[kiss]'\n")
 
 
 def test_a_sweep_says_which_extra_it_needs(fresh_install):

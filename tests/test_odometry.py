@@ -220,3 +220,28 @@ def test_cfear_on_the_real_oxford_scans_from_a_cold_start(tmp_path):
     assert t_err[0] < 0.25, t_err                     # the cold start: the car moves 2.4 m in it
     assert t_err.mean() < 0.15 and t_err.max() < 0.25, t_err
     assert r_err.mean() < 0.15 and r_err.max() < 0.3, r_err
+
+
+def test_kiss_icp_is_an_optional_peer(monkeypatch):
+    import importlib.util
+
+    import radarmap_plugins.odometry as builtin
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "kiss_icp" else real(name, *a))
+    unavailable = [c for c in builtin.radarmap_odometry() if isinstance(c, radarmap.Unavailable)]
+    assert [(u.name, u.package, u.extra) for u in unavailable] == [("kiss_icp", "kiss-icp", "kiss")]
+
+
+def test_kiss_icp_follows_a_straight_drive():
+    pytest.importorskip("kiss_icp")
+    scans, truths = _drive(10, [np.array([6.0, 0.0, 0.0])] * 10)
+    odometry = radarmap.create("odometry", {"type": "kiss_icp", "z_min_db": 20.0, "min_range_m": 1.0},
+                               context=BuildContext(GridSpec(), np.random.default_rng(0)))
+    out = [odometry.estimate(scan) for scan in scans]
+    poses = np.array([_mid(s)[1] for s in out])
+    assert np.isfinite(poses).all() and all(np.isfinite(s.azimuth_poses).all() for s in out)
+    assert np.allclose(poses[0], 0.0)                       # the map frame is the first scan's
+    # 1.5 m a scan for nine intervals, from zero motion (measured: 13.52 m, steps 0.78 to 2.06 m)
+    assert 0.7 * 13.5 < poses[-1, 0] < 1.1 * 13.5, poses[-1]
+    assert odometry.report() == {"scans": 10, "empty": 0}

@@ -160,7 +160,7 @@ class Cfear:
             ``pose`` at ``timestamp_us`` and ``azimuth_poses``; the power unchanged.
         """
         p = self.params
-        reference_us, dt_s = _reference_time(scan)
+        reference_us, dt_s = reference_time(scan)
         self.counts["scans"] += 1
         if self.pose is None:
             return self._first(scan, reference_us, dt_s)
@@ -347,7 +347,7 @@ class Cfear:
         self._surface_total, self._association_total = int(state["surface_total"]), int(state["association_total"])
 
 
-def _reference_time(scan: Scan) -> tuple[int, np.ndarray | None]:
+def reference_time(scan: Scan) -> tuple[int, np.ndarray | None]:
     """A scan's reference time (mid-revolution, as :func:`radarmap.trajectory.reference_pose`
     takes it) and each azimuth's time after it in seconds (None where the azimuths' times are
     unknown: the reference time is then the scan's own)."""
