@@ -245,3 +245,48 @@ def test_kiss_icp_follows_a_straight_drive():
     # 1.5 m a scan for nine intervals, from zero motion (measured: 13.52 m, steps 0.78 to 2.06 m)
     assert 0.7 * 13.5 < poses[-1, 0] < 1.1 * 13.5, poses[-1]
     assert odometry.report() == {"scans": 10, "empty": 0}
+
+
+def _surfaces_of(scan: Scan):
+    from radarmap_plugins.odometry.surfaces import k_strongest, returns_at_reference
+
+    azimuth, bins, excess = k_strongest(scan.power, scan.ranges_m, 12, 20.0, 1.0)
+    points = returns_at_reference(scan.azimuths_rad, scan.ranges_m, azimuth, bins, None, np.zeros(3))
+    return points, 1.0 + excess
+
+
+def test_surface_points_equal_the_k_d_tree_reference():
+    from reference.surfaces import surface_points_reference
+
+    from radarmap_plugins.odometry.surfaces import surface_points
+
+    scans, _ = _drive(2, [np.array([5.0, 0.0, 0.2])] * 2)
+    rng = np.random.default_rng(3)
+    points, weights = _surfaces_of(scans[1])
+    for grid_m, jitter in ((3.0, 0.0), (1.0, 0.05), (2.5, 0.2)):
+        moved = points + rng.normal(0.0, jitter, points.shape)
+        ours, reference = surface_points(moved, weights, grid_m), surface_points_reference(moved, weights, grid_m)
+        assert len(ours) == len(reference) > 20
+        for field in ("points", "normals", "weights"):
+            np.testing.assert_allclose(getattr(ours, field), getattr(reference, field), rtol=1e-9, atol=1e-9)
+
+
+def test_the_compiled_registration_equals_the_numpy_reference():
+    from reference.registration import register_reference
+    from scipy.spatial import cKDTree
+
+    from radarmap_plugins.odometry.registration import register
+    from radarmap_plugins.odometry.surfaces import surface_points
+
+    scans, _ = _drive(2, [np.array([6.0, 0.0, 0.3])] * 2)
+    source = surface_points(*_surfaces_of(scans[1]), 3.0)
+    target = surface_points(*_surfaces_of(scans[0]), 3.0)
+    for point_to_point in (False, True):
+        for initial in (np.zeros(3), np.array([1.0, 0.2, 0.05])):
+            ours = register(source, target, initial, (6.0, 3.0), loss_scale_m=0.2, point_to_point=point_to_point)
+            reference = register_reference(source, target, cKDTree(target.points), initial, (6.0, 3.0),
+                                           loss_scale_m=0.2, point_to_point=point_to_point, tolerance=1e-5)
+            np.testing.assert_allclose(ours.pose, reference.pose, atol=1e-9)
+            assert ours.associations == reference.associations > 20
+            assert ours.support == pytest.approx(reference.support, rel=1e-9)
+            assert ours.condition == pytest.approx(reference.condition, rel=1e-6)

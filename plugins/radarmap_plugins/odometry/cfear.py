@@ -134,7 +134,8 @@ class Cfear:
         self.params = params
         self.velocity = VelocityFilter(params.acceleration_std, params.measurement_std)
         self._keyframes: list[Surfaces] = []
-        self._target: tuple[Surfaces, Any] | None = None
+        self._target: Surfaces | None = None
+        self._point_to_point = params.cost == "point_to_point"
         self.pose: np.ndarray | None = None           # the last scan's, at its reference time
         self.keyframe_pose: np.ndarray | None = None
         self.reference_us: int | None = None
@@ -178,13 +179,12 @@ class Cfear:
         used = velocity if compensating else np.zeros(3)
         returns = self._returns(scan)
         surfaces = self._surfaces(scan, returns, dt_s, used)
-        target, tree = self._target_and_tree()
+        target = self._target_surfaces()
         radii = (2.0 * p.surface_grid_m, p.surface_grid_m)
         if self.velocity.started:
-            result = register(surfaces, target, tree, predicted, radii, loss_scale_m=p.loss_scale_m, point_to_point=p.cost == "point_to_point",
-                              iterations=p.iterations)
+            result = self._register(surfaces, target, predicted, radii)
         else:
-            result = self._cold_start(surfaces, target, tree, step_s, radii)
+            result = self._cold_start(surfaces, target, step_s, radii)
         # the velocity the registration found moves the returns to mid-revolution better than the
         # prediction where a turn begins or ends (and on the second scan, the first scan's too)
         for _ in range(RECOMPENSATIONS if compensating and step_s > 0 else 0):
@@ -197,10 +197,9 @@ class Cfear:
             if self._first_scan is not None:
                 self._keyframes = [self._surfaces(*self._first_scan, found)]
                 self._target = None
-                target, tree = self._target_and_tree()
+                target = self._target_surfaces()
             surfaces = self._surfaces(scan, returns, dt_s, used)
-            again = register(surfaces, target, tree, result.pose, radii, loss_scale_m=p.loss_scale_m, point_to_point=p.cost == "point_to_point",
-                             iterations=p.iterations)
+            again = self._register(surfaces, target, result.pose, radii)
             result = again if self._usable(again) else result
         self._first_scan = None
         self._surface_total += len(surfaces)
@@ -247,16 +246,23 @@ class Cfear:
         points = returns_at_reference(scan.azimuths_rad, scan.ranges_m, azimuth, bins, dt_s, velocity)
         return surface_points(points, weights, p.surface_grid_m, p.min_points, p.max_surface_condition)
 
+    def _register(self, surfaces: Surfaces, target: Surfaces, initial: np.ndarray, radii: tuple[float, ...],
+                  iterations: int | None = None) -> Registration:
+        p = self.params
+        return register(surfaces, target, initial, radii, loss_scale_m=p.loss_scale_m,
+                        point_to_point=self._point_to_point,
+                        iterations=p.iterations if iterations is None else iterations)
+
     def _usable(self, result: Registration) -> bool:
         p = self.params
         return (result.associations >= p.min_associations and result.condition <= p.max_condition
                 and bool(np.all(np.isfinite(result.pose))))
 
-    def _cold_start(self, surfaces: Surfaces, target: Surfaces, tree, step_s: float,
+    def _cold_start(self, surfaces: Surfaces, target: Surfaces, step_s: float,
                     radii: tuple[float, float]) -> Registration | None:
         """The best registration from guesses spaced along the heading, up to the largest speed."""
         p = self.params
-        if tree is None or len(surfaces) < 3:
+        if len(target) < 3 or len(surfaces) < 3:
             return None
         reach_m = p.max_speed_mps * (step_s if step_s > 0 else 0.25)
         best = None
@@ -264,18 +270,17 @@ class Cfear:
         for forward_m in np.arange(0.0, reach_m + 1e-9, p.cold_start_step_m):
             for sign in ((1.0,) if forward_m == 0 else (1.0, -1.0)):
                 guess = compose(self.pose, np.array([sign * forward_m, 0.0, 0.0]))
-                coarse = register(surfaces, target, tree, guess, wide, loss_scale_m=p.loss_scale_m, point_to_point=p.cost == "point_to_point", iterations=4)
+                coarse = self._register(surfaces, target, guess, wide, iterations=4)
                 if best is None or coarse.support > best.support:
                     best = coarse
         if best is None:
             return None
-        return register(surfaces, target, tree, best.pose, radii, loss_scale_m=p.loss_scale_m, point_to_point=p.cost == "point_to_point", iterations=p.iterations)
+        return self._register(surfaces, target, best.pose, radii)
 
-    def _target_and_tree(self):
+    def _target_surfaces(self) -> Surfaces:
+        """The keyframes' surface points, in the map frame."""
         if self._target is None:
-            from scipy.spatial import cKDTree
-            target = Surfaces.concatenate(self._keyframes)
-            self._target = (target, cKDTree(target.points) if len(target) else None)
+            self._target = Surfaces.concatenate(self._keyframes)
         return self._target
 
     def _keyframe_if_moved(self, surfaces: Surfaces, pose: np.ndarray) -> None:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numba
 import numpy as np
 from radarmap.se2 import compose, se2_exp
@@ -142,6 +144,78 @@ class Surfaces:
                         np.concatenate([p.weights for p in parts]))
 
 
+@numba.njit(cache=True, nogil=True)
+def _neighbourhoods(points, weights, grid_m):
+    """Per occupied cell of the ``grid_m`` grid (ordered by x cell, then y cell): the number of
+    points within ``grid_m`` of the cell's centroid, their summed weight, weighted mean and
+    weighted covariance ``(sxx, sxy, syy)``."""
+    n = points.shape[0]
+    ix = np.empty(n, dtype=np.int64)
+    iy = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        ix[k] = int(math.floor(points[k, 0] / grid_m))
+        iy[k] = int(math.floor(points[k, 1] / grid_m))
+    stride = iy.max() - iy.min() + 3
+    keys = (ix - ix.min() + 1) * stride + (iy - iy.min() + 1)
+    order = np.argsort(keys, kind="mergesort")
+    sorted_keys = keys[order]
+    starts = [0]
+    for k in range(1, n):
+        if sorted_keys[k] != sorted_keys[k - 1]:
+            starts.append(k)
+    m = len(starts)
+    first = np.empty(m + 1, dtype=np.int64)
+    for u in range(m):
+        first[u] = starts[u]
+    first[m] = n
+    cell_keys = sorted_keys[first[:m]]
+    out = np.zeros((m, 7))            # n_near, total, mean_x, mean_y, sxx, sxy, syy
+    radius2 = grid_m * grid_m
+    for u in range(m):
+        cx = cy = 0.0
+        for k in range(first[u], first[u + 1]):
+            cx += points[order[k], 0]
+            cy += points[order[k], 1]
+        count = first[u + 1] - first[u]
+        cx /= count
+        cy /= count
+        total = sx = sy = 0.0
+        near = 0
+        for pass_ in range(2):
+            if pass_ == 1:
+                if total <= 0.0:
+                    break
+                mx, my = sx / total, sy / total
+                out[u, 2], out[u, 3] = mx, my
+            for dx in range(-1, 2):
+                for dy in range(-1, 2):
+                    v = np.searchsorted(cell_keys, cell_keys[u] + dx * stride + dy)
+                    if v >= m or cell_keys[v] != cell_keys[u] + dx * stride + dy:
+                        continue
+                    for k in range(first[v], first[v + 1]):
+                        j = order[k]
+                        ex, ey = points[j, 0] - cx, points[j, 1] - cy
+                        if ex * ex + ey * ey > radius2:
+                            continue
+                        w = weights[j]
+                        if pass_ == 0:
+                            near += 1
+                            total += w
+                            sx += w * points[j, 0]
+                            sy += w * points[j, 1]
+                        else:
+                            qx, qy = points[j, 0] - mx, points[j, 1] - my
+                            out[u, 4] += w * qx * qx
+                            out[u, 5] += w * qx * qy
+                            out[u, 6] += w * qy * qy
+        out[u, 0], out[u, 1] = near, total
+        if total > 0.0:
+            out[u, 4] /= total
+            out[u, 5] /= total
+            out[u, 6] /= total
+    return out
+
+
 def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_points: int = 6,
                    max_condition: float = 1e4) -> Surfaces:
     """Oriented surface points of a scan's returns (CFEAR's step 3).
@@ -149,7 +223,9 @@ def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_p
     The points are gridded at ``grid_m``; for every occupied cell, the points within ``grid_m``
     of the cell's centroid (at least ``min_points``) give a weighted mean and covariance, and the
     normal is the covariance's eigenvector of the smaller eigenvalue. Neighbourhoods whose
-    covariance has a condition number above ``max_condition`` are dropped.
+    covariance has a condition number above ``max_condition`` are dropped. (The neighbourhoods
+    are gathered by a compiled pass over the 3 x 3 cells around each; the k-d tree version is
+    ``tests/reference/surfaces.py``.)
 
     Parameters
     ----------
@@ -164,28 +240,11 @@ def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_p
     -------
     Surfaces
     """
-    from scipy.spatial import cKDTree
-
     if len(points) < min_points:
         return Surfaces.concatenate([])
-    cell = np.floor(points / grid_m).astype(np.int64)
-    key = (cell[:, 0] - cell[:, 0].min()) * (int(cell[:, 1].max() - cell[:, 1].min()) + 1) + (cell[:, 1] - cell[:, 1].min())
-    _, owner = np.unique(key, return_inverse=True)
-    count = np.bincount(owner)
-    centroids = np.column_stack([np.bincount(owner, points[:, 0]), np.bincount(owner, points[:, 1])]) / count[:, None]
-    pairs = cKDTree(centroids).sparse_distance_matrix(cKDTree(points), grid_m, output_type="ndarray")
-    centre, member = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    m = len(centroids)
-    n_near = np.bincount(centre, minlength=m)
-    w = weights[member]
-    total = np.bincount(centre, w, minlength=m)
-    x, y = points[member, 0], points[member, 1]
-    mean_x = np.bincount(centre, w * x, minlength=m) / np.maximum(total, 1e-300)
-    mean_y = np.bincount(centre, w * y, minlength=m) / np.maximum(total, 1e-300)
-    dx, dy = x - mean_x[centre], y - mean_y[centre]
-    sxx = np.bincount(centre, w * dx * dx, minlength=m) / np.maximum(total, 1e-300)
-    sxy = np.bincount(centre, w * dx * dy, minlength=m) / np.maximum(total, 1e-300)
-    syy = np.bincount(centre, w * dy * dy, minlength=m) / np.maximum(total, 1e-300)
+    sums = _neighbourhoods(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(weights, dtype=float),
+                           float(grid_m))
+    n_near, total, mean_x, mean_y, sxx, sxy, syy = sums.T
     # eigenvalues of [[sxx, sxy], [sxy, syy]]
     half_trace, spread = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
     large, small = half_trace + spread, half_trace - spread

@@ -1,0 +1,154 @@
+"""The registration's Gauss-Newton in one compiled loop (see :mod:`.registration` for the cost).
+
+Associations are found by brute force: a scan has a few hundred surface points and its keyframes
+a few hundred each, so every pair's distance costs less than building and querying a tree. The
+numpy version (a k-d tree, whole-array passes) is ``tests/reference/registration.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Normals are similar when |m . n| is at least this (45 degrees).
+SIMILAR_NORMALS = math.cos(math.radians(45.0))
+#: The lever arm (metres) by which the rotation's column is scaled before the information
+#: matrix's condition number is taken, so that it compares metres with metres.
+LEVER_M = 10.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _associate(sp, sn, tp, tn, pose, radius_m, src, tgt):
+    """Fill ``src``/``tgt`` with the associations at ``pose``; return their number."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    bound = radius_m * radius_m
+    count = 0
+    for i in range(sp.shape[0]):
+        mx = c * sp[i, 0] - s * sp[i, 1] + pose[0]
+        my = s * sp[i, 0] + c * sp[i, 1] + pose[1]
+        best, nearest = bound, -1
+        for j in range(tp.shape[0]):
+            dx, dy = mx - tp[j, 0], my - tp[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best, nearest = d2, j
+        if nearest < 0:
+            continue
+        nx, ny = c * sn[i, 0] - s * sn[i, 1], s * sn[i, 0] + c * sn[i, 1]
+        if abs(nx * tn[nearest, 0] + ny * tn[nearest, 1]) >= SIMILAR_NORMALS:
+            src[count], tgt[count] = i, nearest
+            count += 1
+    return count
+
+
+@numba.njit(cache=True, nogil=True)
+def _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, lever_m):
+    """``H = J^T W J`` and ``g = J^T W r`` of the associations (the rotation's column divided by
+    ``lever_m``), and the summed robust weights."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    h = np.zeros((3, 3))
+    g = np.zeros(3)
+    support = 0.0
+    row = np.empty(3)
+    for k in range(count):
+        i, j = src[k], tgt[k]
+        px, py = sp[i, 0], sp[i, 1]
+        mx, my = c * px - s * py + pose[0], s * px + c * py + pose[1]
+        tx, ty = -s * px - c * py, c * px - s * py          # d(R p)/d(yaw)
+        pair = math.sqrt(sw[i] * tw[j])
+        if point_to_point:
+            dx, dy = mx - tp[j, 0], my - tp[j, 1]
+            robust = 1.0 / (1.0 + (dx * dx + dy * dy) / (loss_scale_m * loss_scale_m))
+            w = pair * robust
+            for residual, a, b, d in ((dx, 1.0, 0.0, tx), (dy, 0.0, 1.0, ty)):
+                row[0], row[1], row[2] = a, b, d / lever_m
+                for u in range(3):
+                    g[u] += w * row[u] * residual
+                    for v in range(3):
+                        h[u, v] += w * row[u] * row[v]
+        else:
+            nx, ny = tn[j, 0], tn[j, 1]
+            residual = nx * (mx - tp[j, 0]) + ny * (my - tp[j, 1])
+            robust = 1.0 / (1.0 + (residual / loss_scale_m) ** 2)
+            w = pair * robust
+            row[0], row[1], row[2] = nx, ny, (nx * tx + ny * ty) / lever_m
+            for u in range(3):
+                g[u] += w * row[u] * residual
+                for v in range(3):
+                    h[u, v] += w * row[u] * row[v]
+        support += robust
+    return h, g, support
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve3(h, g):
+    """``h x = g`` for a 3 x 3 ``h`` by Cramer's rule; NaNs where it is singular."""
+    det = (h[0, 0] * (h[1, 1] * h[2, 2] - h[1, 2] * h[2, 1]) - h[0, 1] * (h[1, 0] * h[2, 2] - h[1, 2] * h[2, 0])
+           + h[0, 2] * (h[1, 0] * h[2, 1] - h[1, 1] * h[2, 0]))
+    out = np.full(3, np.nan)
+    if not (abs(det) > 1e-300):
+        return out
+    for col in range(3):
+        m = h.copy()
+        m[:, col] = g
+        out[col] = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                    + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])) / det
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def gauss_newton(sp, sn, sw, tp, tn, tw, initial, radii_m, loss_scale_m, iterations, tolerance, point_to_point):
+    """Register surface points ``(sp, sn, sw)`` to ``(tp, tn, tw)`` from ``initial``.
+
+    Parameters
+    ----------
+    sp, sn : ndarray, shape (n, 2)
+        The scan's surface points and normals, sensor frame.
+    sw : ndarray, shape (n,)
+    tp, tn : ndarray, shape (m, 2)
+        The keyframes' surface points and normals.
+    tw : ndarray, shape (m,)
+    initial : ndarray, shape (3,)
+    radii_m : ndarray, shape (phases,)
+        One Gauss-Newton phase per association radius.
+    loss_scale_m : float
+    iterations : int
+        Per phase, at most.
+    tolerance : float
+        A phase ends when a step moves the pose by less.
+    point_to_point : bool
+
+    Returns
+    -------
+    pose : ndarray, shape (3,)
+    associations : int
+    support : float
+        The summed robust weights of the final associations.
+    condition : float
+        Of the final information matrix, the rotation scaled by :data:`LEVER_M`; inf if singular
+        or fewer than 3 associations.
+    """
+    pose = initial.copy()
+    src = np.empty(sp.shape[0], dtype=np.int64)
+    tgt = np.empty(sp.shape[0], dtype=np.int64)
+    for radius_m in radii_m:
+        for _ in range(iterations):
+            count = _associate(sp, sn, tp, tn, pose, radius_m, src, tgt)
+            if count < 3:
+                break
+            h, g, _ = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, 1.0)
+            step = _solve3(h, g)
+            if not (np.isfinite(step[0]) and np.isfinite(step[1]) and np.isfinite(step[2])):
+                break
+            pose -= step
+            if max(abs(step[0]), abs(step[1]), abs(step[2])) < tolerance:
+                break
+    count = _associate(sp, sn, tp, tn, pose, radii_m[radii_m.size - 1], src, tgt)
+    if count < 3:
+        return pose, count, 0.0, np.inf
+    h, _, support = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, LEVER_M)
+    eigenvalues = np.linalg.eigvalsh(h)
+    condition = np.inf if eigenvalues[0] <= 0.0 else eigenvalues[2] / eigenvalues[0]
+    return pose, count, support, condition
