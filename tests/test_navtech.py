@@ -337,3 +337,45 @@ def test_the_strict_assembler_names_the_message_or_skips_its_revolution():
     with pytest.raises(DataError, match=r"^bag\.db3: message 1: azimuth: encoder count 400 is not below the "
                                         r"encoder size 400"):
         assemble(strict(), [0, 400])
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    """The car park's first 12 scans at full azimuth count, as `radarmap simulate` writes them."""
+    folder = tmp_path_factory.mktemp("drive") / "carpark"
+    assert main(["simulate", "--out", str(folder), "--set", "n_scans=12"]) == 0
+    return folder
+
+
+def test_a_moving_radar_is_mapped_live_from_its_own_scans(drive, tmp_path, capsys):
+    """The emulator serves a simulated drive (the car park's first 12 scans, straight), the
+    navtech source reads it and cfear gives the poses: the map scores within 0.02 ROC AUC of the
+    file's with the true poses (measured 0.771 against 0.782), and the trajectory follows the
+    true one (measured: at most 6.6 cm and 0.08 deg per frame)."""
+    from radarmap.se2 import compose, inverse
+    from radarmap.trajectory import read_tum
+    from radarmap.trajectory_metrics import relative_errors
+
+    with emulator(drive) as emu:
+        code = main(["run", str(drive / "log.yaml"), "--quiet", "--out", str(tmp_path / "live"),
+                     "--set", "source.type=navtech", "--set", f"source.port={emu.port}",
+                     "--set", "source.max_scans=12", "--set", "source.when_behind=block",
+                     "--set", "odometry.type=cfear", "--set", "odometry.z_min_db=20"])
+    assert code == 0, capsys.readouterr().err
+    assert main(["run", str(drive / "log.yaml"), "--quiet", "--out", str(tmp_path / "file"),
+                 "--set", "output.exporters=[npz]"]) == 0
+    live, file = (json.loads((tmp_path / name / "run.json").read_text()) for name in ("live", "file"))
+    assert live["reports"]["odometry"]["degenerate"] == 0 and live["reports"]["odometry"]["cold_starts"] == 1
+    # the live map against the log's ground truth (the navtech source has none: score it here),
+    # moved into cfear's map frame: the first scan's mid-revolution pose, the true one's first
+    from radarmap.mapio import move_truth, read_truth_npz, resample_truth
+    from radarmap.metrics import evaluate
+    estimate, truth = read_tum(tmp_path / "live" / "trajectory.tum"), read_tum(drive / "trajectory.tum")
+    live_map = read_map_npz(tmp_path / "live" / "map.npz")
+    moved = move_truth(resample_truth(read_truth_npz(drive / "truth.npz"), live_map.spec), truth.poses[0], live_map.spec)
+    live_auc = evaluate(live_map, moved)["roc_auc"]
+    assert live_auc > file["metrics"]["roc_auc"] - 0.02, (live_auc, file["metrics"]["roc_auc"])
+    assert len(estimate) == len(truth) == 12
+    pairs = np.column_stack([np.arange(11), np.arange(1, 12)])
+    t_err, r_err = relative_errors(estimate.poses, compose(inverse(truth.poses[0]), truth.poses), pairs)
+    assert t_err.max() < 0.15 and r_err.max() < 0.5, (t_err, r_err)

@@ -41,13 +41,16 @@ def _scan(world: np.ndarray, twist_per_s: np.ndarray, start_pose: np.ndarray, st
     poses = compose(start_pose, se2_exp(((times - start_us) * 1e-6)[:, None] * twist_per_s))
     power = np.ones((N_AZIMUTHS, N_BINS))
     step = 2 * np.pi / N_AZIMUTHS
-    for a in range(N_AZIMUTHS):
-        local = compose(inverse(poses[a]), np.column_stack([world, np.zeros(len(world))]))[:, :2]
-        bearing = np.arctan2(local[:, 1], local[:, 0]) % (2 * np.pi)
-        near = np.abs((bearing - azimuths[a] + np.pi) % (2 * np.pi) - np.pi) < step / 2
-        bins = (np.hypot(local[near, 0], local[near, 1]) / RESOLUTION_M).astype(int)
-        bins = bins[bins < N_BINS]
-        power[a, bins] = 1e4                          # 40 dB over a 0 dB floor
+    # every world point in the sensor frame of every azimuth, (n_azimuths, n_points)
+    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+    dx, dy = world[None, :, 0] - poses[:, 0, None], world[None, :, 1] - poses[:, 1, None]
+    x, y = c * dx + s * dy, -s * dx + c * dy
+    bearing = np.arctan2(y, x) % (2 * np.pi)
+    near = np.abs((bearing - azimuths[:, None] + np.pi) % (2 * np.pi) - np.pi) < step / 2
+    rows, points = np.nonzero(near)
+    bins = (np.hypot(x[rows, points], y[rows, points]) / RESOLUTION_M).astype(int)
+    inside = bins < N_BINS
+    power[rows[inside], bins[inside]] = 1e4                          # 40 dB over a 0 dB floor
     scan = Scan(power=power, azimuths_rad=azimuths, resolution_m=RESOLUTION_M, timestamp_us=int(times[0]),
                 pose=Pose2D(), azimuth_timestamps_us=times.astype(np.int64), index=index)
     return scan, poses
@@ -186,10 +189,10 @@ def test_a_run_with_cfear_reports_its_fallbacks_and_writes_its_trajectory(tmp_pa
 @pytest.mark.slow
 def test_cfear_drift_on_the_simulated_car_park(tmp_path):
     """The whole 247 m loop with four turns. Measured (this change): drift 0.71 % and
-    1.2 deg/100 m over 10-100 m, ATE 0.32 m, the map's ROC AUC 0.839 against 0.952 with the true
-    poses (issue 13 asks 0.5 %, 0.5 deg/100 m, 0.3 m and 0.01: not met). The bounds are about
-    twice the measured errors (the AUC's gap plus a third), and the identity's drift (no
-    odometry) is 100 %."""
+    1.2 deg/100 m over 10-100 m, ATE 0.32 m, the map's ROC AUC 0.895 against 0.952 with the true
+    poses (the truth moved into cfear's map frame; issue 13 asks 0.5 %, 0.5 deg/100 m, 0.3 m and
+    0.01: not met). The bounds are about twice the measured errors (the AUC's gap plus a third),
+    and the identity's drift (no odometry) is 100 %."""
     estimate = radarmap.run("default", overrides=["output.exporters=[]", "odometry.type=cfear", "odometry.z_min_db=20"],
                             out=tmp_path / "cfear")
     truth = radarmap.run("default", overrides=["output.exporters=[]"], out=tmp_path / "truth")
@@ -201,7 +204,7 @@ def test_cfear_drift_on_the_simulated_car_park(tmp_path):
     assert result["ate"]["translation_m"]["rmse"] < 0.7
     assert identity["drift"]["translation_pct"] > 50 * result["drift"]["translation_pct"]
     auc = estimate.record["metrics"]["roc_auc"], truth.record["metrics"]["roc_auc"]
-    assert auc[0] > auc[1] - 0.15, auc
+    assert auc[0] > auc[1] - 0.08, auc
 
 
 @pytest.mark.skipif(not OXFORD.is_dir(), reason="the real Oxford scans are not in ../shared/data/real")
@@ -290,3 +293,22 @@ def test_the_compiled_registration_equals_the_numpy_reference():
             assert ours.associations == reference.associations > 20
             assert ours.support == pytest.approx(reference.support, rel=1e-9)
             assert ours.condition == pytest.approx(reference.condition, rel=1e-6)
+
+
+def test_move_truth_puts_the_truth_in_the_maps_frame():
+    from radarmap.mapio import move_truth
+    from radarmap.types import GroundTruth
+
+    grid = GridSpec(resolution_m=0.5, size_m=(10.0, 10.0), origin_m=(-5.0, -5.0))
+    occupied = np.zeros(grid.shape, bool)
+    occupied[10, 14] = True                      # the cell centred at (2.25, 0.25)
+    truth = GroundTruth(grid, occupied, np.ones(grid.shape, bool))
+    # a map frame 1 m ahead along x: the object is 1 m nearer in it
+    ahead = move_truth(truth, np.array([1.0, 0.0, 0.0]), grid)
+    assert list(zip(*np.nonzero(ahead.occupied))) == [(10, 12)]
+    # a map frame turned a quarter turn: (2.25, 0.25) is at (0.25, -2.25) in it
+    moved = move_truth(truth, np.array([0.0, 0.0, np.pi / 2]), grid)
+    assert list(zip(*np.nonzero(moved.occupied))) == [(5, 10)]
+    # cells whose centre leaves the truth's extent (the last metre along x) are not scored
+    assert not ahead.scorable[:, 18:].any() and ahead.scorable[:, :18].all()
+    assert move_truth(truth, np.zeros(3), grid).scorable.all()

@@ -134,6 +134,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         arrays[f"{STORE}/{name}"] = value
     for name, value in pipeline.trajectory.state().items():
         arrays[f"{TRAJECTORY}/{name}"] = value
+    if pipeline.frame_in_source is not None:
+        arrays[f"{TRAJECTORY}/frame_in_source"] = np.asarray(pipeline.frame_in_source, dtype=float)
     arrays[_META] = np.array(json.dumps(meta, default=str))
 
     def write(tmp: str) -> None:
@@ -203,6 +205,7 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     pipeline.store.restore_state(checkpoint.states[STORE])
     if checkpoint.states[TRAJECTORY]:
         pipeline.trajectory.restore(checkpoint.states[TRAJECTORY])
+        pipeline.frame_in_source = checkpoint.states[TRAJECTORY].get("frame_in_source")
 
 
 def _is_plain(value: Any) -> bool:

@@ -194,6 +194,38 @@ def resample_truth(truth: GroundTruth, grid: GridSpec) -> GroundTruth:
     return GroundTruth(grid, occupied.reshape(grid.shape), scorable.reshape(grid.shape))
 
 
+def move_truth(truth: GroundTruth, pose: np.ndarray, grid: GridSpec) -> GroundTruth:
+    """Ground truth seen from another frame, on ``grid``.
+
+    For a map whose frame is not the truth's (poses from odometry, anchored at the first scan),
+    each cell of ``grid`` takes the truth cell under its centre moved by ``pose``.
+
+    Parameters
+    ----------
+    truth : GroundTruth
+    pose : ndarray, shape (3,)
+        ``[x_m, y_m, yaw_rad]``: the map's frame in the truth's.
+    grid : GridSpec
+        The map's grid.
+
+    Returns
+    -------
+    GroundTruth
+        Cells whose moved centre falls outside the truth's extent are neither occupied nor scorable.
+    """
+    gx, gy = grid.cell_centres()
+    gxx, gyy = np.meshgrid(gx, gy)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    wx, wy = pose[0] + c * gxx - s * gyy, pose[1] + s * gxx + c * gyy
+    jx = np.floor((wx - truth.spec.origin_m[0]) / truth.spec.resolution_m).astype(np.intp)
+    jy = np.floor((wy - truth.spec.origin_m[1]) / truth.spec.resolution_m).astype(np.intp)
+    t_y, t_x = truth.spec.shape
+    ok = (jx >= 0) & (jx < t_x) & (jy >= 0) & (jy < t_y)
+    occupied, scorable = np.zeros(grid.shape, bool), np.zeros(grid.shape, bool)
+    occupied[ok], scorable[ok] = truth.occupied[jy[ok], jx[ok]], truth.scorable[jy[ok], jx[ok]]
+    return GroundTruth(grid, occupied, scorable)
+
+
 # --- map tiles: a folder of .npz tiles and their index.json --------------------------------
 
 #: The index file of a map tile folder, the format it declares and the version written here.

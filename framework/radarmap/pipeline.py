@@ -27,6 +27,7 @@ from .projection import project_to_grid
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
 from .grid import BlockStore, GridSpec
+from .se2 import compose, inverse
 from .trajectory import TrajectoryRecorder, reference_pose
 from .types import BuildContext, RunInfo, RunSummary, Scan, StepResult
 
@@ -128,6 +129,9 @@ class Pipeline:
         self.latencies = Latencies()
         #: one pose per scan processed, at its reference time (mid-revolution), in the map frame
         self.trajectory = TrajectoryRecorder()
+        #: where an odometry gave the first scan other poses than its source: the odometry's map
+        #: frame in the source's, ``[x_m, y_m, yaw_rad]`` (a source's ground truth is in its frame)
+        self.frame_in_source: np.ndarray | None = None
         #: called with each scan before any stage sees it (a run keeps the states to go back to)
         self.scan_starting: Callable[[Scan], None] | None = None
         self._info: RunInfo | None = None
@@ -186,7 +190,10 @@ class Pipeline:
                 self.scan_starting(scan)
             # poses: from the radar itself, or the source's passed through
             if self.odometry is not None:
+                given = scan
                 scan = self._stage("odometry", timings, scan, self.odometry.estimate, scan)
+                if len(self.trajectory) == 0 and scan is not given:
+                    self.frame_in_source = compose(_reference(given), inverse(_reference(scan)))
             # whiten: measured power to unit-scale exponential power
             power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power, scan.ranges_m)
             # detect: the decision per bin, with its threshold and noise estimate
@@ -228,6 +235,7 @@ class Pipeline:
         self.summary = resume if resume is not None else RunSummary()
         if resume is None:
             self.trajectory = TrajectoryRecorder()
+            self.frame_in_source = None
         earlier_s = self.summary.wall_time_s
         self._info = self.info()
         self.notify("run_started")
@@ -310,6 +318,10 @@ class Pipeline:
                 name = getattr(observer, "name", type(observer).__name__)
                 origin = f"{self._origins[id(observer)]}: " if id(observer) in self._origins else ""
                 raise PluginError(f"{origin}observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
+
+
+def _reference(scan: Scan) -> np.ndarray:
+    return reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us)[1]
 
 
 @dataclass

@@ -34,6 +34,7 @@ from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
 from .grid import peak_resident_bytes
 from .files import atomic_write, check_writable_folder, staging_directory
+from .mapio import move_truth
 from .metrics import evaluate
 from .pipeline import Assembly, build_pipeline
 from .trajectory import write_tum
@@ -294,6 +295,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
             raise
         raise stop_at_the_limit(exc, during_scan=False) from None
     truth = pipeline.source.ground_truth(occupancy_map.spec) if isinstance(pipeline.source, HasGroundTruth) else None
+    if truth is not None and pipeline.frame_in_source is not None:
+        # the odometry's map frame is its first scan's: the truth is moved into it
+        truth = move_truth(truth, pipeline.frame_in_source, occupancy_map.spec)
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
 
     skipped = list(pipeline.source.skipped_scans) if isinstance(pipeline.source, SkipsBadScans) else []
