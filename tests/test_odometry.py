@@ -187,24 +187,28 @@ def test_a_run_with_cfear_reports_its_fallbacks_and_writes_its_trajectory(tmp_pa
 
 
 @pytest.mark.slow
-def test_cfear_drift_on_the_simulated_car_park(tmp_path):
-    """The whole 247 m loop with four turns. Measured (this change): drift 0.71 % and
-    1.2 deg/100 m over 10-100 m, ATE 0.32 m, the map's ROC AUC 0.895 against 0.952 with the true
-    poses (the truth moved into cfear's map frame; issue 13 asks 0.5 %, 0.5 deg/100 m, 0.3 m and
-    0.01: not met). The bounds are about twice the measured errors (the AUC's gap plus a third),
-    and the identity's drift (no odometry) is 100 %."""
-    estimate = radarmap.run("default", overrides=["output.exporters=[]", "odometry.type=cfear", "odometry.z_min_db=20"],
-                            out=tmp_path / "cfear")
-    truth = radarmap.run("default", overrides=["output.exporters=[]"], out=tmp_path / "truth")
-    est, ref = read_tum(tmp_path / "cfear" / "trajectory.tum"), read_tum(tmp_path / "truth" / "trajectory.tum")
-    result = evaluate_trajectory(est, ref, lengths_m=(10.0, 20.0, 50.0, 100.0))
-    identity = evaluate_trajectory(Trajectory(ref.timestamps_s, np.zeros_like(ref.poses)), ref, lengths_m=(10.0, 20.0, 50.0, 100.0))
-    assert result["matched_poses"] == 198
+def test_cfear_drift_on_the_simulated_car_park():
+    """The whole 246 m loop with four turns, the odometry alone on the simulator's scans.
+    Measured (this change): drift 0.71 % and 1.2 deg/100 m over 10-100 m, ATE 0.32 m (issue 13
+    asks 0.5 %, 0.5 deg/100 m and 0.3 m: not met; with these poses the map scores ROC AUC 0.892
+    against 0.952, README). The bounds are about twice the measured errors, and the identity's
+    drift (no odometry) is 100 %."""
+    source = build_pipeline(radarmap.read_config("default")).pipeline.source
+    odometry = _cfear(min_range_m=2.5)
+    stamps, estimated, truth = [], [], []
+    for scan in source:
+        t, true_pose = _mid(scan)
+        stamps.append(t)
+        truth.append(true_pose)
+        estimated.append(_mid(odometry.estimate(scan))[1])
+    lengths = (10.0, 20.0, 50.0, 100.0)
+    reference = Trajectory(np.array(stamps), _relative_to_first(np.array(truth)))
+    result = evaluate_trajectory(Trajectory(np.array(stamps), np.array(estimated)), reference, lengths_m=lengths)
+    identity = evaluate_trajectory(Trajectory(np.array(stamps), np.zeros((len(stamps), 3))), reference, lengths_m=lengths)
+    assert result["matched_poses"] == 198 and odometry.report()["degenerate"] == 0
     assert result["drift"]["translation_pct"] < 1.5 and result["drift"]["rotation_deg_per_100m"] < 2.5, result["drift"]
     assert result["ate"]["translation_m"]["rmse"] < 0.7
     assert identity["drift"]["translation_pct"] > 50 * result["drift"]["translation_pct"]
-    auc = estimate.record["metrics"]["roc_auc"], truth.record["metrics"]["roc_auc"]
-    assert auc[0] > auc[1] - 0.08, auc
 
 
 @pytest.mark.skipif(not OXFORD.is_dir(), reason="the real Oxford scans are not in ../shared/data/real")
@@ -312,3 +316,29 @@ def test_move_truth_puts_the_truth_in_the_maps_frame():
     # cells whose centre leaves the truth's extent (the last metre along x) are not scored
     assert not ahead.scorable[:, 18:].any() and ahead.scorable[:, :18].all()
     assert move_truth(truth, np.zeros(3), grid).scorable.all()
+
+
+def test_cfear_starts_again_when_its_first_scan_saw_too_little():
+    """A first scan that sees one short wall (too few surface points for a cold start): the
+    scans after it start again from each other, not from that scan forever."""
+    scans, _ = _drive(10, [np.array([4.0, 0.0, 0.0])] * 10)
+    stub = np.column_stack([np.linspace(5.0, 11.0, 120), np.full(120, 3.0)])
+    first, _ = _scan(stub, np.array([4.0, 0.0, 0.0]), np.array([-10.0, 0.0, 0.0]), scans[0].timestamp_us, 0)
+    odometry = _cfear()
+    poses = np.array([_mid(odometry.estimate(scan))[1] for scan in [first, *scans[1:]]])
+    steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    assert odometry.report()["cold_starts"] == 1
+    np.testing.assert_allclose(steps[2:], 1.0, atol=0.1)         # 4 m/s at 4 Hz, found again
+
+
+def test_kiss_icp_takes_scans_without_azimuth_times_and_refuses_to_resume():
+    pytest.importorskip("kiss_icp")
+    scans, _ = _drive(4, [np.array([4.0, 0.0, 0.0])] * 4)
+    odometry = radarmap.create("odometry", {"type": "kiss_icp", "z_min_db": 20.0, "min_range_m": 1.0},
+                               context=BuildContext(GridSpec(), np.random.default_rng(0)))
+    for scan in scans:         # kiss-icp's deskewing would divide by zero on equal stamps
+        out = odometry.estimate(Scan(scan.power, scan.azimuths_rad, scan.resolution_m, scan.timestamp_us, Pose2D(),
+                                     index=scan.index))
+        assert np.isfinite(out.pose.as_array()).all()
+    with pytest.raises(radarmap.DataError, match="cannot resume"):
+        odometry.restore_state(odometry.checkpoint_state())

@@ -67,7 +67,6 @@ KINDS: tuple[Kind, ...] = (
 )
 
 BY_NAME: dict[str, Kind] = {kind.name: kind for kind in KINDS}
-BY_KEY: dict[str, Kind] = {kind.key: kind for kind in KINDS}
 
 #: The kinds with one component per run, which the pipeline calls in this order.
 SINGLE: tuple[Kind, ...] = tuple(kind for kind in KINDS if not kind.many)

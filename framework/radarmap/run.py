@@ -32,13 +32,14 @@ from .checkpoint import (
 from .components import HasGroundTruth, LiveSource, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
-from .grid import peak_resident_bytes
+from .grid import GridSpec, peak_resident_bytes
 from .files import atomic_write, check_writable_folder, staging_directory
 from .mapio import move_truth
 from .metrics import evaluate
 from .pipeline import Assembly, build_pipeline
 from .trajectory import write_tum
 from .plugin_manager import PluginHost, own_distribution
+from .se2 import compose
 from .types import GroundTruth, OccupancyMap
 
 ConfigLike = str | Path | Mapping[str, Any] | RawConfig | None
@@ -212,6 +213,16 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def _footprint(spec: GridSpec, frame: np.ndarray) -> GridSpec:
+    """The grid of ``spec``'s resolution that covers ``spec`` seen from ``frame`` (a cell more
+    on every side)."""
+    x0, x1, y0, y1 = spec.extent_m()
+    corners = compose(frame, np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x0, y1, 0.0], [x1, y1, 0.0]]))[:, :2]
+    low, high = corners.min(axis=0) - spec.resolution_m, corners.max(axis=0) + spec.resolution_m
+    return GridSpec(resolution_m=spec.resolution_m, size_m=tuple(float(v) for v in high - low),
+                    origin_m=tuple(float(v) for v in low))
+
+
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
@@ -294,10 +305,16 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         if config is None:
             raise
         raise stop_at_the_limit(exc, during_scan=False) from None
-    truth = pipeline.source.ground_truth(occupancy_map.spec) if isinstance(pipeline.source, HasGroundTruth) else None
-    if truth is not None and pipeline.frame_in_source is not None:
-        # the odometry's map frame is its first scan's: the truth is moved into it
-        truth = move_truth(truth, pipeline.frame_in_source, occupancy_map.spec)
+    truth = None
+    if isinstance(pipeline.source, HasGroundTruth):
+        frame = pipeline.frame_in_source
+        if frame is None:
+            truth = pipeline.source.ground_truth(occupancy_map.spec)
+        else:
+            # the odometry's map frame is its first scan's: the truth, taken over the map's
+            # footprint in the source's frame, is moved into it
+            around = pipeline.source.ground_truth(_footprint(occupancy_map.spec, frame))
+            truth = None if around is None else move_truth(around, frame, occupancy_map.spec)
     metrics = evaluate(occupancy_map, truth) if truth is not None else None
 
     skipped = list(pipeline.source.skipped_scans) if isinstance(pipeline.source, SkipsBadScans) else []
@@ -341,6 +358,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
             "cells_observed": int(np.count_nonzero(occupancy_map.observations)),
             "variance_meaning": occupancy_map.variance_meaning,
             "storage": pipeline.store.report(),
+            # where the odometry's map frame lies in the source's (its ground truth's); null: the same
+            "frame_in_source": (None if pipeline.frame_in_source is None
+                                else [float(v) for v in pipeline.frame_in_source]),
         },
         "memory": {"peak_resident_bytes_mapping": peak_mapping, "peak_resident_bytes": None},
         "metrics": metrics,

@@ -41,7 +41,9 @@ class Trajectory:
     poses: np.ndarray
 
     def __post_init__(self) -> None:
-        t, p = np.asarray(self.timestamps_s), np.asarray(self.poses)
+        t, p = np.asarray(self.timestamps_s, dtype=float), np.asarray(self.poses, dtype=float)
+        object.__setattr__(self, "timestamps_s", t)
+        object.__setattr__(self, "poses", p)
         if t.ndim != 1 or p.shape != (t.size, 3):
             raise ValueError(f"Trajectory: timestamps_s {t.shape} and poses {p.shape} must be (n,) and (n, 3)")
         if not (np.isfinite(t).all() and np.isfinite(p).all()):
@@ -107,11 +109,12 @@ def reference_pose(azimuth_times_us: np.ndarray | None, poses: np.ndarray, times
         Halfway between the first and the last azimuth's time (to the microsecond), in seconds;
         else ``timestamp_us``.
     pose : ndarray, shape (3,)
-        ``[x_m, y_m, yaw_rad]`` interpolated there along the azimuths' poses.
+        ``[x_m, y_m, yaw_rad]`` interpolated there along the azimuths' poses (the first
+        azimuth's, the one at ``timestamp_us``, where their times are unknown).
     """
     poses = np.asarray(poses, dtype=float)
     if azimuth_times_us is None or len(azimuth_times_us) < 2:
-        return timestamp_us * 1e-6, poses[len(poses) // 2].copy()
+        return timestamp_us * 1e-6, poses[0].copy()
     times = np.asarray(azimuth_times_us, dtype=np.int64)
     middle_us = (int(times.min()) + int(times.max())) // 2
     order = np.argsort(times, kind="stable")

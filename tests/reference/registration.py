@@ -8,7 +8,8 @@ For an association of the scan's surface point ``p`` (normal ``m``, weight ``a``
 keyframe surface point ``q`` (normal ``n``, weight ``b``), the residual is
 ``r = n^T (R p + t - q)``, weighted by ``sqrt(a b)`` and by Cauchy's ``1 / (1 + (r / c)^2)``
 (iteratively reweighted least squares). A point is associated with the nearest keyframe point
-within the association radius whose normal is within 45 degrees of its own (either sign).
+within the association radius, and the pair kept if their normals are within 45 degrees
+(either sign).
 """
 
 from __future__ import annotations

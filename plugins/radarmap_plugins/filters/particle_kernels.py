@@ -14,7 +14,8 @@ it is ``1 - p``: both ends then keep their full relative precision. Stored as ``
 cell that some detections made certain would round to ``p = 1`` exactly, and no number of
 misses could bring it back.
 
-``theta_d`` is Gaussian truncated to [0, 1] (drawn by its inverse distribution function);
+``theta_d`` is Gaussian truncated to [0, 1] (drawn by rejection of normal draws where [0, 1]
+holds at least a quarter of the Gaussian's mass, else by its inverse distribution function);
 ``theta_fa`` is Beta of the given mean and standard deviation (exact when that is 0). Resampling
 is stratified: one uniform draw per stratum, so that candidates laid out row by row cannot
 collapse onto one likelihood sample (method.md 5.2's trap of systematic resampling). Cells are
@@ -103,9 +104,12 @@ def _beta_shapes(mean, std):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _beta(mean, std, a, b, state):
-    if std <= 0.0:
+    """A Beta draw of the given mean and std; the mean itself where the std is 0 or the shapes
+    are not usable (a NaN mean, a std whose square underflows)."""
+    if std * std <= 0.0:
         return mean, state
-    return beta(a, b, state)
+    draw, state = beta(a, b, state)
+    return (mean if math.isnan(draw) else draw), state
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -157,7 +161,7 @@ def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, r
     """One cell's paired update (see :func:`paired_update`), in place, from stream ``state``."""
     n_particles = particles.shape[1]
     low, span = _truncation(td_mean, td_std)
-    a, b = _beta_shapes(tf_mean, tf_std) if tf_std > 0.0 else (1.0, 1.0)
+    a, b = _beta_shapes(tf_mean, tf_std) if tf_std * tf_std > 0.0 else (1.0, 1.0)
     total = 0.0
     square = 0.0
     for i in range(n_particles):
@@ -167,7 +171,7 @@ def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, r
         w_new[i] = weights[r, i] * gamma
         total += w_new[i]
         square += w_new[i] * w_new[i]
-    if total <= 0.0:
+    if total <= 0.0 or square <= 0.0:
         return
     scale = 1.0 / total
     if total * total / square < resample_below * n_particles:     # the effective sample size
@@ -233,7 +237,7 @@ def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, sta
     """One cell's full-mixing update (see :func:`full_update`), in place, from stream ``state``."""
     n_particles, n_samples = particles.shape[1], l1s.size
     low, span = _truncation(td_mean, td_std)
-    a, b = _beta_shapes(tf_mean, tf_std) if tf_std > 0.0 else (1.0, 1.0)
+    a, b = _beta_shapes(tf_mean, tf_std) if tf_std * tf_std > 0.0 else (1.0, 1.0)
     for j in range(n_samples):
         td, state = _truncated_normal(td_mean, td_std, low, span, state)
         tf, state = _beta(tf_mean, tf_std, a, b, state)

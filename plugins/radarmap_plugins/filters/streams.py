@@ -72,7 +72,7 @@ def seed(key, index):
     tuple of 4 uint64
         The stream's state.
     """
-    x = key ^ _mix(np.uint64(index) + np.uint64(1))
+    x = np.uint64(key) ^ _mix(np.uint64(index) + np.uint64(1))
     return (_mix(x + _GOLDEN), _mix(x + _GOLDEN * np.uint64(2)), _mix(x + _GOLDEN * np.uint64(3)),
             _mix(x + _GOLDEN * np.uint64(4)))
 
@@ -141,7 +141,10 @@ def normal(state):
 @numba.njit(cache=True, nogil=True)
 def log_gamma_draw(shape, state):
     """The logarithm of a Gamma(shape, 1) draw, shape > 0, and the advanced state (Marsaglia
-    and Tsang; for shape < 1, log G(shape + 1) + log(U) / shape)."""
+    and Tsang; for shape < 1, log G(shape + 1) + log(U) / shape). NaN for a shape that is not a
+    positive finite number."""
+    if not 0.0 < shape < math.inf:
+        return math.nan, state
     boost = 0.0
     if shape < 1.0:
         u, state = uniform(state)
@@ -163,9 +166,11 @@ def log_gamma_draw(shape, state):
 @numba.njit(cache=True, nogil=True)
 def beta(a, b, state):
     """A Beta(a, b) draw, a, b > 0, and the advanced state: X / (X + Y) of Gamma draws, from
-    their logarithms."""
+    their logarithms (NaN for shapes that are not positive finite numbers)."""
     log_x, state = log_gamma_draw(a, state)
     log_y, state = log_gamma_draw(b, state)
+    if math.isnan(log_x) or math.isnan(log_y):
+        return math.nan, state
     if log_y - log_x > 745.0:
         return 0.0, state
     return 1.0 / (1.0 + math.exp(log_y - log_x)), state

@@ -83,7 +83,8 @@ class Cfear:
         motion_compensation : bool
             Move returns to mid-revolution with the velocity (where the azimuths' times are known).
         acceleration_std : tuple of 3 float
-            The motion model's process noise per second (m/s^2, m/s^2, rad/s^2).
+            The motion model's process noise: the velocity's random walk, its standard
+            deviation after one second (m/s, m/s, rad/s).
         measurement_std : tuple of 3 float
             A registration's velocity uncertainty (m/s, m/s, rad/s).
         """
@@ -139,8 +140,7 @@ class Cfear:
         self.pose: np.ndarray | None = None           # the last scan's, at its reference time
         self.keyframe_pose: np.ndarray | None = None
         self.reference_us: int | None = None
-        self.counts = {"scans": 0, "degenerate": 0, "cold_starts": 0, "timestamp_jumps": 0,
-                       "velocity_rejected": 0, "keyframes": 0}
+        self.counts = {"scans": 0, "degenerate": 0, "cold_starts": 0, "timestamp_jumps": 0, "keyframes": 0}
         self._surface_total = 0
         self._association_total = 0
         # the first scan, until the cold start has found the velocity that compensates it
@@ -198,9 +198,11 @@ class Cfear:
                 self._keyframes = [self._surfaces(*self._first_scan, found)]
                 self._target = None
                 target = self._target_surfaces()
-            surfaces = self._surfaces(scan, returns, dt_s, used)
-            again = self._register(surfaces, target, result.pose, radii)
-            result = again if self._usable(again) else result
+            moved = self._surfaces(scan, returns, dt_s, used)
+            again = self._register(moved, target, result.pose, radii)
+            if not self._usable(again):
+                break
+            result, surfaces = again, moved
         self._first_scan = None
         self._surface_total += len(surfaces)
         pose, along = predicted, velocity
@@ -213,13 +215,16 @@ class Cfear:
             elif self.velocity.update(measured):
                 pose, along = result.pose, measured
             else:
-                self.counts["velocity_rejected"] += 1
                 self.counts["degenerate"] += 1
             self._association_total += result.associations
         else:
             self.counts["degenerate"] += 1
         pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2]))])
         self.pose, self.reference_us = pose, reference_us
+        if not self.velocity.started and len(surfaces):
+            # no cold start from these keyframes (too few points, or left behind by a jump in the
+            # timestamps): the next scan starts again from this one
+            self._keyframes, self.keyframe_pose = [], None
         self._keyframe_if_moved(surfaces, pose)
         return self._with_poses(scan, pose, reference_us, dt_s, along)
 

@@ -3,9 +3,10 @@ package ``kiss-icp``, ``pip install 'radarmap[kiss]'``), fed the same k stronges
 ``cfear`` as a flat 3-D cloud (z = 0), each return stamped with its azimuth's time within the
 revolution for kiss-icp's deskewing.
 
-kiss-icp puts a frame's pose at the time of its last point; the pose given to the scan is moved
-back to mid-revolution (the scan's reference time) along kiss-icp's own last motion, and the
-azimuths' poses are spread along that motion.
+kiss-icp puts a frame's pose at the time of its latest point; the pose given to the scan is
+moved back to mid-revolution (the scan's reference time) along kiss-icp's own last motion, and
+the azimuths' poses are spread along that motion. kiss-icp's map cannot be checkpointed: a run
+with it cannot be resumed (it says so).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from radarmap import BuildContext, Scan, check_range
+from radarmap import BuildContext, DataError, Scan, check_range
 from radarmap.se2 import compose, inverse, se2_exp, se2_log
 
 from .cfear import poses_along, reference_time
@@ -80,6 +81,7 @@ class KissIcp:
         config.registration.max_num_threads = 1
         self._kiss = KissICP(config)
         self._first_mid: np.ndarray | None = None
+        self._last_reference_us: int | None = None
         self.counts = {"scans": 0, "empty": 0}
 
     def estimate(self, scan: Scan) -> Scan:
@@ -99,27 +101,39 @@ class KissIcp:
         azimuth, bins, _ = k_strongest(scan.power, scan.ranges_m, p.k, p.z_min_db, p.min_range_m)
         angle, r = scan.azimuths_rad[azimuth], scan.ranges_m[bins]
         cloud = np.column_stack([r * np.cos(angle), r * np.sin(angle), np.zeros(len(r))])
-        if dt_s is None or len(dt_s) < 2:
-            stamps = np.full(len(r), 0.5)
-        else:
-            span = dt_s.max() - dt_s.min()
-            stamps = (dt_s[azimuth] - dt_s.min()) / span if span > 0 else np.full(len(r), 0.5)
+        # kiss-icp scales the stamps to [0, 1] itself, and its pose is at the latest of them; equal
+        # stamps (no azimuth times, or the returns on one azimuth) would divide 0 by 0 in its
+        # C++ deskewing and abort the process: then no stamps, and no deskewing
+        distinct = dt_s is not None and len(azimuth) > 1 and np.ptp(dt_s[azimuth]) > 0
+        stamps = dt_s[azimuth] if distinct else np.zeros(0)
+        latest_s = float(dt_s[azimuth].max()) if distinct else 0.0
+        interval_s = ((reference_us - self._last_reference_us) * 1e-6 if self._last_reference_us is not None
+                      else (float(np.ptp(dt_s)) if dt_s is not None else 0.0))
         if len(cloud) == 0:
             self.counts["empty"] += 1          # kiss-icp keeps its last pose and motion
         else:
             self._kiss.register_frame(cloud, stamps)
-        end = _planar(self._kiss.last_pose)
-        per_revolution = se2_log(_planar(self._kiss.last_delta))
-        mid = compose(end, se2_exp(-0.5 * per_revolution))
+        self._last_reference_us = reference_us
+        velocity = se2_log(_planar(self._kiss.last_delta)) / interval_s if interval_s > 0 else np.zeros(3)
+        mid = compose(_planar(self._kiss.last_pose), se2_exp(-latest_s * velocity))
         if self._first_mid is None:
             self._first_mid = mid
         pose = compose(inverse(self._first_mid), mid)
-        revolution_s = float(dt_s.max() - dt_s.min()) if dt_s is not None and len(dt_s) > 1 else 0.0
-        velocity = per_revolution / revolution_s if revolution_s > 0 else np.zeros(3)
         out = copy.copy(scan)
         for name, value in poses_along(pose, velocity, reference_us, dt_s, scan.timestamp_us).items():
             object.__setattr__(out, name, value)
         return out
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        """kiss-icp's map lives in its C++ core, which cannot be saved: only the counts are."""
+        return {"scans": self.counts["scans"]}
+
+    def restore_state(self, state: dict[str, Any]) -> None:
+        """Refuse to resume after the first scan: kiss-icp would start again from an empty map
+        at the identity, and every later pose would be in another frame."""
+        if int(state.get("scans", 0)) > 0:
+            raise DataError("odometry kiss_icp cannot resume a run: kiss-icp's map is not saved in "
+                            "checkpoints; run it again from the start")
 
     def report(self) -> dict[str, Any]:
         """Scans, and scans without a return above ``z_min_db`` (kiss-icp then keeps its pose)."""

@@ -19,8 +19,8 @@ class VelocityFilter:
     Parameters
     ----------
     acceleration_std : tuple of 3 float
-        Standard deviations of the change of each velocity component per second (m/s^2, m/s^2,
-        rad/s^2): the process noise.
+        The process noise: the velocity as a random walk, each component's standard deviation
+        after one second (m/s, m/s, rad/s; its variance grows in proportion to the time).
     measurement_std : tuple of 3 float
         Standard deviations of a registration's velocity (m/s, m/s, rad/s).
     """
