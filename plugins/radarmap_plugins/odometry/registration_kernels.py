@@ -43,6 +43,20 @@ def _associate(sp, sn, tp, tn, pose, radius_m, src, tgt):
     return count
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _accumulate(h, g, w, r0, r1, r2, residual):
+    """Add one weighted row ``(r0, r1, r2)`` and its residual to ``h`` and ``g``."""
+    g[0] += w * r0 * residual
+    g[1] += w * r1 * residual
+    g[2] += w * r2 * residual
+    h[0, 0] += w * r0 * r0
+    h[0, 1] += w * r0 * r1
+    h[0, 2] += w * r0 * r2
+    h[1, 1] += w * r1 * r1
+    h[1, 2] += w * r1 * r2
+    h[2, 2] += w * r2 * r2
+
+
 @numba.njit(cache=True, nogil=True)
 def _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, lever_m):
     """``H = J^T W J`` and ``g = J^T W r`` of the associations (the rotation's column divided by
@@ -51,7 +65,6 @@ def _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, p
     h = np.zeros((3, 3))
     g = np.zeros(3)
     support = 0.0
-    row = np.empty(3)
     for k in range(count):
         i, j = src[k], tgt[k]
         px, py = sp[i, 0], sp[i, 1]
@@ -62,40 +75,53 @@ def _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, p
             dx, dy = mx - tp[j, 0], my - tp[j, 1]
             robust = 1.0 / (1.0 + (dx * dx + dy * dy) / (loss_scale_m * loss_scale_m))
             w = pair * robust
-            for residual, a, b, d in ((dx, 1.0, 0.0, tx), (dy, 0.0, 1.0, ty)):
-                row[0], row[1], row[2] = a, b, d / lever_m
-                for u in range(3):
-                    g[u] += w * row[u] * residual
-                    for v in range(3):
-                        h[u, v] += w * row[u] * row[v]
+            _accumulate(h, g, w, 1.0, 0.0, tx / lever_m, dx)
+            _accumulate(h, g, w, 0.0, 1.0, ty / lever_m, dy)
         else:
             nx, ny = tn[j, 0], tn[j, 1]
             residual = nx * (mx - tp[j, 0]) + ny * (my - tp[j, 1])
             robust = 1.0 / (1.0 + (residual / loss_scale_m) ** 2)
-            w = pair * robust
-            row[0], row[1], row[2] = nx, ny, (nx * tx + ny * ty) / lever_m
-            for u in range(3):
-                g[u] += w * row[u] * residual
-                for v in range(3):
-                    h[u, v] += w * row[u] * row[v]
+            _accumulate(h, g, pair * robust, nx, ny, (nx * tx + ny * ty) / lever_m, residual)
         support += robust
+    h[1, 0], h[2, 0], h[2, 1] = h[0, 1], h[0, 2], h[1, 2]
     return h, g, support
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _det3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    return a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) + a02 * (a10 * a21 - a11 * a20)
 
 
 @numba.njit(cache=True, nogil=True)
 def _solve3(h, g):
-    """``h x = g`` for a 3 x 3 ``h`` by Cramer's rule; NaNs where it is singular."""
-    det = (h[0, 0] * (h[1, 1] * h[2, 2] - h[1, 2] * h[2, 1]) - h[0, 1] * (h[1, 0] * h[2, 2] - h[1, 2] * h[2, 0])
-           + h[0, 2] * (h[1, 0] * h[2, 1] - h[1, 1] * h[2, 0]))
-    out = np.full(3, np.nan)
-    if not (abs(det) > 1e-300):
-        return out
-    for col in range(3):
-        m = h.copy()
-        m[:, col] = g
-        out[col] = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
-                    + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])) / det
-    return out
+    """``h x = g`` for a 3 x 3 ``h`` by Cramer's rule, as three floats; NaNs where it is singular."""
+    det = _det3(h[0, 0], h[0, 1], h[0, 2], h[1, 0], h[1, 1], h[1, 2], h[2, 0], h[2, 1], h[2, 2])
+    if not abs(det) > 1e-300:
+        return math.nan, math.nan, math.nan
+    x0 = _det3(g[0], h[0, 1], h[0, 2], g[1], h[1, 1], h[1, 2], g[2], h[2, 1], h[2, 2]) / det
+    x1 = _det3(h[0, 0], g[0], h[0, 2], h[1, 0], g[1], h[1, 2], h[2, 0], g[2], h[2, 2]) / det
+    x2 = _det3(h[0, 0], h[0, 1], g[0], h[1, 0], h[1, 1], g[1], h[2, 0], h[2, 1], g[2]) / det
+    return x0, x1, x2
+
+
+@numba.njit(cache=True, nogil=True)
+def _symmetric_eigenvalues(h):
+    """The eigenvalues of a symmetric 3 x 3 matrix, ascending (the trigonometric closed form)."""
+    p1 = h[0, 1] ** 2 + h[0, 2] ** 2 + h[1, 2] ** 2
+    q = (h[0, 0] + h[1, 1] + h[2, 2]) / 3.0
+    if p1 <= 0.0:
+        a, b, c = h[0, 0], h[1, 1], h[2, 2]
+        low, high = min(a, b, c), max(a, b, c)
+        return low, a + b + c - low - high, high
+    p2 = (h[0, 0] - q) ** 2 + (h[1, 1] - q) ** 2 + (h[2, 2] - q) ** 2 + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (h[0, 0] - q) / p, (h[1, 1] - q) / p, (h[2, 2] - q) / p
+    b01, b02, b12 = h[0, 1] / p, h[0, 2] / p, h[1, 2] / p
+    r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(min(max(r, -1.0), 1.0)) / 3.0
+    largest = q + 2.0 * p * math.cos(phi)
+    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return smallest, 3.0 * q - largest - smallest, largest
 
 
 @numba.njit(cache=True, nogil=True)
@@ -139,16 +165,18 @@ def gauss_newton(sp, sn, sw, tp, tn, tw, initial, radii_m, loss_scale_m, iterati
             if count < 3:
                 break
             h, g, _ = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, 1.0)
-            step = _solve3(h, g)
-            if not (np.isfinite(step[0]) and np.isfinite(step[1]) and np.isfinite(step[2])):
+            s0, s1, s2 = _solve3(h, g)
+            if not (math.isfinite(s0) and math.isfinite(s1) and math.isfinite(s2)):
                 break
-            pose -= step
-            if max(abs(step[0]), abs(step[1]), abs(step[2])) < tolerance:
+            pose[0] -= s0
+            pose[1] -= s1
+            pose[2] -= s2
+            if max(abs(s0), abs(s1), abs(s2)) < tolerance:
                 break
     count = _associate(sp, sn, tp, tn, pose, radii_m[radii_m.size - 1], src, tgt)
     if count < 3:
         return pose, count, 0.0, np.inf
     h, _, support = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, LEVER_M)
-    eigenvalues = np.linalg.eigvalsh(h)
-    condition = np.inf if eigenvalues[0] <= 0.0 else eigenvalues[2] / eigenvalues[0]
+    smallest, _, largest = _symmetric_eigenvalues(h)
+    condition = np.inf if smallest <= 0.0 else largest / smallest
     return pose, count, support, condition

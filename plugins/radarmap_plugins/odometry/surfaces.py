@@ -145,41 +145,36 @@ class Surfaces:
 
 
 @numba.njit(cache=True, nogil=True)
-def _neighbourhoods(points, weights, grid_m):
-    """Per occupied cell of the ``grid_m`` grid (ordered by x cell, then y cell): the number of
-    points within ``grid_m`` of the cell's centroid, their summed weight, weighted mean and
-    weighted covariance ``(sxx, sxy, syy)``."""
-    n = points.shape[0]
-    ix = np.empty(n, dtype=np.int64)
-    iy = np.empty(n, dtype=np.int64)
-    for k in range(n):
-        ix[k] = int(math.floor(points[k, 0] / grid_m))
-        iy[k] = int(math.floor(points[k, 1] / grid_m))
-    stride = iy.max() - iy.min() + 3
-    keys = (ix - ix.min() + 1) * stride + (iy - iy.min() + 1)
-    order = np.argsort(keys, kind="mergesort")
-    sorted_keys = keys[order]
-    starts = [0]
-    for k in range(1, n):
-        if sorted_keys[k] != sorted_keys[k - 1]:
-            starts.append(k)
-    m = len(starts)
-    first = np.empty(m + 1, dtype=np.int64)
-    for u in range(m):
-        first[u] = starts[u]
-    first[m] = n
-    cell_keys = sorted_keys[first[:m]]
+def _find(keys, m, key):
+    """The index of ``key`` in the increasing ``keys[:m]``, or -1."""
+    low, high = 0, m
+    while low < high:
+        middle = (low + high) // 2
+        if keys[middle] < key:
+            low = middle + 1
+        else:
+            high = middle
+    return low if low < m and keys[low] == key else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _neighbourhoods(points, weights, first, cell_keys, stride, grid_m):
+    """Per occupied cell (``first[u]:first[u + 1]`` of the points, sorted by cell key), the
+    number of points within ``grid_m`` of the cell's centroid, their summed weight, weighted
+    mean and weighted covariance ``(sxx, sxy, syy)``; neighbours are looked for in the 3 x 3
+    cells around (keys ``ix * stride + iy``)."""
+    m = cell_keys.size
     out = np.zeros((m, 7))            # n_near, total, mean_x, mean_y, sxx, sxy, syy
     radius2 = grid_m * grid_m
     for u in range(m):
         cx = cy = 0.0
         for k in range(first[u], first[u + 1]):
-            cx += points[order[k], 0]
-            cy += points[order[k], 1]
+            cx += points[k, 0]
+            cy += points[k, 1]
         count = first[u + 1] - first[u]
         cx /= count
         cy /= count
-        total = sx = sy = 0.0
+        total = sx = sy = mx = my = 0.0
         near = 0
         for pass_ in range(2):
             if pass_ == 1:
@@ -189,11 +184,10 @@ def _neighbourhoods(points, weights, grid_m):
                 out[u, 2], out[u, 3] = mx, my
             for dx in range(-1, 2):
                 for dy in range(-1, 2):
-                    v = np.searchsorted(cell_keys, cell_keys[u] + dx * stride + dy)
-                    if v >= m or cell_keys[v] != cell_keys[u] + dx * stride + dy:
+                    v = _find(cell_keys, m, cell_keys[u] + dx * stride + dy)
+                    if v < 0:
                         continue
-                    for k in range(first[v], first[v + 1]):
-                        j = order[k]
+                    for j in range(first[v], first[v + 1]):
                         ex, ey = points[j, 0] - cx, points[j, 1] - cy
                         if ex * ex + ey * ey > radius2:
                             continue
@@ -242,7 +236,15 @@ def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_p
     """
     if len(points) < min_points:
         return Surfaces.concatenate([])
-    sums = _neighbourhoods(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(weights, dtype=float),
+    # the points sorted by cell (in numpy: a sort compiled by numba takes seconds to compile)
+    cell = np.floor(np.asarray(points, dtype=float) / grid_m).astype(np.int64)
+    stride = int(cell[:, 1].max() - cell[:, 1].min()) + 3
+    keys = (cell[:, 0] - cell[:, 0].min() + 1) * stride + (cell[:, 1] - cell[:, 1].min() + 1)
+    order = np.argsort(keys, kind="stable")
+    keys = keys[order]
+    first = np.r_[0, np.flatnonzero(np.diff(keys)) + 1, len(keys)].astype(np.int64)
+    sums = _neighbourhoods(np.ascontiguousarray(points[order], dtype=float),
+                           np.ascontiguousarray(weights[order], dtype=float), first, keys[first[:-1]], stride,
                            float(grid_m))
     n_near, total, mean_x, mean_y, sxx, sxy, syy = sums.T
     # eigenvalues of [[sxx, sxy], [sxy, syy]]
