@@ -12,7 +12,7 @@ import pytest
 import radarmap
 
 # one module fixture (two 198-scan runs) serves every test: they share a worker when run in parallel
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("experiment2")]
+pytestmark = [pytest.mark.slow, pytest.mark.heavy, pytest.mark.xdist_group("experiment2")]
 
 PARTICLE = ["likelihood.non_detection=snr_prior", "likelihood.prior_snr_db=30", "likelihood.shadow_snr_db=null"]
 CLASSICAL = ["likelihood.type=constant", "filter.type=binary_bayes"]

@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.heavy]
 
 LIGHT = ["source.n_azimuths=100", "source.speed_mps=40", "detector.type=fixed", "detector.pfa=1e-4",
          "likelihood.type=fixed_pd", "filter.type=moment", "output.exporters=[npz, png]"]
