@@ -15,41 +15,12 @@ within the association radius, and the pair kept if their normals are within 45 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from radarmap_plugins.odometry.registration import Registration
+from radarmap_plugins.odometry.registration_kernels import LEVER_M, SIMILAR_NORMALS
 from radarmap_plugins.odometry.surfaces import Surfaces
-
-#: Normals are similar when |m . n| is at least this (45 degrees).
-SIMILAR_NORMALS = math.cos(math.radians(45.0))
-#: The lever arm (metres) by which the rotation's column is scaled before the information
-#: matrix's condition number is taken, so that it compares metres with metres.
-LEVER_M = 10.0
-
-
-@dataclass(frozen=True)
-class Registration:
-    """The outcome of :func:`register`.
-
-    Attributes
-    ----------
-    pose : ndarray, shape (3,)
-        The scan's pose ``[x_m, y_m, yaw_rad]`` in the keyframes' frame.
-    associations : int
-        Associated surface points at the end.
-    support : float
-        Their summed robust weights: how much of the scan agrees with the keyframes.
-    condition : float
-        The condition number of the information matrix (rotation scaled by :data:`LEVER_M`);
-        infinite where it is singular.
-    """
-
-    pose: np.ndarray
-    associations: int
-    support: float
-    condition: float
-
 
 def _associate(source: Surfaces, target: Surfaces, tree, pose: np.ndarray, radius_m: float):
     c, s = math.cos(pose[2]), math.sin(pose[2])

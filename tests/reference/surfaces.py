@@ -1,15 +1,16 @@
 """A reference for ``radarmap_plugins.odometry.surfaces.surface_points``: the same neighbourhoods
-by a scipy k-d tree and whole-array numpy."""
+by a scipy k-d tree and whole-array numpy (the normals from them by the plugin's own
+``oriented``: what is checked here is the gathering of the neighbourhoods)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from radarmap_plugins.odometry.surfaces import Surfaces
+from radarmap_plugins.odometry.surfaces import Surfaces, oriented
 
 
 def surface_points_reference(points: np.ndarray, weights: np.ndarray, grid_m: float, min_points: int = 6,
-                   max_condition: float = 1e4) -> Surfaces:
+                             max_condition: float = 1e4) -> Surfaces:
     """Oriented surface points of a scan's returns (CFEAR's step 3).
 
     The points are gridded at ``grid_m``; for every occupied cell, the points within ``grid_m``
@@ -52,11 +53,4 @@ def surface_points_reference(points: np.ndarray, weights: np.ndarray, grid_m: fl
     sxx = np.bincount(centre, w * dx * dx, minlength=m) / np.maximum(total, 1e-300)
     sxy = np.bincount(centre, w * dx * dy, minlength=m) / np.maximum(total, 1e-300)
     syy = np.bincount(centre, w * dy * dy, minlength=m) / np.maximum(total, 1e-300)
-    # eigenvalues of [[sxx, sxy], [sxy, syy]]
-    half_trace, spread = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
-    large, small = half_trace + spread, half_trace - spread
-    keep = (n_near >= min_points) & (total > 0) & (small > 0) & (large <= max_condition * small)
-    # the larger eigenvalue's direction is at 0.5 * atan2(2 sxy, sxx - syy); the normal is across it
-    along = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    normals = np.column_stack([-np.sin(along), np.cos(along)])
-    return Surfaces(np.column_stack([mean_x, mean_y])[keep], normals[keep], total[keep])
+    return oriented(n_near, total, mean_x, mean_y, sxx, sxy, syy, min_points, max_condition)

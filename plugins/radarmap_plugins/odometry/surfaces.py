@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import math
 
 import numba
 import numpy as np
@@ -246,7 +245,26 @@ def surface_points(points: np.ndarray, weights: np.ndarray, grid_m: float, min_p
     sums = _neighbourhoods(np.ascontiguousarray(points[order], dtype=float),
                            np.ascontiguousarray(weights[order], dtype=float), first, keys[first[:-1]], stride,
                            float(grid_m))
-    n_near, total, mean_x, mean_y, sxx, sxy, syy = sums.T
+    return oriented(*sums.T, min_points, max_condition)
+
+
+def oriented(n_near: np.ndarray, total: np.ndarray, mean_x: np.ndarray, mean_y: np.ndarray, sxx: np.ndarray,
+             sxy: np.ndarray, syy: np.ndarray, min_points: int, max_condition: float) -> Surfaces:
+    """Surface points from neighbourhood moments: the normal across the covariance's larger
+    eigenvector; neighbourhoods with fewer than ``min_points`` points or a condition number
+    above ``max_condition`` dropped.
+
+    Parameters
+    ----------
+    n_near, total, mean_x, mean_y, sxx, sxy, syy : ndarray, shape (m,)
+        Per neighbourhood: points, summed weight, weighted mean, weighted covariance.
+    min_points : int
+    max_condition : float
+
+    Returns
+    -------
+    Surfaces
+    """
     # eigenvalues of [[sxx, sxy], [sxy, syy]]
     half_trace, spread = 0.5 * (sxx + syy), np.hypot(0.5 * (sxx - syy), sxy)
     large, small = half_trace + spread, half_trace - spread
