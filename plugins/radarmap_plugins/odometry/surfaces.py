@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-
 import numba
 import numpy as np
 from radarmap.se2 import compose, se2_exp
