@@ -11,7 +11,7 @@ and the baseline's, then the whole pipeline over the 11 scans (moment and partic
 
 Baselines: ``sliding_window_view`` + ``np.partition`` (OS) and ``scipy.ndimage.correlate1d``
 (CA, a mean only: less work than the detectors do); the estimator's whole-array path
-(``pd_curve: direct``); the projection's whole-array numpy bin-centre pass
+(``pd_curve: direct``); the projection's two passes by whole-array numpy
 (``tests/reference/projection.py``).
 """
 
@@ -27,7 +27,7 @@ from baselines import N_GUARD, N_TRAIN, RANK, correlate_ca, median_ms, partition
 import radarmap
 from radarmap.grid import BlockStore
 from radarmap.pipeline import build_pipeline
-from radarmap.projection import _BinValues, _cells_of_bin_centres, _Window, project_to_grid
+from radarmap.projection import _BinValues, _cells_crossed_by_beams, _cells_of_bin_centres, _Window, project_to_grid
 
 REPO = Path(__file__).resolve().parents[1]
 OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
@@ -48,7 +48,7 @@ def per_thread(function, repeats: int) -> list[float]:
 
 def stage_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str, float | None]]:
     sys.path.insert(0, str(REPO / "tests"))
-    from reference.projection import cells_of_bin_centres_reference
+    from reference.projection import cells_crossed_by_beams_reference, cells_of_bin_centres_reference
 
     assembly = build_pipeline(radarmap.read_config("oxford", PIPELINE), output_dir=Path("/tmp/radarmap-bench"))
     p = assembly.pipeline
@@ -84,6 +84,12 @@ def stage_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], st
                      per_thread(lambda: _cells_of_bin_centres(scan, poses, bins, window), repeats),
                      "whole-array numpy pass",
                      median_ms(lambda: cells_of_bin_centres_reference(scan, poses, bins, window), repeats)))
+        counts = _cells_of_bin_centres(scan, poses, bins, window)[1]
+        rows.append((f"  its crossed-cell pass, {resolution_m} m",
+                     per_thread(lambda c=counts: _cells_crossed_by_beams(scan, poses, c, bins, window), repeats),
+                     "whole-array numpy pass",
+                     median_ms(lambda c=counts: cells_crossed_by_beams_reference(scan, poses, c, bins, window),
+                               max(3, repeats // 2))))
     for name, section in (("moment", "{type: moment}"), ("binary_bayes", "{type: binary_bayes}"),
                           ("particle (100, paired)", "{type: particle, n_particles: 100}")):
         q = build_pipeline(radarmap.read_config("oxford", [*PIPELINE, f"filter={section}"]),

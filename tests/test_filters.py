@@ -322,6 +322,48 @@ def test_moment_kernel_matches_its_numpy_reference():
         np.testing.assert_allclose(getattr(kernel.cells, name), getattr(reference.cells, name), rtol=1e-9, atol=1e-9, err_msg=name)
     np.testing.assert_array_equal(kernel.cells.observations, reference.cells.observations)
 
+
+def test_the_moment_kernels_memo_changes_no_bit():
+    """Repeated likelihoods (a real scan has few distinct ones) mixed with unique ones, slots shared."""
+    from radarmap_plugins.filters.moment_kernels import moment_update
+
+    n = 20_000
+    rng = np.random.default_rng(12)
+    few = lambda values: rng.choice(values, n)  # noqa: E731
+    td = np.where(rng.random(n) < 0.7, few(rng.random(5)), rng.random(n))
+    td_std = np.where(rng.random(n) < 0.7, few([0.0, 0.3396, 0.05]), rng.uniform(0, 0.4, n))
+    tf = np.where(rng.random(n) < 0.7, few([1e-6, 1.7e-5, 2.3e-3]), rng.uniform(1e-7, 0.1, n))
+    tf_std = np.where(rng.random(n) < 0.5, 0.0, tf * rng.uniform(0.0, 0.5, n))
+    detected = rng.random(n) < 0.3
+    sums = []
+    for memo in (True, False):
+        state = [np.zeros(n) for _ in range(5)] + [np.zeros(n, np.int32)]
+        for _ in range(2):
+            moment_update(*state, np.arange(n, dtype=np.int64),
+                          detected, td, td_std, tf, tf_std, memo)
+        sums.append(state)
+    for with_memo, without in zip(*sums):
+        np.testing.assert_array_equal(with_memo, without)
+
+
+def test_the_memo_tells_apart_keys_that_share_a_slot():
+    from radarmap_plugins.filters.moment_kernels import (
+        MEMO_SLOTS,
+        _detection_terms,
+        _memo_slot,
+        _remembered,
+    )
+
+    x, y = 0.4358, 0.3396
+    slot = _memo_slot.py_func(x, y, True)
+    near = x + 1e-9 * np.arange(1, 200_000)
+    other_x = next(v for v in near if _memo_slot.py_func(v, y, True) == slot)
+    other_y = next(v for v in y + 1e-9 * np.arange(1, 200_000) if _memo_slot.py_func(x, v, True) == slot)
+    keys, values = np.full((MEMO_SLOTS, 3), np.nan), np.empty((MEMO_SLOTS, 5))
+    for key in [(x, y, True), (other_x, y, True), (x, other_y, True), (x, y, False), (x, y, True)] * 2:
+        assert _remembered(keys, values, *key, _detection_terms) == _detection_terms(*key)
+
+
 def brute_force_dempster(m1: dict, m2: dict) -> dict:
     """Dempster's rule over the power set of {O, E}, by enumeration."""
     sets = {"O": {"O"}, "E": {"E"}, "T": {"O", "E"}}
@@ -407,8 +449,11 @@ def test_the_kernels_truncated_gaussian_sampler_is_exact():
     """Both of its ways: rejection of ziggurat normals where [0, 1] holds at least 1/4 of the
     Gaussian's mass, inversion of the distribution function where it holds less."""
     import numba
-
-    from radarmap_plugins.filters.particle_kernels import _REJECT_ABOVE, _truncated_normal, _truncation
+    from radarmap_plugins.filters.particle_kernels import (
+        _REJECT_ABOVE,
+        _truncated_normal,
+        _truncation,
+    )
 
     @numba.njit
     def draw(mean, std, n, key):

@@ -305,17 +305,25 @@ def test_azimuth_lookup_agrees_with_a_brute_force_search():
         np.testing.assert_array_equal(within, distance.min(axis=1) <= half * (1 + 1e-9))
 
 
-@pytest.mark.parametrize("case", ["non-uniform", "uniform", "partly informative", "window cut by bounds"])
-def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
-    from reference.projection import cells_of_bin_centres_reference
+PASS_CASES = ["non-uniform", "uniform", "partly informative", "window cut by bounds", "irregular azimuths",
+              "sector"]
 
+
+def pass_inputs(case):
+    """A moving scan, its likelihoods and a window, for comparing a compiled pass with numpy."""
     from radarmap.grid import BlockStore
-    from radarmap.projection import _BinValues, _cells_of_bin_centres, _Window
+    from radarmap.projection import _BinValues, _Window
 
     rng = np.random.default_rng(4)
     n_az, n_bins = 90, 400
     motion = np.cumsum(np.full((n_az, 3), [0.02, 0.01, 0.002]), axis=0) + [1.3, -0.7, 0.2]
-    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=0.05, azimuth_poses=motion)
+    azimuths = None
+    if case == "irregular azimuths":
+        azimuths = np.sort(rng.uniform(0, 2 * np.pi, n_az))
+    elif case == "sector":
+        azimuths = np.deg2rad(np.linspace(-40.0, 50.0, n_az))
+    scan = make_scan(np.ones((n_az, n_bins)), resolution_m=0.05, azimuth_poses=motion,
+                     **({} if azimuths is None else {"azimuths_rad": azimuths}))
     mask = rng.random((n_az, n_bins)) < 0.05
     # 8-bit-like likelihoods: many equal theta_d, so the strongest bin's ties matter
     theta_d = np.round(rng.uniform(0.2, 0.9, (n_az, n_bins)), 2)
@@ -329,11 +337,37 @@ def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
     bounds = {"size_m": (9.0, 6.0), "origin_m": (-2.0, -3.0)} if case == "window cut by bounds" else {}
     store = BlockStore(GridSpec(resolution_m=0.25, **bounds))
     poses = scan.poses_per_azimuth()
-    window = _Window.of(scan, poses, store)
-    bins = _BinValues(shape, detections(mask), lik)
+    return scan, poses, _BinValues(shape, detections(mask), lik), _Window.of(scan, poses, store)
+
+
+def assert_same_measurements(got, expected):
+    for field in ("cells", "detected", "theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "n_bins"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(expected, field), err_msg=field)
+
+
+@pytest.mark.parametrize("case", PASS_CASES)
+def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
+    from reference.projection import cells_of_bin_centres_reference
+
+    from radarmap.projection import _cells_of_bin_centres
+
+    scan, poses, bins, window = pass_inputs(case)
     got = _cells_of_bin_centres(scan, poses, bins, window)
     expected = cells_of_bin_centres_reference(scan, poses, bins, window)
     np.testing.assert_array_equal(got[1], expected[1])
     assert got[2:] == expected[2:]
-    for field in ("cells", "detected", "theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "n_bins"):
-        np.testing.assert_array_equal(getattr(got[0], field), getattr(expected[0], field))
+    assert_same_measurements(got[0], expected[0])
+
+
+@pytest.mark.parametrize("case", PASS_CASES)
+def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
+    from reference.projection import cells_crossed_by_beams_reference
+
+    from radarmap.projection import _cells_crossed_by_beams, _cells_of_bin_centres
+
+    scan, poses, bins, window = pass_inputs(case)
+    counts = _cells_of_bin_centres(scan, poses, bins, window)[1]
+    got = _cells_crossed_by_beams(scan, poses, counts, bins, window)
+    expected = cells_crossed_by_beams_reference(scan, poses, counts, bins, window)
+    assert got.cells.size > {"window cut by bounds": 5, "sector": 300}.get(case, 1000)
+    assert_same_measurements(got, expected)

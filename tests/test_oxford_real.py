@@ -14,6 +14,7 @@ import radarmap
 from radarmap.cli import main
 from radarmap.formats import oxford
 from radarmap.mapio import read_map_npz
+from radarmap.pipeline import build_pipeline
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -66,3 +67,30 @@ def test_mapping_the_real_scans(oxford_path, tmp_path, capsys):
     # the radar reaches 163 m around a car that drove 20 m: most of the disc is observed
     observed_area = (occupancy.observations > 0).sum() * occupancy.spec.resolution_m ** 2
     assert observed_area == pytest.approx(math.pi * 162.8 ** 2 + 2 * 162.8 * 19.4, rel=0.05)
+
+
+@pytest.mark.parametrize("resolution_m", [0.5, 0.25])
+def test_the_compiled_projection_equals_whole_array_numpy_on_a_real_scan(oxford_path, tmp_path, resolution_m):
+    from reference.projection import cells_crossed_by_beams_reference, cells_of_bin_centres_reference
+
+    from radarmap.grid import BlockStore
+    from radarmap.projection import _BinValues, _cells_crossed_by_beams, _cells_of_bin_centres, _Window
+
+    config = radarmap.read_config("oxford", [f"source.path={oxford_path}", "detector.type=os", "detector.rank=30",
+                                             "likelihood.type=swerling1", "likelihood.non_detection=snr_prior"])
+    pipeline = build_pipeline(config, output_dir=tmp_path).pipeline
+    scan = next(iter(pipeline.source))
+    power = pipeline.noise_model.whiten(scan.power, scan.ranges_m)
+    detections = pipeline.detector.detect(power)
+    bins = _BinValues(power.shape, detections, pipeline.likelihood.estimate(power, detections, pipeline.detector))
+    poses = scan.poses_per_azimuth()
+    window = _Window.of(scan, poses, BlockStore(radarmap.GridSpec(resolution_m=resolution_m)))
+    centres = _cells_of_bin_centres(scan, poses, bins, window)
+    expected = cells_of_bin_centres_reference(scan, poses, bins, window)
+    np.testing.assert_array_equal(centres[1], expected[1])
+    crossed = _cells_crossed_by_beams(scan, poses, centres[1], bins, window)
+    expected_crossed = cells_crossed_by_beams_reference(scan, poses, centres[1], bins, window)
+    assert crossed.cells.size > 100_000
+    for got, want in ((centres[0], expected[0]), (crossed, expected_crossed)):
+        for field in ("cells", "detected", "theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "n_bins"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)

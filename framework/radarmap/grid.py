@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from .errors import MemoryLimitError, ParameterError
+from .grid_kernels import block_bounds, mark_blocks, pool_indices
 from .params import check_range
 
 #: The largest bounded grid a run holds whole: 25 M cells (5000 x 5000); larger maps grow in blocks.
@@ -340,36 +341,34 @@ class BlockStore:
         if self.bounds is not None:
             return ((iy - self.bounds[1]) * self.block_shape[1] + (ix - self.bounds[0])).astype(np.intp)
         b = self.block_shape[0]
-        bx, ox = np.divmod(ix, b)
-        by, oy = np.divmod(iy, b)
-        slots = self._slots_of(bx, by)
-        return (slots * self.cells_per_block + oy * b + ox).astype(np.intp)
-
-    def _slots_of(self, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
-        if bx.size == 0:
-            return np.empty(0, dtype=np.int64)
-        # a table over the blocks the query spans (a scan spans a few hundred), then a gather;
-        # new blocks are allocated in key order (by row, then column) either way
-        x0, y0 = int(bx.min()), int(by.min())
-        n_x, n_y = int(bx.max()) - x0 + 1, int(by.max()) - y0 + 1
-        if n_x * n_y > 4 * bx.size + 65536:            # cells far apart: the distinct blocks instead
+        if ix.size == 0:
+            return np.empty(0, dtype=np.intp)
+        shift = b.bit_length() - 1 if b & (b - 1) == 0 else -1
+        bx0, by0, bx1, by1 = block_bounds(ix, iy, b, shift)
+        n_bx, n_by = bx1 - bx0 + 1, by1 - by0 + 1
+        if n_bx * n_by > 4 * ix.size + 65536:          # cells far apart: the distinct blocks instead
+            bx, ox = np.divmod(ix, b)
+            by, oy = np.divmod(iy, b)
             keys, inverse = np.unique(self._key(bx, by), return_inverse=True)
             ubx, uby = keys % (1 << 32) - _KEY_OFFSET, keys // (1 << 32)
             slots = self._find(ubx, uby)
             new = np.flatnonzero(slots < 0)
             if new.size:
                 slots[new] = self._add_blocks(np.column_stack([ubx[new], uby[new]]))
-            return slots[inverse.ravel()]
-        local = (by - y0) * n_x + (bx - x0)
-        touched = np.zeros(n_x * n_y, dtype=bool)
-        touched[local] = True
+            return (slots[inverse.ravel()] * self.cells_per_block + oy * b + ox).astype(np.intp)
+        # a table over the blocks the query spans (a scan spans a few hundred), then a gather;
+        # new blocks are allocated in key order (by row, then column) either way
+        touched = np.zeros(n_bx * n_by, dtype=bool)
+        mark_blocks(ix, iy, b, shift, bx0, by0, n_bx, touched)
         spanned = np.flatnonzero(touched)
-        table = np.full(n_x * n_y, -1, dtype=np.int64)
-        table[spanned] = self._find(spanned % n_x + x0, spanned // n_x + y0)
+        table = np.full(n_bx * n_by, -1, dtype=np.int64)
+        table[spanned] = self._find(spanned % n_bx + bx0, spanned // n_bx + by0)
         new = spanned[table[spanned] < 0]
         if new.size:
-            table[new] = self._add_blocks(np.column_stack([new % n_x + x0, new // n_x + y0]))
-        return table[local]
+            table[new] = self._add_blocks(np.column_stack([new % n_bx + bx0, new // n_bx + by0]))
+        out = np.empty(ix.size, dtype=np.intp)
+        pool_indices(ix, iy, b, shift, bx0, by0, n_bx, table, self.cells_per_block, out)
+        return out
 
     @staticmethod
     def _key(bx: np.ndarray, by: np.ndarray) -> np.ndarray:

@@ -24,13 +24,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from .crossing_kernels import cells_crossed
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
 from .projection_kernels import cells_of_bins, sums_per_cell
-from .se2 import wrap_angle
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
@@ -228,73 +227,16 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
     """Cells of the footprint that hold no bin centre, from the beams that cross them."""
     if scan.n_azimuths < 2 or window.n_x == 0 or window.n_y == 0:
         return None
-    max_range = scan.n_bins * scan.resolution_m
-    ey, ex = np.nonzero(counts.reshape(window.n_y, window.n_x) == 0)
-    cx, cy = window.centres_m(ex, ey)
     half_diagonal = window.resolution_m * np.sqrt(0.5)
     spread = float(np.max(np.hypot(poses[:, 0] - scan.pose.x_m, poses[:, 1] - scan.pose.y_m)))
-    near = np.hypot(cx - scan.pose.x_m, cy - scan.pose.y_m) < max_range + spread + half_diagonal
-    cells = (ey * window.n_x + ex)[near]
-    cx, cy = cx[near], cy[near]
+    reach = scan.n_bins * scan.resolution_m + spread + half_diagonal
+    values = tuple(np.broadcast_to(v, bins.shape) for v in (bins.mask, bins.informative, bins.theta_d, bins.log_keep,
+                                                            bins.fa_sensitivity))
+    cells, n_bins, detected, log_q, fa_sensitivity, strongest = cells_crossed(
+        counts, window, scan.pose.as_array(), reach, half_diagonal, poses, scan.azimuths_rad,
+        AzimuthLookup(scan.azimuths_rad), scan.resolution_m, values)
     if cells.size == 0:
         return None
-
-    lookup = AzimuthLookup(scan.azimuths_rad)
-    # bearing from the scan pose, then once more from the pose of the azimuth found
-    az = lookup(np.arctan2(cy - scan.pose.y_m, cx - scan.pose.x_m) - scan.pose.yaw_rad)[0]
-    az, within = lookup(np.arctan2(cy - poses[az, 1], cx - poses[az, 0]) - poses[az, 2])
-    distance = np.hypot(cx - poses[az, 0], cy - poses[az, 1])
-    offset = wrap_angle(np.arctan2(cy - poses[az, 1], cx - poses[az, 0]) - poses[az, 2] - scan.azimuths_rad[az])
-    # the neighbouring beam on the side the cell leans to, if the cell reaches past half-way
-    side = np.where(offset >= 0, 1, -1)
-    neighbour, gap = lookup.neighbour(az, side)
-    reaches = np.abs(offset) + np.arcsin(np.minimum(half_diagonal / np.maximum(distance, half_diagonal), 1.0)) \
-        > 0.5 * gap
-    first = np.floor(np.maximum(distance - half_diagonal, 0.0) / scan.resolution_m).astype(np.intp)
-    last = np.minimum(np.floor((distance + half_diagonal) / scan.resolution_m).astype(np.intp), scan.n_bins - 1)
-    ok = within & (first < scan.n_bins)
-    values = [np.broadcast_to(v, bins.shape) for v in (bins.mask, bins.informative, bins.theta_d, bins.log_keep,
-                                                       bins.fa_sensitivity)]
-    *sums, strongest, score = _span_totals(az[ok], first[ok], last[ok], *values)
-    also = np.flatnonzero((ok & reaches)[ok])
-    *more, other, other_score = _span_totals(neighbour[ok][also], first[ok][also], last[ok][also], *values)
-    for total, extra in zip(sums, more):
-        total[also] += extra
-    better = other_score > score[also]
-    strongest[also[better]] = other[better]
-    n_bins, n_detected, log_q, fa_sensitivity = sums
-    keep = n_bins > 0
-    strongest = strongest[keep]
-    return _aggregate(cells[ok][keep], n_detected[keep] > 0, n_bins[keep].astype(np.intp), log_q[keep],
-                      fa_sensitivity[keep], _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest),
-                      _value(bins.log_keep, strongest), bins.per_cell, _value(bins.theta_fa_std, strongest))
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _span_totals(az, first, last, detected, informative, theta_d, log_keep, fa_sensitivity):
-    """Per run of bins ``first..last`` (inclusive) of azimuth ``az``, over its informative bins:
-    the bin count, detections, the sums of ``log(1 - theta_fa)`` and of the false-alarm
-    sensitivities, the flat index of the strongest bin (highest ``theta_d``, the first of equals)
-    and its ``theta_d`` (-1 where no bin is informative). Value arrays are (n_azimuths, n_bins)."""
-    n_runs, n_bins = az.size, detected.shape[1]
-    count, n_detected = np.zeros(n_runs), np.zeros(n_runs)
-    log_q, fa = np.zeros(n_runs), np.zeros(n_runs)
-    best, best_score = np.empty(n_runs, dtype=np.int64), np.empty(n_runs)
-    for r in numba.prange(n_runs):
-        a = az[r]
-        # sums in locals, in the order of the bins (the outputs alias nothing the compiler can see)
-        c, d, q, f = 0.0, 0.0, 0.0, 0.0
-        index, top = first[r], -np.inf
-        for k in range(first[r], last[r] + 1):
-            score = -1.0
-            if informative[a, k]:
-                c += 1.0
-                d += detected[a, k]
-                q += log_keep[a, k]
-                f += fa_sensitivity[a, k]
-                score = theta_d[a, k]
-            if score > top:
-                index, top = k, score
-        count[r], n_detected[r], log_q[r], fa[r] = c, d, q, f
-        best[r], best_score[r] = a * n_bins + index, top
-    return count, n_detected, log_q, fa, best, best_score
+    return _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, _value(bins.theta_d, strongest),
+                      _value(bins.theta_d_std, strongest), _value(bins.log_keep, strongest), bins.per_cell,
+                      _value(bins.theta_fa_std, strongest))

@@ -12,8 +12,11 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
 TINY = 1e-12
+MEMO_SLOTS = 64                 # a power of two
+CHUNK = 4096
 _SQRT2 = math.sqrt(2.0)
 _SQRT2PI = math.sqrt(2.0 * math.pi)
 
@@ -108,10 +111,74 @@ def _lower_cdf(a):
     return 0.0 if a < -37.0 else 0.5 * math.erfc(-a / _SQRT2)
 
 
+@numba.njit(cache=True, nogil=True)
+def _detection_terms(theta_d, theta_d_std, hit):
+    """``log E[X]`` and the tilted (occupied) and plain (empty) mean and variance of ``log X``,
+    for ``X`` the likelihood of the decision under occupancy: ``theta_d`` (or ``1 - theta_d``
+    for a miss), a Gaussian truncated to [0, 1]."""
+    m = min(max(theta_d, 0.0), 1.0)
+    s = theta_d_std
+    if s > 0.0:
+        a, b = -m / s, (1.0 - m) / s
+        mass = max(_upper_cdf(b) - _lower_cdf(a), TINY)
+        pa, pb = _density(a), _density(b)
+        ratio = (pa - pb) / mass
+        expected_d = m + s * ratio
+        var_d = max(s * s * (1.0 + (a * pa - b * pb) / mass - ratio * ratio), 0.0)
+    else:
+        expected_d, var_d = m, 0.0
+    x_mean = expected_d if hit else 1.0 - expected_d
+    log_x = math.log(max(x_mean, TINY))
+    xo_mean, xo_var = _log_gaussian(x_mean, var_d, log_x, True)
+    xe_mean, xe_var = _log_gaussian(x_mean, var_d, log_x, False)
+    return log_x, xo_mean, xo_var, xe_mean, xe_var
+
+
+@numba.njit(cache=True, nogil=True)
+def _false_alarm_terms(theta_fa, theta_fa_std, hit):
+    """``log E[Y]`` and the plain (occupied) and tilted (empty) mean and variance of ``log Y``,
+    for ``Y`` the likelihood of the decision under emptiness, a Beta of mean ``theta_fa`` (or
+    ``1 - theta_fa`` for a miss)."""
+    y_mean = theta_fa if hit else 1.0 - theta_fa
+    log_y = math.log(max(y_mean, TINY))
+    yo_mean, yo_var = _log_beta(y_mean, theta_fa_std, log_y, False)
+    ye_mean, ye_var = _log_beta(y_mean, theta_fa_std, log_y, True)
+    return log_y, yo_mean, yo_var, ye_mean, ye_var
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _memo_slot(x, y, hit):
+    """A slot of the memo for the key ``(x, y, hit)``: any slot would do, the key is compared;
+    ``hit`` picks the slot's parity."""
+    h = (x * 7919.0 + y * 104729.0) * 65536.0
+    if not abs(h) < 1e15:                          # NaN, infinities
+        return 0
+    i = np.int64(h)
+    return ((i ^ (i >> 11)) * 2 + np.int64(hit)) & (MEMO_SLOTS - 1)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _remembered(memo_keys, memo_values, x, y, hit, terms):
+    slot = _memo_slot(x, y, hit)
+    if memo_keys[slot, 0] == x and memo_keys[slot, 1] == y and memo_keys[slot, 2] == hit:
+        v = memo_values[slot]
+        return v[0], v[1], v[2], v[3], v[4]
+    r = terms(x, y, hit)
+    memo_keys[slot, 0], memo_keys[slot, 1], memo_keys[slot, 2] = x, y, hit
+    for i in range(5):
+        memo_values[slot, i] = r[i]
+    return r
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
 def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, observations,
-                  cells, detected, theta_d, theta_d_std, theta_fa, theta_fa_std):
+                  cells, detected, theta_d, theta_d_std, theta_fa, theta_fa_std, memo=True):
     """Add one scan's terms to the per-cell sums in place.
+
+    A cell's terms depend on its decision and its two likelihoods' means and deviations only;
+    a scan has few distinct ones (they vary with a cell's bin count), so each chunk of cells
+    remembers the last terms per slot of a small table and reuses them where the key is equal
+    (the same numbers, bit for bit, as computing them again; ``memo=False`` always does).
 
     Parameters
     ----------
@@ -128,36 +195,31 @@ def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, 
         by the caller.
     theta_fa, theta_fa_std : ndarray of float64, shape (n,)
         Mean and standard deviation of the Beta of theta_fa.
+    memo : bool
 
     Returns
     -------
     None
     """
+    n_chunks = (cells.size + CHUNK - 1) // CHUNK
     # the cells are distinct: each iteration writes its own cell, in any order and thread
-    for k in numba.prange(cells.size):
-        c = cells[k]
-        hit = detected[k]
-        m = min(max(theta_d[k], 0.0), 1.0)
-        s = theta_d_std[k]
-        if s > 0.0:
-            a, b = -m / s, (1.0 - m) / s
-            mass = max(_upper_cdf(b) - _lower_cdf(a), TINY)
-            pa, pb = _density(a), _density(b)
-            ratio = (pa - pb) / mass
-            expected_d = m + s * ratio
-            var_d = max(s * s * (1.0 + (a * pa - b * pb) / mass - ratio * ratio), 0.0)
-        else:
-            expected_d, var_d = m, 0.0
-        x_mean = expected_d if hit else 1.0 - expected_d
-        y_mean = theta_fa[k] if hit else 1.0 - theta_fa[k]
-        log_x, log_y = math.log(max(x_mean, TINY)), math.log(max(y_mean, TINY))
-        log_odds[c] += log_x - log_y
-        xo_mean, xo_var = _log_gaussian(x_mean, var_d, log_x, True)
-        xe_mean, xe_var = _log_gaussian(x_mean, var_d, log_x, False)
-        yo_mean, yo_var = _log_beta(y_mean, theta_fa_std[k], log_y, False)
-        ye_mean, ye_var = _log_beta(y_mean, theta_fa_std[k], log_y, True)
-        mean_occupied[c] += xo_mean - yo_mean
-        var_occupied[c] += xo_var + yo_var
-        mean_empty[c] += xe_mean - ye_mean
-        var_empty[c] += xe_var + ye_var
-        observations[c] += 1
+    for chunk in numba.prange(n_chunks):
+        d_keys, fa_keys = np.full((MEMO_SLOTS, 3), np.nan), np.full((MEMO_SLOTS, 3), np.nan)
+        d_values, fa_values = np.empty((MEMO_SLOTS, 5)), np.empty((MEMO_SLOTS, 5))
+        for k in range(chunk * CHUNK, min((chunk + 1) * CHUNK, cells.size)):
+            c = cells[k]
+            hit = detected[k]
+            if memo:
+                log_x, xo_mean, xo_var, xe_mean, xe_var = _remembered(d_keys, d_values, theta_d[k], theta_d_std[k],
+                                                                      hit, _detection_terms)
+                log_y, yo_mean, yo_var, ye_mean, ye_var = _remembered(fa_keys, fa_values, theta_fa[k],
+                                                                      theta_fa_std[k], hit, _false_alarm_terms)
+            else:
+                log_x, xo_mean, xo_var, xe_mean, xe_var = _detection_terms(theta_d[k], theta_d_std[k], hit)
+                log_y, yo_mean, yo_var, ye_mean, ye_var = _false_alarm_terms(theta_fa[k], theta_fa_std[k], hit)
+            log_odds[c] += log_x - log_y
+            mean_occupied[c] += xo_mean - yo_mean
+            var_occupied[c] += xo_var + yo_var
+            mean_empty[c] += xe_mean - ye_mean
+            var_empty[c] += xe_var + ye_var
+            observations[c] += 1
