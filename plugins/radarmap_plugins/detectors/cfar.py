@@ -119,6 +119,7 @@ class CFARDetector:
         self.pfa = params.pfa
         self.n_floored = 0
         self._geometries: dict[int, WindowGeometry] = {}
+        self._relative_variances: dict[int, tuple[WindowGeometry, np.ndarray]] = {}
         self._tables: dict[int, PdTable] = {}
         n = np.array([params.n_train])
         self._full_window = self._complete(n, n)
@@ -158,9 +159,16 @@ class CFARDetector:
         Returns
         -------
         ndarray, shape (n_bins,), or (1,) for None
-            Relative variance of the noise estimate, dimensionless, > 0.
+            Relative variance of the noise estimate, dimensionless, > 0; read-only (computed
+            once per window geometry).
         """
-        return self._relative_variance(self._window_of(detections))
+        g = self._window_of(detections)
+        known = self._relative_variances.get(id(g))
+        if known is None or known[0] is not g:
+            values = np.asarray(self._relative_variance(g))
+            values.flags.writeable = False
+            known = self._relative_variances[id(g)] = (g, values)
+        return known[1]
 
     def _relative_variance(self, g: WindowGeometry) -> np.ndarray:
         """The detector's own formula, per bin of the windows ``g``."""

@@ -23,9 +23,10 @@ def _estimate_rows(power, noise, mask, tested, window_of_bin, pd, pd_du, pd_du2,
     for a in numba.prange(n_az):
         behind_strong = False
         for k in range(n_bins):
-            snr = max(power[a, k] / noise[a, k] - 1.0, 0.0)
             detected = mask[a, k]
             usable = tested[k]
+            # the SNR only where it is used: most bins are misses, which take the prior's values
+            snr = max(power[a, k] / noise[a, k] - 1.0, 0.0) if detected or not use_prior else 0.0
             if usable and use_prior and not detected:
                 value, std = prior_pd[k], prior_std[k]
                 if behind_strong:
