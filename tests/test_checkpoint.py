@@ -67,6 +67,9 @@ def test_resuming_gives_the_map_of_an_uninterrupted_run(tmp_path, name):
     assert resumed.record["detections"] == whole.record["detections"]
     assert resumed.record["cell_updates"] == whole.record["cell_updates"]
     assert resumed.record["resumed_after_scans"] == 3
+    # the predictive score goes on from the checkpoint's: the same as without the interruption
+    assert resumed.record["predictive_score"] == whole.record["predictive_score"]
+    assert whole.record["predictive_score"]["scans_scored"] == N_SCANS - whole.record["predictive_score"]["warm_up_scans"]
 
 
 def test_a_restored_pipeline_holds_the_same_particles_and_random_state(tmp_path):

@@ -34,7 +34,7 @@ def test_run_writes_every_output_and_a_complete_record(tmp_path, capsys):
     assert record["config"]["source"]["n_scans"] == 6 and record["config"]["filter"]["type"] == "binary_bayes"
     assert {c["slot"] for c in record["components"]} >= {"source", "detector", "filter", "exporter:nav2"}
     assert all(c["distribution"] == "radarmap" and c["version"] for c in record["components"])
-    assert set(record["timings_s"]) == {"source", "odometry", "noise_model", "detector", "likelihood", "projection", "filter"}
+    assert set(record["timings_s"]) == {"source", "odometry", "noise_model", "detector", "likelihood", "projection", "score", "filter"}
     assert 0.5 < record["metrics"]["roc_auc"] <= 1.0 and record["metrics"]["cells_scored"] > 1000
     assert sorted(record["outputs"]) == sorted(OUTPUTS)
     occupancy = read_map_npz(tmp_path / "map.npz")

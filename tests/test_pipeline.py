@@ -34,7 +34,7 @@ def test_a_pipeline_built_from_objects_without_yaml_or_plugins():
     pipeline = Pipeline(store=context.store, **parts)
     steps = list(pipeline.steps())
     assert [s.scan.index for s in steps] == [0, 1, 2]
-    assert set(steps[0].timings_s) == {"source", "noise_model", "detector", "likelihood", "projection", "filter"}
+    assert set(steps[0].timings_s) == {"source", "noise_model", "detector", "likelihood", "projection", "score", "filter"}
     summary = pipeline.run()
     assert summary.scans_processed == 3 and summary.scans_yielded == 3 and summary.error is None
     assert summary.cell_updates > 0 and summary.detections > 0

@@ -270,6 +270,8 @@ def test_curves_written_by_the_sweep_read_back(tmp_path):
 def test_the_schema_takes_the_metrics_from_radarmap_metrics():
     assert METRIC_COLUMNS == metric_names()
     assert columns(["detector.pfa"]) == ["run", "status", "error", "seed", "detector.pfa", *metric_names(),
+                                         "predictive_log_likelihood", "predictive_roc_auc",
+                                         "predictive_reference_log_likelihood", "predictive_reference_roc_auc",
                                          "wall_time_s", "scans_per_second", "folder"]
     assert set(METRIC_LABELS) <= set(METRIC_COLUMNS)
 
@@ -327,3 +329,36 @@ def test_labels_axes_and_small_multiples():
                                          "os, pfa 1e-4", "os, pfa 1e-3"]
     assert [label for _, _, label in layout[0].lines] == ["bayes", "moment"]
     assert layout[0].lines[1][1] == layout[3].lines[1][1]        # one colour per filter across panels
+
+
+def test_the_predictive_score_figure_and_its_rank_correlation(tmp_path):
+    from scipy.stats import spearmanr
+
+    from radarmap.study.plots import predictive_figure, spearman
+
+    rng = np.random.default_rng(2)
+    x, y = rng.random(12), rng.random(12)
+    y[3] = y[5]                                                     # a tie
+    assert spearman(x, y) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert np.isnan(spearman(x, np.ones(12)))
+    write_sweep(tmp_path)
+    path = tmp_path / "results.csv"
+    with open(path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        if row["status"] == "ok":
+            auc = float(row["roc_auc"])
+            row.update(predictive_log_likelihood=-1 + auc, predictive_roc_auc=auc,
+                       predictive_reference_log_likelihood=-2 + auc, predictive_reference_roc_auc=auc - 0.1)
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    sweep = read_sweep(tmp_path)
+    assert sweep.ok_runs[0].predictive["predictive_roc_auc"] == sweep.ok_runs[0].metrics["roc_auc"]
+    written = predictive_figure(sweep, tmp_path / "predictive_score.png")
+    with Image.open(written) as image:
+        assert image.format == "PNG" and len(image.convert("RGB").getcolors(maxcolors=1_000_000)) > 50
+    # a sweep written before the score, or without it, has no such figure
+    write_sweep(tmp_path / "old")
+    assert predictive_figure(read_sweep(tmp_path / "old"), tmp_path / "x.png") is None

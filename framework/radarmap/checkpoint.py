@@ -41,6 +41,8 @@ SLOTS = tuple(kind.key for kind in SINGLE if kind.checkpointed)
 STORE = "grid"
 #: Where the run's trajectory so far goes.
 TRAJECTORY = "trajectory"
+#: Where the next-scan predictive score so far goes.
+SCORE = "predictive_score"
 _SKIPPED = frozenset({"params", "spec", "context"})
 _META = "__meta__"
 
@@ -136,6 +138,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         arrays[f"{TRAJECTORY}/{name}"] = value
     if pipeline.frame_in_source is not None:
         arrays[f"{TRAJECTORY}/frame_in_source"] = np.asarray(pipeline.frame_in_source, dtype=float)
+    for name, value in pipeline.score.state().items():
+        arrays[f"{SCORE}/{name}"] = value
     arrays[_META] = np.array(json.dumps(meta, default=str))
 
     def write(tmp: str) -> None:
@@ -165,7 +169,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
     if meta.get("format") != FORMAT:
         raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
-    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY)}
+    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE)}
     for key, value in arrays.items():
         slot, _, name = key.partition("/")
         states[slot][name] = value
@@ -206,6 +210,9 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     if checkpoint.states[TRAJECTORY]:
         pipeline.trajectory.restore(checkpoint.states[TRAJECTORY])
         pipeline.frame_in_source = checkpoint.states[TRAJECTORY].get("frame_in_source")
+    # a checkpoint from before the predictive score: scored from the resumed scans on
+    if checkpoint.states[SCORE]:
+        pipeline.score.restore(checkpoint.states[SCORE])
 
 
 def _is_plain(value: Any) -> bool:

@@ -20,6 +20,7 @@ import yaml
 
 from .errors import ConfigError
 from .kinds import SINGLE, TOP_LEVEL_KEYS
+from .params import check_range
 from .typecheck import CommandLineValue, suggest
 
 #: The config keys of the kinds with one component each (``source``, ``detector``, ...).
@@ -204,10 +205,17 @@ class OutputParams:
         Output folder, relative to the working directory (``--out`` overrides it).
     exporters : tuple
         Exporter names, or mappings ``{type: name, ...parameters}``.
+    predictive_warm_up_scans : int
+        Scans that update the map before the next-scan predictive score counts
+        (:mod:`radarmap.predictive`), >= 0.
     """
 
     dir: str = "out"
     exporters: tuple[Any, ...] = ("npz", "png", "nav2")
+    predictive_warm_up_scans: int = 5
+
+    def __post_init__(self) -> None:
+        check_range("predictive_warm_up_scans", self.predictive_warm_up_scans, low=0)
 
 
 def check_top_level(data: Mapping[str, Any], origin: str) -> None:

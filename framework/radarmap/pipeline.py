@@ -23,6 +23,7 @@ from .config import OutputParams, RawConfig, check_top_level
 from .errors import ConfigError, DataError, ParameterError, PluginError, RadarmapError
 from .kinds import LISTS, SINGLE, Kind, component_rng
 from .plugin_manager import PluginHost
+from .predictive import WARM_UP_SCANS, PredictiveScore
 from .projection import project_to_grid
 from .registry import ComponentEntry, Registry, construct
 from .typecheck import convert, params_from_mapping, to_plain
@@ -105,12 +106,16 @@ class Pipeline:
         Observer components (:class:`radarmap.components.Observer`), called after the hooks.
     output_dir : Path or None
         Where the run's outputs go, for the observers.
+    threads : int or None
+        Threads of the compiled kernels.
+    predictive_warm_up_scans : int
+        Scans before the next-scan predictive score counts (:mod:`radarmap.predictive`).
     """
 
     def __init__(self, source: Any, noise_model: Any, detector: Any, likelihood: Any, filter: Any,
                  store: BlockStore, *, host: PluginHost | None = None, config: Mapping[str, Any] | None = None,
                  observers: Iterable[Any] = (), output_dir: Path | None = None, threads: int | None = None,
-                 odometry: Any = None) -> None:
+                 odometry: Any = None, predictive_warm_up_scans: int = WARM_UP_SCANS) -> None:
         self.source = source
         self.odometry = odometry
         self.noise_model = noise_model
@@ -129,6 +134,8 @@ class Pipeline:
         self.latencies = Latencies()
         #: one pose per scan processed, at its reference time (mid-revolution), in the map frame
         self.trajectory = TrajectoryRecorder()
+        #: the next-scan predictive score of the current (or last) run
+        self.score = PredictiveScore(predictive_warm_up_scans)
         #: where an odometry gave the first scan other poses than its source: the odometry's map
         #: frame in the source's, ``[x_m, y_m, yaw_rad]`` (a source's ground truth is in its frame)
         self.frame_in_source: np.ndarray | None = None
@@ -202,14 +209,18 @@ class Pipeline:
             likelihoods = self._stage("likelihood", timings, scan, self.likelihood.estimate,
                                       power, detections, self.detector)
             # project: at most one measurement per grid cell
-            measurements = self._stage("projection", timings, scan, project_to_grid,
+            measurements = self._stage("projection", timings, scan, project_with_bins,
                                        scan, detections, likelihoods, self.store)
-            # feedback: an estimator that learns from the map sees its belief before this scan
+            # the map's belief before this scan: what an estimator that learns from the map sees,
+            # and what the predictive score tests against this scan's decisions
+            prior_mean = self._stage("score", timings, scan, self.filter.mean_at, measurements.cells)
             if feedback is not None:
-                self._stage("likelihood", timings, scan, feedback, measurements,
-                            self.filter.mean_at(measurements.cells))
+                self._stage("likelihood", timings, scan, feedback, measurements, prior_mean)
             # update the occupancy filter
             self._stage("filter", timings, scan, self.filter.update, measurements)
+            # scored once the scan is in the map (a scan stopped by the memory limit is done again)
+            self._stage("score", timings, scan, self.score.add, scan.index, measurements.of_bin, prior_mean,
+                        detections.mask, likelihoods.theta_d, likelihoods.theta_fa)
             # latency: from the arrival of the scan's last azimuth to the end of its update
             latency_s = self._latency(scan)
             self.trajectory.add(*reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us))
@@ -236,6 +247,7 @@ class Pipeline:
         if resume is None:
             self.trajectory = TrajectoryRecorder()
             self.frame_in_source = None
+            self.score = PredictiveScore(self.score.warm_up_scans)
         earlier_s = self.summary.wall_time_s
         self._info = self.info()
         self.notify("run_started")
@@ -318,6 +330,11 @@ class Pipeline:
                 name = getattr(observer, "name", type(observer).__name__)
                 origin = f"{self._origins[id(observer)]}: " if id(observer) in self._origins else ""
                 raise PluginError(f"{origin}observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
+
+
+def project_with_bins(scan: Scan, detections: Any, likelihoods: Any, store: BlockStore) -> Any:
+    """:func:`radarmap.projection.project_to_grid`, each bin told its measurement (the score's)."""
+    return project_to_grid(scan, detections, likelihoods, store, index_bins=True)
 
 
 def _reference(scan: Scan) -> np.ndarray:
@@ -430,7 +447,8 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
         elif plain[kind.name]:
             effective[kind.key] = plain[kind.name]
     pipeline = Pipeline(store=store, host=host, config=effective, observers=[*built["observer"], *observers],
-                        output_dir=out, threads=threads, **parts)
+                        output_dir=out, threads=threads, predictive_warm_up_scans=output.predictive_warm_up_scans,
+                        **parts)
     pipeline._origins = origins
     # components that depend on one another check the pairing now, before any data is read
     for component in [*parts.values(), *(c for kind in LISTS for c in built[kind.name])]:

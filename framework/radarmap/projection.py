@@ -21,6 +21,7 @@ directly: the strongest bin's values are passed on as they are.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -29,14 +30,15 @@ import numpy as np
 from .crossing_kernels import cells_crossed
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
-from .projection_kernels import cells_of_bins, sums_per_cell
+from .projection_kernels import cells_of_bins, measurement_of_bins, sums_per_cell
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
 
 
 def project_to_grid(
-    scan: Scan, detections: Detections, likelihoods: Likelihoods, grid: BlockStore | GridSpec
+    scan: Scan, detections: Detections, likelihoods: Likelihoods, grid: BlockStore | GridSpec, *,
+    index_bins: bool = False,
 ) -> CellMeasurements:
     """Aggregate one scan's measurements into at most one measurement per grid cell.
 
@@ -64,7 +66,7 @@ def project_to_grid(
     bins = _BinValues(scan.power.shape, detections, likelihoods)
     poses = scan.poses_per_azimuth()
     window = _Window.of(scan, poses, store)
-    centres, counts, n_inside, n_outside = _cells_of_bin_centres(scan, poses, bins, window)
+    centres, counts, n_inside, n_outside = _cells_of_bin_centres(scan, poses, bins, window, index_bins)
     crossed = _cells_crossed_by_beams(scan, poses, counts, bins, window)
     parts = [centres] if crossed is None else [centres, crossed]
     local = np.concatenate([p.cells for p in parts])
@@ -79,6 +81,7 @@ def project_to_grid(
         n_bins=np.concatenate([p.n_bins for p in parts]),
         n_bins_inside=n_inside,
         n_bins_outside=n_outside,
+        of_bin=centres.of_bin,
     )
 
 
@@ -187,8 +190,10 @@ def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_
     )
 
 
-def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, window: _Window):
-    """Aggregate the bins whose centre falls into each cell of the window."""
+def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, window: _Window,
+                          index_bins: bool = False):
+    """Aggregate the bins whose centre falls into each cell of the window (and, with
+    ``index_bins``, give every bin the index of its cell's measurement)."""
     n_x, n_y = window.n_x, window.n_y
     inv_res = 1.0 / window.resolution_m
     heading = poses[:, 2] + scan.azimuths_rad
@@ -219,6 +224,8 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, windo
         log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
     aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
                             bins.per_cell, fa_std)
+    if index_bins:
+        aggregated = dataclasses.replace(aggregated, of_bin=measurement_of_bins(cell, cells, counts.size))
     return aggregated, counts, n_inside, n_informative - n_inside
 
 

@@ -128,3 +128,35 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
     _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score,
                 detected, log_q, fa, best, strongest)
     return detected, log_q, fa, strongest
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _measurement_of_bin(cell, slot, out):
+    n_az, n_bins = cell.shape
+    for a in numba.prange(n_az):
+        for k in range(n_bins):
+            c = cell[a, k]
+            out[a, k] = slot[c] if c >= 0 else -1
+
+
+def measurement_of_bins(cell, cells, n_cells):
+    """For every bin, the index of its cell among the occupied ``cells`` (-1 where none).
+
+    Parameters
+    ----------
+    cell : ndarray of int64, shape (n_azimuths, n_bins)
+        From :func:`cells_of_bins`.
+    cells : ndarray of intp, shape (m,)
+        The occupied window cells, ascending.
+    n_cells : int
+        Cells of the window.
+
+    Returns
+    -------
+    ndarray of int32, shape (n_azimuths, n_bins)
+    """
+    slot = np.full(n_cells, -1, dtype=np.int32)
+    slot[cells] = np.arange(cells.size, dtype=np.int32)
+    out = np.empty(cell.shape, dtype=np.int32)
+    _measurement_of_bin(cell, slot, out)
+    return out

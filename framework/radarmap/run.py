@@ -364,6 +364,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         },
         "memory": {"peak_resident_bytes_mapping": peak_mapping, "peak_resident_bytes": None},
         "metrics": metrics,
+        # how well the map before each scan predicted its decisions (method.md 12): no truth needed
+        "predictive_score": pipeline.score.summary(),
         "reports": {key: component.report() for key, component in pipeline.components().items()
                     if isinstance(component, Reports)},
     }

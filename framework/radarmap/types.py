@@ -290,6 +290,10 @@ class CellMeasurements:
         Number of bins aggregated into each cell.
     n_bins_inside, n_bins_outside : int
         Informative bins that fell inside and outside the grid.
+    of_bin : ndarray of int32, shape (n_azimuths, n_bins), or None
+        Where asked for (:func:`radarmap.projection.project_to_grid`'s ``index_bins``): for
+        every bin of the scan, the index of the measurement of the cell holding its centre, -1
+        for a bin left out or outside the grid.
     """
 
     cells: np.ndarray
@@ -301,6 +305,7 @@ class CellMeasurements:
     n_bins: np.ndarray
     n_bins_inside: int = 0
     n_bins_outside: int = 0
+    of_bin: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.shape(self.cells)

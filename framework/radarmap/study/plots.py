@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 
 from ..errors import DataError
 from ..files import atomic_write
-from .results import CURVES_FILE, Curves, Sweep, Value, read_curves, read_sweep, sort_key
+from .results import CURVES_FILE, PREDICTIVE_COLUMNS, Curves, Sweep, Value, read_curves, read_sweep, sort_key
 
 #: metric column -> (short name for tables, axis title with the better direction)
 METRIC_LABELS = {
@@ -443,6 +443,49 @@ def metric_figure(sweep: Sweep, key: str, path: Path) -> Path:
     return _save(figure, path)
 
 
+def spearman(x: Sequence[float], y: Sequence[float]) -> float:
+    """Spearman's rank correlation (average ranks for ties): Pearson's of the ranks."""
+    from scipy.stats import rankdata
+
+    rx, ry = rankdata(x), rankdata(y)
+    if np.ptp(rx) == 0 or np.ptp(ry) == 0:
+        return math.nan
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def predictive_figure(sweep: Sweep, path: Path) -> Path | None:
+    """The next-scan predictive score of every configuration against its ground-truth ROC AUC
+    (means over seeds), with the rank correlation; None where no run has both."""
+    rows = []
+    for values, runs in sweep.configurations().items():
+        scored = [r for r in runs if math.isfinite(r.metrics.get("roc_auc", math.nan))
+                  and all(math.isfinite(r.predictive.get(c, math.nan)) for c in PREDICTIVE_COLUMNS)]
+        if scored:
+            rows.append((values, np.mean([r.metrics["roc_auc"] for r in scored]),
+                         [np.mean([r.predictive[c] for r in scored]) for c in PREDICTIVE_COLUMNS]))
+    if len(rows) < 2:
+        return None
+    figure = _new_figure(11.0, 7.5)
+    truth = [r[1] for r in rows]
+    labels = ("log-likelihood per bin, own likelihoods (nats)", "ROC AUC, own likelihoods",
+              "log-likelihood per bin, reference model (nats)", "ROC AUC, reference model")
+    for i, label in enumerate(labels):
+        axes = figure.add_subplot(2, 2, i + 1)
+        score = [r[2][i] for r in rows]
+        colours = _colours(len(rows))
+        for (values, x, ys), colour in zip(rows, colours):
+            axes.scatter(x, ys[i], color=colour, s=24, label=configuration_label(sweep.keys, values))
+        axes.set_xlabel("ground-truth ROC AUC")
+        axes.set_ylabel(label)
+        axes.set_title(f"Spearman rank correlation {spearman(truth, score):.2f}", fontsize=10)
+        axes.grid(alpha=0.3)
+    if len(rows) <= 16:
+        figure.axes[0].legend(fontsize=6, loc="best")
+    _title(figure, "Next-scan predictive score against the ground truth, per configuration (mean over seeds)",
+           sweep_note(sweep))
+    return _save(figure, path)
+
+
 def _file_name(key: str) -> str:
     return "metric_vs_" + re.sub(r"[^A-Za-z0-9._-]", "_", key) + ".png"
 
@@ -450,8 +493,9 @@ def _file_name(key: str) -> str:
 def plot_sweep(directory: str | Path) -> list[Path]:
     """Draw a sweep folder's figures into the folder.
 
-    Writes ``roc.png`` and ``calibration.png`` (if any ok run has a ``curves.npz``) and
-    ``metric_vs_<key>.png`` for every swept key. Failed runs are skipped, and counted in a note
+    Writes ``roc.png`` and ``calibration.png`` (if any ok run has a ``curves.npz``),
+    ``metric_vs_<key>.png`` for every swept key, and ``predictive_score.png`` (the next-scan
+    predictive score against the ground-truth AUC) where runs have both. Failed runs are skipped, and counted in a note
     on every figure; an ok run without ``curves.npz`` is left out of the curve figures.
 
     Returns
@@ -480,6 +524,9 @@ def plot_sweep(directory: str | Path) -> list[Path]:
         written.append(roc_figure(sweep, curves, directory / "roc.png"))
         written.append(calibration_figure(sweep, curves, directory / "calibration.png"))
     written.extend(metric_figure(sweep, key, directory / _file_name(key)) for key in sweep.keys)
+    predictive = predictive_figure(sweep, directory / "predictive_score.png")
+    if predictive is not None:
+        written.append(predictive)
     return written
 
 

@@ -3,8 +3,10 @@
 ``results.csv`` has a row per run and these columns, in order (see :func:`columns`):
 ``run``, ``status`` (``ok`` or ``failed``), ``error``, ``seed``, one column per swept config
 key, the metrics of :func:`radarmap.metrics.evaluate` (:data:`METRIC_COLUMNS`, empty for a
-failed run or one without ground truth), ``wall_time_s``, ``scans_per_second`` and the run's
-``folder`` (relative to the sweep folder). Every run scored against ground truth also has
+failed run or one without ground truth), the next-scan predictive score
+(:data:`PREDICTIVE_COLUMNS`, :mod:`radarmap.predictive`; a results file written before it has
+none), ``wall_time_s``, ``scans_per_second`` and the run's ``folder`` (relative to the sweep
+folder). Every run scored against ground truth also has
 ``<folder>/curves.npz`` with the arrays :data:`CURVE_ARRAYS` of :func:`radarmap.metrics.curves`.
 """
 
@@ -31,6 +33,9 @@ RUNS_FOLDER = "runs"
 CURVES_FILE = "curves.npz"
 LEADING_COLUMNS = ("run", "status", "error", "seed")
 METRIC_COLUMNS = metric_names()
+#: the predictive score under the run's own likelihoods and under the reference model
+PREDICTIVE_COLUMNS = ("predictive_log_likelihood", "predictive_roc_auc", "predictive_reference_log_likelihood",
+                      "predictive_reference_roc_auc")
 TIMING_COLUMNS = ("wall_time_s", "scans_per_second")
 REQUIRED_COLUMNS = LEADING_COLUMNS + METRIC_COLUMNS + ("folder",)
 STATUSES = ("ok", "failed")
@@ -49,7 +54,15 @@ def columns(keys: Sequence[str]) -> list[str]:
     -------
     list of str
     """
-    return [*LEADING_COLUMNS, *keys, *METRIC_COLUMNS, *TIMING_COLUMNS, "folder"]
+    return [*LEADING_COLUMNS, *keys, *METRIC_COLUMNS, *PREDICTIVE_COLUMNS, *TIMING_COLUMNS, "folder"]
+
+
+def predictive_columns(score: Mapping[str, Any] | None) -> dict[str, float | None]:
+    """The :data:`PREDICTIVE_COLUMNS` of a run from its ``run.json``'s ``predictive_score``."""
+    score = score or {}
+    own, reference = score.get("own") or {}, score.get("reference") or {}
+    return dict(zip(PREDICTIVE_COLUMNS, (own.get("log_likelihood_per_bin"), own.get("roc_auc"),
+                                         reference.get("log_likelihood_per_bin"), reference.get("roc_auc"))))
 
 
 #: a swept value as read back from ``results.csv`` (see :func:`parse_value`)
@@ -61,7 +74,8 @@ class Run:
     """One row of ``results.csv``.
 
     ``values`` holds the swept values in the order of ``Sweep.keys``; ``metrics`` maps every
-    metric column to a float (NaN where empty) and is empty for a failed run.
+    metric column to a float (NaN where empty) and is empty for a failed run; ``predictive``
+    likewise the predictive score's columns, where the file has them.
     """
 
     run: str
@@ -71,6 +85,7 @@ class Run:
     values: tuple[Value, ...]
     metrics: dict[str, float] = field(default_factory=dict)
     folder: str = ""
+    predictive: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -210,11 +225,13 @@ def _run(path: Path, line: int, row: list[str], header: list[str], keys: tuple[s
     if status == "failed":
         return Run(name, status, row[index["error"]], seed, values)
     metrics = {c: _number(path, line, name, c, row[index[c]].strip() or "nan", float) for c in METRIC_COLUMNS}
+    predictive = {c: _number(path, line, name, c, row[index[c]].strip() or "nan", float)
+                  for c in PREDICTIVE_COLUMNS if c in index}
     folder = row[index["folder"]].strip()
     if not folder:
         raise DataError(f"{path}: row {line} (run {name!r}): column 'folder' is empty, expected the run's output "
                         "folder")
-    return Run(name, status, row[index["error"]], seed, values, metrics, folder)
+    return Run(name, status, row[index["error"]], seed, values, metrics, folder, predictive)
 
 
 def read_curves(path: str | Path) -> Curves | None:

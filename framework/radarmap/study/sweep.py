@@ -33,6 +33,7 @@ from .results import (
     RUNS_FOLDER,
     append_result,
     columns,
+    predictive_columns,
     read_completed,
     write_curves,
     write_results,
@@ -144,6 +145,7 @@ def execute_run(config: RawConfig, spec: RunSpec, folder: str) -> dict[str, Any]
         if report.truth is not None:
             write_curves(Path(folder) / CURVES_FILE, curves(report.occupancy_map, report.truth))
         row.update(report.record["metrics"] or {})
+        row.update(predictive_columns(report.record.get("predictive_score")))
         row.update(status="ok", wall_time_s=report.record["wall_time_s"],
                    scans_per_second=report.record["scans_per_second"])
     except RadarmapError as exc:
