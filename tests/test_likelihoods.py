@@ -111,6 +111,61 @@ def test_uncertain_and_adapted_false_alarm_probability():
         radarmap.create("likelihood", {"type": "swerling1", "adapt_pfa": True})
 
 
+def test_each_contexts_false_alarm_rate_converges_to_the_rate_simulated_for_it():
+    """Ghosts in the shadow behind a strong return at 1 %, clutter near the sensor at 5 %, the clear
+    at 0.1 %; every cell believed empty: each context's theta_fa is its Beta-binomial posterior."""
+    import dataclasses
+
+    from radarmap_plugins.likelihoods.contexts import CLEAR, NEAR, SHADOW
+
+    rng = np.random.default_rng(8)
+    n_az, n_bins, target, near = 32, 400, 200, 40
+    rates = {CLEAR: 1e-3, SHADOW: 1e-2, NEAR: 5e-2}
+    detector = os_detector(pfa=1e-3)
+    estimator = radarmap.create("likelihood", {"type": "swerling1", "pfa_uncertainty": 0.5, "adapt_pfa": True,
+                                               "pfa_contexts": True, "near_bins": near, "context_snr_db": 15.0})
+    context = np.full((n_az, n_bins), CLEAR)
+    context[:, target + 1:] = SHADOW
+    context[:, :near] = NEAR
+    rate = np.vectorize(rates.get)(context)
+    of_bin = np.arange(n_az * n_bins, dtype=np.int32).reshape(n_az, n_bins)
+    n_scans, counts = 60, {c: [0, 0] for c in rates}
+    for _ in range(n_scans):
+        power = rng.exponential(1.0, (n_az, n_bins))
+        power[:, target] = 1e5                                     # a strong reflector on every azimuth
+        detections = detector.detect(power)
+        mask = rng.random((n_az, n_bins)) < rate
+        mask[:, target] = True
+        detections = dataclasses.replace(detections, mask=mask)
+        estimator.estimate(power, detections, detector)
+        measured = radarmap.CellMeasurements(of_bin.ravel(), mask.ravel(), *np.zeros((4, of_bin.size)),
+                                             np.ones(of_bin.size, int), of_bin=of_bin)
+        prior = np.full(of_bin.size, 0.05)
+        prior[of_bin[:, target]] = 0.9                             # the reflector's cells: believed occupied
+        estimator.feedback(measured, prior)
+        counted = prior[of_bin] < 0.2
+        for c in rates:
+            counts[c][0] += int(np.count_nonzero(mask & counted & (context == c)))
+            counts[c][1] += int(np.count_nonzero(counted & (context == c)))
+    report = estimator.report()["contexts"]
+    lik = estimator.estimate(power, detections, detector)
+    common = 1e-3 * (1 - 1e-3) / 5e-4**2 - 1
+    for c, name in ((CLEAR, "clear"), (SHADOW, "shadow"), (NEAR, "near")):
+        false_alarms, trials = counts[c]
+        assert report[name]["false_alarms_counted"] == false_alarms and report[name]["bins_counted"] == trials
+        posterior = (1e-3 * common + false_alarms) / (common + trials)
+        theta_fa = lik.theta_fa[context == c]
+        np.testing.assert_allclose(theta_fa, posterior, rtol=1e-12)
+        # the rate simulated, within four binomial standard errors and the prior's pull
+        pull = abs(1e-3 * common - rates[c] * common) / (common + trials)
+        assert abs(posterior - rates[c]) < 4 * math.sqrt(rates[c] * (1 - rates[c]) / trials) + pull, name
+    with pytest.raises(ConfigError, match="pfa_contexts: needs adapt_pfa"):
+        radarmap.create("likelihood", {"type": "swerling1", "pfa_uncertainty": 0.5, "pfa_contexts": True})
+    with pytest.raises(ConfigError, match="shadow_snr_db: null"):
+        radarmap.create("likelihood", {"type": "swerling1", "pfa_uncertainty": 0.5, "adapt_pfa": True,
+                                       "pfa_contexts": True, "non_detection": "snr_prior"})
+
+
 def test_constant_inverse_model_gives_octomaps_increments_per_cell():
     theta_d, theta_fa = inverse_model_likelihoods(0.7, 0.4)
     assert (theta_d, theta_fa) == (pytest.approx(7 / 15), pytest.approx(0.2))
@@ -132,3 +187,32 @@ def test_constant_inverse_model_gives_octomaps_increments_per_cell():
                             context=BuildContext(GridSpec(resolution_m=1.0, size_m=(60.0, 60.0)), np.random.default_rng(0)))
     bayes.update(m)
     np.testing.assert_allclose(np.unique(bayes.cells.log_odds[m.cells]), sorted([logit(0.4), logit(0.7)]))
+
+
+def test_spread_peaks_keeps_the_strongest_detection_of_each_neighbourhood_by_brute_force():
+    from radarmap_plugins.likelihoods.peaks import non_peaks
+
+    rng = np.random.default_rng(9)
+    power = np.round(rng.exponential(1.0, (12, 50)), 1)          # ties among neighbours happen
+    mask = rng.random(power.shape) < 0.3
+    for range_bins, azimuths in ((1, 1), (2, 0), (0, 2)):
+        got = non_peaks(power, mask, range_bins, azimuths)
+        for a, k in zip(*np.nonzero(mask)):
+            beaten = False
+            for da in range(-azimuths, azimuths + 1):
+                for dk in range(-range_bins, range_bins + 1):
+                    b, j = (a + da) % 12, k + dk
+                    if (da or dk) and 0 <= j < 50 and mask[b, j]:
+                        beaten |= power[b, j] > power[a, k] or (power[b, j] == power[a, k] and b * 50 + j < a * 50 + k)
+            assert got[a, k] == beaten
+        assert not (got & ~mask).any()
+    # in the estimator: the suppressed detections are left out, the peaks and the misses kept
+    detector = os_detector()
+    power[2:5, 20:23] += [[200.0, 900.0, 300.0]]                   # a return spread over 3 x 3 bins
+    detections = detector.detect(power)
+    assert non_peaks(power, detections.mask, 1, 1)[2:5, 20:23].sum() == 8
+    lik = radarmap.create("likelihood", {"type": "swerling1", "spread": "peaks", "peak_window": [1, 1]}).estimate(
+        power, detections, detector)
+    plain = radarmap.create("likelihood", {"type": "swerling1"}).estimate(power, detections, detector)
+    expected = np.broadcast_to(plain.informative, power.shape) & ~non_peaks(power, detections.mask, 1, 1)
+    np.testing.assert_array_equal(np.broadcast_to(lik.informative, power.shape), expected)

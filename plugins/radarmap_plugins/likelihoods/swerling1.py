@@ -20,6 +20,8 @@ from radarmap import (
     check_range,
 )
 
+from .contexts import CONTEXTS, context_of_bins, context_rates, count_false_alarms
+from .peaks import non_peaks
 from .swerling1_kernels import estimate_rows
 
 #: With no detection to learn the targets' SNR from, the snr_prior mode assumes this (dB).
@@ -163,6 +165,20 @@ class Swerling1Likelihood:
             below ``empty_below``): a Beta-binomial count over their bins. Needs
             ``pfa_uncertainty``.
         empty_below : float
+        pfa_contexts : bool
+            Learn one theta_fa per context of a bin (method.md 11, :mod:`.contexts`): in the
+            clear, in the shadow behind a strong detection, near the sensor; each as
+            ``adapt_pfa`` does (which it needs), from the same prior, counted over bins.
+        near_bins : int
+            pfa_contexts: bins at the start of every azimuth that form the near context.
+        context_snr_db : float
+            pfa_contexts: a detection at least this strong (SNR estimate) casts the shadow
+            context behind it.
+        spread : "keep" or "peaks"
+            ``peaks``: a detected bin that is not the strongest detected bin within
+            ``peak_window`` is left out of the map (:mod:`.peaks`): one detection per return.
+        peak_window : tuple of int
+            spread peaks: the neighbourhood's half-widths, (range bins, azimuths).
         pd_curve : "tabulated" or "direct"
             How each bin's Pd and slope are evaluated: from the detector's tabulated curves in
             one compiled pass (within 1e-9 of its formula, method.md 9), where the detector
@@ -175,6 +191,11 @@ class Swerling1Likelihood:
         pfa_uncertainty: float | None = None
         adapt_pfa: bool = False
         empty_below: float = 0.2
+        pfa_contexts: bool = False
+        near_bins: int = 100
+        context_snr_db: float = 15.0
+        spread: Literal["keep", "peaks"] = "keep"
+        peak_window: tuple[int, int] = (2, 1)
         pd_curve: Literal["tabulated", "direct"] = "tabulated"
 
         def __post_init__(self) -> None:
@@ -183,6 +204,16 @@ class Swerling1Likelihood:
             if self.adapt_pfa and self.pfa_uncertainty is None:
                 raise ParameterError("adapt_pfa", "needs pfa_uncertainty, the spread of the prior it updates")
             check_range("empty_below", self.empty_below, low=0.0, high=0.5, low_open=True)
+            check_range("near_bins", self.near_bins, low=0)
+            if len(self.peak_window) != 2 or min(self.peak_window) < 0:
+                raise ParameterError("peak_window", f"expected two half-widths >= 0 (range bins, azimuths), "
+                                                    f"got {list(self.peak_window)}")
+            if self.pfa_contexts and not self.adapt_pfa:
+                raise ParameterError("pfa_contexts", "needs adapt_pfa: each context's rate is learned from the map")
+            if self.pfa_contexts and self.non_detection == "snr_prior" and self.shadow_snr_db is not None:
+                raise ParameterError("pfa_contexts", "the shadow's misses carry no information with snr_prior and a "
+                                                     "shadow_snr_db, so its false alarms cannot be counted; set "
+                                                     "shadow_snr_db: null")
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
@@ -190,8 +221,14 @@ class Swerling1Likelihood:
         self.false_alarms = 0.0
         self.trials = 0.0
         self.prior_snr_used: list[float] = []
+        # pfa_contexts: the counts per context (:data:`.contexts.CONTEXTS`), and the last scan's
+        # contexts and detections (a tuple: not part of a checkpoint's state)
+        self.context_false_alarms = np.zeros(len(CONTEXTS))
+        self.context_trials = np.zeros(len(CONTEXTS))
+        self._last_scan: tuple[np.ndarray, np.ndarray] | None = None
         # the pipeline feeds back the map's belief only to an estimator that learns from it
-        self.feedback = self._count_false_alarms if params.adapt_pfa else None
+        self.feedback = (self._count_by_context if params.pfa_contexts
+                         else self._count_false_alarms if params.adapt_pfa else None)
 
     def _theta_fa(self, pfa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
@@ -235,12 +272,14 @@ class Swerling1Likelihood:
             if p.shadow_snr_db is not None:
                 strong = 10.0 ** (p.shadow_snr_db / 10.0)
         theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
+        if p.pfa_contexts:
+            theta_fa, theta_fa_std = self._theta_fa_by_context(power, detections)
         if (p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd)
                 and np.shape(detections.noise_estimate) == power.shape):
             theta_d, theta_d_std, informative = estimate_rows(
                 power, detections.noise_estimate, detections.mask, tested, detector.pd_table(detections),
                 relative, prior, strong)
-            return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
+            return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, self._peaks(power, detections, informative))
         snr = snr_estimate(power, detections.noise_estimate)
         theta_d, slope = pd_and_slope(detector, snr, detections)
         theta_d_std = np.abs(slope) * snr_std(snr, relative)
@@ -252,7 +291,14 @@ class Swerling1Likelihood:
             if strong is not None:
                 informative = informative & ~(shadow(detections.mask, snr, strong) & missed)
         theta_d = np.clip(theta_d, 0.0, 1.0)
-        return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
+        return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, self._peaks(power, detections, informative))
+
+    def _peaks(self, power: np.ndarray, detections: Detections, informative: np.ndarray) -> np.ndarray:
+        """spread peaks: the informative bins without the detections a stronger neighbour suppresses."""
+        if self.params.spread == "keep":
+            return informative
+        range_bins, azimuths = self.params.peak_window
+        return informative & ~non_peaks(power, detections.mask, range_bins, azimuths)
 
     def _prior(self, power: np.ndarray, detections: Detections, detector: object,
                tested: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -271,6 +317,29 @@ class Swerling1Likelihood:
         prior_pd, prior_slope = pd_and_slope(detector, prior, detections)
         # the prior SNR is uncertain by its own size (first order)
         return np.broadcast_to(prior_pd, prior.shape), np.abs(prior_slope) * prior
+
+    def _theta_fa_by_context(self, power: np.ndarray, detections: Detections) -> tuple[np.ndarray, np.ndarray]:
+        """pfa_contexts: every bin's theta_fa and its spread, from its context's counts."""
+        p = self.params
+        codes = context_of_bins(power, detections.noise_estimate, detections.mask, p.near_bins,
+                                10.0 ** (p.context_snr_db / 10.0))
+        self._last_scan = (codes, detections.mask)
+        pfa = np.broadcast_to(np.asarray(detections.pfa, dtype=float), power.shape[-1:])
+        mean, std = context_rates(self.context_false_alarms, self.context_trials, pfa,
+                                  beta_std(pfa, p.pfa_uncertainty))
+        columns = np.arange(power.shape[1])
+        return mean[codes, columns], std[codes, columns]
+
+    def _count_by_context(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
+        """pfa_contexts: count the last scan's bins in cells the map believed empty, per context."""
+        if measurements.of_bin is None:
+            raise ValueError("pfa_contexts counts bins: the measurements must say each bin's cell "
+                             "(project_to_grid(..., index_bins=True))")
+        if self._last_scan is None:
+            raise ValueError("pfa_contexts: feedback before any scan was estimated")
+        codes, mask = self._last_scan
+        count_false_alarms(self.context_false_alarms, self.context_trials, measurements.of_bin, prior_mean,
+                           mask, codes, self.params.empty_below)
 
     def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
         """Count false alarms in the cells the map believed empty before this scan (adapt_pfa).
@@ -293,12 +362,20 @@ class Swerling1Likelihood:
         -------
         dict
             ``non_detection``; ``prior_snr_db_mean`` (dB) in the snr_prior mode;
-            ``false_alarms_counted``, ``bins_counted`` and ``empirical_pfa`` with ``adapt_pfa``.
+            ``false_alarms_counted``, ``bins_counted`` and ``empirical_pfa`` with ``adapt_pfa``,
+            under ``contexts`` per context with ``pfa_contexts``.
         """
         out: dict[str, object] = {"non_detection": self.params.non_detection}
         if self.prior_snr_used:
             out["prior_snr_db_mean"] = float(np.mean(self.prior_snr_used))
-        if self.params.adapt_pfa:
+        if self.params.adapt_pfa and not self.params.pfa_contexts:
             out.update(false_alarms_counted=self.false_alarms, bins_counted=self.trials,
                        empirical_pfa=self.false_alarms / self.trials if self.trials else None)
+        if self.params.pfa_contexts:
+            out["contexts"] = {
+                name: {"bins_counted": float(self.context_trials[i]),
+                       "false_alarms_counted": float(self.context_false_alarms[i]),
+                       "empirical_pfa": (float(self.context_false_alarms[i] / self.context_trials[i])
+                                         if self.context_trials[i] else None)}
+                for i, name in enumerate(CONTEXTS)}
         return out
