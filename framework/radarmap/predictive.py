@@ -103,35 +103,44 @@ def _clip(q):
 
 
 @numba.njit(cache=True, nogil=True)
-def _score_rows(of_bin, mean, detected, theta_d, theta_fa, ref_d, ref_fa, first, last, sums, histograms):
+def _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, reference_miss, reference_bin, first,
+                last, sums, histograms):
     # rows first..last-1: the log-likelihood sums (own, reference) and the bins scored into
-    # sums, the (own, reference) x (detected, missed) histograms into histograms. Consecutive
-    # bins of a cell mostly repeat their inputs: the last ones' results are reused.
+    # sums, the (own, reference) x (detected, missed) histograms into histograms. The reference
+    # terms are the measurements' own; consecutive bins of a cell mostly repeat their inputs,
+    # so the last bin's own terms are reused where they do.
     n_bins = of_bin.shape[1]
     own, ref, count = 0.0, 0.0, 0
     last_m, last_d, last_fa, last_z = np.nan, np.nan, np.nan, False
     ll, index = 0.0, 0
-    ll_ref_hit, ll_ref_miss, index_ref = 0.0, 0.0, 0
     for a in range(first, last):
         for k in range(n_bins):
             j = of_bin[a, k]
             if j < 0:
                 continue
             m, d, fa, z = mean[j], theta_d[a, k], theta_fa[a, k], detected[a, k]
-            if m != last_m:
-                q_ref = _clip(m * ref_d + (1.0 - m) * ref_fa)
-                ll_ref_hit, ll_ref_miss, index_ref = math.log(q_ref), math.log1p(-q_ref), _bin_of(q_ref)
             if m != last_m or d != last_d or fa != last_fa or z != last_z:
                 q = _clip(m * d + (1.0 - m) * fa)
                 ll, index = (math.log(q) if z else math.log1p(-q)), _bin_of(q)
                 last_m, last_d, last_fa, last_z = m, d, fa, z
             side = 0 if z else 1
             own += ll
-            ref += ll_ref_hit if z else ll_ref_miss
+            ref += reference_hit[j] if z else reference_miss[j]
             histograms[0, side, index] += 1
-            histograms[1, side, index_ref] += 1
+            histograms[1, side, reference_bin[j]] += 1
             count += 1
     sums[0], sums[1], sums[2] = own, ref, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _reference_terms(mean, ref_d, ref_fa):
+    """Per measurement: the reference model's log q, log(1 - q) and bin of q."""
+    hit, miss = np.empty(mean.size), np.empty(mean.size)
+    index = np.empty(mean.size, dtype=np.int64)
+    for j in range(mean.size):
+        q = _clip(mean[j] * ref_d + (1.0 - mean[j]) * ref_fa)
+        hit[j], miss[j], index[j] = math.log(q), math.log1p(-q), _bin_of(q)
+    return hit, miss, index
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -139,11 +148,12 @@ def _score_bins(of_bin, mean, detected, theta_d, theta_fa, ref_d, ref_fa, sums, 
     # a fixed number of chunks of rows, each with its own sums and histograms, added in chunk
     # order: the same numbers for any thread count
     n_az = of_bin.shape[0]
+    reference_hit, reference_miss, reference_bin = _reference_terms(mean, ref_d, ref_fa)
     part_sums = np.zeros((CHUNKS, 3))
     part_hist = np.zeros((CHUNKS, 2, 2, AUC_BINS), dtype=np.int64)
     for c in numba.prange(CHUNKS):
-        _score_rows(of_bin, mean, detected, theta_d, theta_fa, ref_d, ref_fa, c * n_az // CHUNKS,
-                    (c + 1) * n_az // CHUNKS, part_sums[c], part_hist[c])
+        _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, reference_miss, reference_bin,
+                    c * n_az // CHUNKS, (c + 1) * n_az // CHUNKS, part_sums[c], part_hist[c])
     for c in range(CHUNKS):
         for i in range(3):
             sums[i] += part_sums[c, i]
