@@ -471,3 +471,24 @@ def test_the_kernels_truncated_gaussian_sampler_is_exact():
         ways.add(span >= _REJECT_ABOVE)
         assert stats.kstest(sample, reference.cdf).pvalue > 1e-3
     assert ways == {True, False}
+
+
+def test_the_particle_filters_compiled_mean_at_equals_the_weighted_mean_of_its_particles():
+    n = 400
+    particle = make("particle", n_cells=n, n_particles=50)
+    rng = np.random.default_rng(13)
+    cells = rng.permutation(n)[:300]
+    m = CellMeasurements(cells, rng.random(cells.size) < 0.4, rng.uniform(0.2, 0.9, cells.size),
+                         np.full(cells.size, 0.1), np.full(cells.size, 1e-3), np.zeros(cells.size),
+                         np.ones(cells.size, int))
+    for _ in range(3):
+        particle.update(m)
+    query = np.arange(n)
+    rows = particle.cells.row[query]
+    p = np.where(np.signbit(particle._particles.values), 1.0 + particle._particles.values, particle._particles.values)
+    w = particle._weights.values.astype(float)
+    expected = np.full(n, 0.5)
+    seen = rows >= 0
+    expected[seen] = np.sum(w[rows[seen]] * p[rows[seen]], axis=1) / np.sum(w[rows[seen]], axis=1)
+    assert seen.sum() == 300
+    np.testing.assert_allclose(particle.mean_at(query), expected, rtol=1e-13, atol=1e-15)

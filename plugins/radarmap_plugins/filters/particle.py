@@ -9,7 +9,7 @@ import numpy as np
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, check_range
 
-from .particle_kernels import decode, encode, full_update, paired_update
+from .particle_kernels import decode, encode, full_update, paired_update, weighted_means
 from .streams import draw_key
 
 
@@ -174,10 +174,8 @@ class ParticleFilter:
         ndarray, shape (n,)
             In [0, 1]; 0.5 for cells never observed.
         """
-        rows = self.cells.row[cells]
-        mean = np.full(cells.size, 0.5)
-        seen = rows >= 0
-        mean[seen] = self._moments(rows[seen])[0]
+        mean = np.empty(cells.size)
+        weighted_means(self._particles.values, self._weights.values, self.cells.row[cells], mean)
         return mean
 
     def map(self) -> OccupancyMap:

@@ -362,3 +362,30 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
     tf = np.where(theta_fa_std > 0, stats.beta.rvs(a, b, size=shape, random_state=rng), theta_fa)
     return td, tf
 
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def weighted_means(particles, weights, rows, out):
+    """``out[i]``: the weighted mean occupancy of row ``rows[i]``'s particles (0.5 where the row
+    is -1, a cell never observed), sums in the particles' order.
+
+    Parameters
+    ----------
+    particles : ndarray of float64 or float32, shape (n_rows, n)
+        Stored particles (:func:`decode`).
+    weights : ndarray of float32, shape (n_rows, n)
+    rows : ndarray of int, shape (m,)
+    out : ndarray of float64, shape (m,)
+    """
+    n = particles.shape[1]
+    for i in numba.prange(rows.size):
+        r = rows[i]
+        if r < 0:
+            out[i] = 0.5
+            continue
+        total, weighted = 0.0, 0.0
+        for j in range(n):
+            w, v = np.float64(weights[r, j]), np.float64(particles[r, j])
+            total += w
+            weighted += w * (1.0 + v if math.copysign(1.0, v) < 0.0 else v)
+        out[i] = weighted / total
