@@ -40,7 +40,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/predictive"))
     args = parser.parse_args()
-    header = "| log | likelihoods | filter | own: log-likelihood per bin | own: ROC AUC | reference: log-likelihood per bin | reference: ROC AUC |"
+    header = ("| log | likelihoods | filter | own: log-likelihood per bin | own: ROC AUC "
+              "| reference: log-likelihood per bin | reference: ROC AUC |")
     rows = [header, "|---|---|---|---|---|---|---|"]
     for log, (config, path, extra) in LOGS.items():
         if not path.is_dir():

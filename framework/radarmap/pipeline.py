@@ -219,8 +219,8 @@ class Pipeline:
             # update the occupancy filter
             self._stage("filter", timings, scan, self.filter.update, measurements)
             # scored once the scan is in the map (a scan stopped by the memory limit is done again)
-            self._stage("score", timings, scan, self.score.add, scan.index, measurements.of_bin, prior_mean,
-                        detections.mask, likelihoods.theta_d, likelihoods.theta_fa)
+            self._stage("score", timings, scan, self.score.add, scan.index, measurements.of_bin,
+                        prior_mean, detections.mask, likelihoods.theta_d, likelihoods.theta_fa)
             # latency: from the arrival of the scan's last azimuth to the end of its update
             latency_s = self._latency(scan)
             self.trajectory.add(*reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us))

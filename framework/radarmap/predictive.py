@@ -40,30 +40,13 @@ REFERENCE_THETA_FA = 1.0 / 5.0
 REFERENCE_MODEL = "constant theta_d = 7/15, theta_fa = 1/5 (the 0.7/0.4 inverse sensor model from a 0.5 prior)"
 
 
-def predicted_detection(mean: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarray) -> np.ndarray:
-    """``q = m theta_d + (1 - m) theta_fa``, clipped to ``[Q_CLIP, 1 - Q_CLIP]``.
-
-    Parameters
-    ----------
-    mean : ndarray
-        Occupancy probability of the bins' cells before the update, in [0, 1].
-    theta_d, theta_fa : ndarray
-        The bins' mean likelihoods; broadcastable against ``mean``.
-
-    Returns
-    -------
-    ndarray, the broadcast shape
-    """
-    return np.clip(mean * theta_d + (1.0 - mean) * theta_fa, Q_CLIP, 1.0 - Q_CLIP)
-
-
 def auc_from_histograms(positives: np.ndarray, negatives: np.ndarray) -> float | None:
     """The Mann-Whitney AUC of two histograms over the same ascending bins, ties counted a half.
 
     Parameters
     ----------
     positives, negatives : ndarray of int, shape (n_bins,)
-        Counts of detected and missed bins per bin of ``logit(q)``.
+        Counts of detected and missed bins per bin of ``q``.
 
     Returns
     -------

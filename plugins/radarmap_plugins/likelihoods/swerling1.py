@@ -271,15 +271,17 @@ class Swerling1Likelihood:
             prior = self._prior(power, detections, detector, tested)
             if p.shadow_snr_db is not None:
                 strong = 10.0 ** (p.shadow_snr_db / 10.0)
-        theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
         if p.pfa_contexts:
             theta_fa, theta_fa_std = self._theta_fa_by_context(power, detections)
+        else:
+            theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
         if (p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd)
                 and np.shape(detections.noise_estimate) == power.shape):
             theta_d, theta_d_std, informative = estimate_rows(
                 power, detections.noise_estimate, detections.mask, tested, detector.pd_table(detections),
                 relative, prior, strong)
-            return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, self._peaks(power, detections, informative))
+            informative = self._peaks(power, detections, informative)
+            return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
         snr = snr_estimate(power, detections.noise_estimate)
         theta_d, slope = pd_and_slope(detector, snr, detections)
         theta_d_std = np.abs(slope) * snr_std(snr, relative)
