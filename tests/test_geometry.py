@@ -359,7 +359,10 @@ def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
     assert_same_measurements(got[0], expected[0])
 
 
-@pytest.mark.parametrize("case", PASS_CASES)
+# each case compiles the pass for other array layouts (a minute of CI's time in all): two of
+# them in the README's test command, the others with the heavy tests
+@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector") else pytest.param(c, marks=pytest.mark.heavy)
+                                  for c in PASS_CASES])
 def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     from reference.projection import cells_crossed_by_beams_reference
 

@@ -33,9 +33,9 @@ def mark_blocks(ix, iy, b, shift, bx0, by0, n_bx, touched):
         touched[(_block(iy[i], b, shift) - by0) * n_bx + (_block(ix[i], b, shift) - bx0)] = True
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def pool_indices(ix, iy, b, shift, bx0, by0, n_bx, table, cells_per_block, out):
     """``out[i] = table[block of cell i] * cells_per_block + offset of cell i in its block``."""
-    for i in numba.prange(ix.size):
+    for i in range(ix.size):
         bx, by = _block(ix[i], b, shift), _block(iy[i], b, shift)
         out[i] = table[(by - by0) * n_bx + (bx - bx0)] * cells_per_block + (iy[i] - by * b) * b + (ix[i] - bx * b)

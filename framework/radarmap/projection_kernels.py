@@ -130,10 +130,10 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
     return detected, log_q, fa, strongest
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
+@numba.njit(cache=True, nogil=True)
 def _measurement_of_bin(cell, slot, out):
     n_az, n_bins = cell.shape
-    for a in numba.prange(n_az):
+    for a in range(n_az):
         for k in range(n_bins):
             c = cell[a, k]
             out[a, k] = slot[c] if c >= 0 else -1
