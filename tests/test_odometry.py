@@ -157,14 +157,15 @@ def test_cfear_falls_back_on_degenerate_scans_without_nan_or_jumps():
     assert steps.max() < 2.5, steps            # nothing jumps: the car moves 1 m a scan
 
 
-def test_cfear_state_survives_a_checkpoint():
+@pytest.mark.parametrize("before", [1, 4])   # 1: the first scan is still waiting for the cold start
+def test_cfear_state_survives_a_checkpoint(before):
     scans, _ = _drive(6, [np.array([6.0, 0.0, 0.1])] * 6)
     a = _cfear()
-    for scan in scans[:4]:
+    for scan in scans[:before]:
         a.estimate(scan)
     b = _cfear()
     b.restore_state({k: (np.array(v) if isinstance(v, np.ndarray) else v) for k, v in a.checkpoint_state().items()})
-    for scan in scans[4:]:
+    for scan in scans[before:]:
         np.testing.assert_array_equal(a.estimate(scan).azimuth_poses, b.estimate(scan).azimuth_poses)
     assert a.report() == b.report()
 

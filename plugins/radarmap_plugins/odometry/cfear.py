@@ -143,8 +143,9 @@ class Cfear:
         self.counts = {"scans": 0, "degenerate": 0, "cold_starts": 0, "timestamp_jumps": 0, "keyframes": 0}
         self._surface_total = 0
         self._association_total = 0
-        # the first scan, until the cold start has found the velocity that compensates it
-        self._first_scan: tuple[Scan, tuple, np.ndarray | None] | None = None
+        # the first scan's geometry and returns, until the cold start has found the velocity that
+        # compensates it: (azimuths_rad, ranges_m, returns, dt_s)
+        self._first_scan: tuple[np.ndarray, np.ndarray, tuple, np.ndarray | None] | None = None
 
     # -- per scan -------------------------------------------------------------------------
 
@@ -178,7 +179,7 @@ class Cfear:
         compensating = p.motion_compensation and dt_s is not None
         used = velocity if compensating else np.zeros(3)
         returns = self._returns(scan)
-        surfaces = self._surfaces(scan, returns, dt_s, used)
+        surfaces = self._surfaces(scan.azimuths_rad, scan.ranges_m, returns, dt_s, used)
         target = self._target_surfaces()
         radii = (2.0 * p.surface_grid_m, p.surface_grid_m)
         if self.velocity.started:
@@ -198,7 +199,7 @@ class Cfear:
                 self._keyframes = [self._surfaces(*self._first_scan, found)]
                 self._target = None
                 target = self._target_surfaces()
-            moved = self._surfaces(scan, returns, dt_s, used)
+            moved = self._surfaces(scan.azimuths_rad, scan.ranges_m, returns, dt_s, used)
             again = self._register(moved, target, result.pose, radii)
             if not self._usable(again):
                 break
@@ -231,11 +232,11 @@ class Cfear:
     def _first(self, scan: Scan, reference_us: int, dt_s: np.ndarray | None) -> Scan:
         self.pose, self.reference_us = np.zeros(3), reference_us
         returns = self._returns(scan)
-        surfaces = self._surfaces(scan, returns, dt_s, np.zeros(3))
+        surfaces = self._surfaces(scan.azimuths_rad, scan.ranges_m, returns, dt_s, np.zeros(3))
         self._surface_total += len(surfaces)
         if len(surfaces):
             self._add_keyframe(surfaces, self.pose)
-            self._first_scan = (scan, returns, dt_s)
+            self._first_scan = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s)
         return self._with_poses(scan, self.pose, reference_us, dt_s, np.zeros(3))
 
     def _returns(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -244,11 +245,12 @@ class Cfear:
         azimuth, bins, excess_db = k_strongest(scan.power, scan.ranges_m, p.k, p.z_min_db, p.min_range_m)
         return azimuth, bins, 1.0 + excess_db
 
-    def _surfaces(self, scan: Scan, returns: tuple[np.ndarray, np.ndarray, np.ndarray], dt_s: np.ndarray | None,
+    def _surfaces(self, azimuths_rad: np.ndarray, ranges_m: np.ndarray,
+                  returns: tuple[np.ndarray, np.ndarray, np.ndarray], dt_s: np.ndarray | None,
                   velocity: np.ndarray) -> Surfaces:
         p = self.params
         azimuth, bins, weights = returns
-        points = returns_at_reference(scan.azimuths_rad, scan.ranges_m, azimuth, bins, dt_s, velocity)
+        points = returns_at_reference(azimuths_rad, ranges_m, azimuth, bins, dt_s, velocity)
         return surface_points(points, weights, p.surface_grid_m, p.min_points, p.max_surface_condition)
 
     def _register(self, surfaces: Surfaces, target: Surfaces, initial: np.ndarray, radii: tuple[float, ...],
@@ -337,6 +339,12 @@ class Cfear:
         keyframes = Surfaces.concatenate(self._keyframes)
         state.update(keyframe_points=keyframes.points, keyframe_normals=keyframes.normals,
                      keyframe_weights=keyframes.weights)
+        if self._first_scan is not None:
+            azimuths_rad, ranges_m, (azimuth, bins, weights), dt_s = self._first_scan
+            state.update(first_azimuths_rad=azimuths_rad, first_ranges_m=ranges_m, first_return_azimuths=azimuth,
+                         first_return_bins=bins, first_return_weights=weights)
+            if dt_s is not None:
+                state["first_dt_s"] = dt_s
         state.update({f"count_{k}": v for k, v in self.counts.items()},
                      surface_total=self._surface_total, association_total=self._association_total)
         return state
@@ -353,6 +361,13 @@ class Cfear:
         self._keyframes = [Surfaces(points[a:b].reshape(-1, 2), normals[a:b].reshape(-1, 2), weights[a:b])
                            for a, b in zip(starts, ends)]
         self._target = None
+        self._first_scan = None
+        if "first_azimuths_rad" in state:
+            returns = tuple(np.asarray(state[k]) for k in ("first_return_azimuths", "first_return_bins",
+                                                           "first_return_weights"))
+            dt_s = np.asarray(state["first_dt_s"], dtype=float) if "first_dt_s" in state else None
+            self._first_scan = (np.asarray(state["first_azimuths_rad"], dtype=float),
+                                np.asarray(state["first_ranges_m"], dtype=float), returns, dt_s)
         self.counts = {k: int(state[f"count_{k}"]) for k in self.counts}
         self._surface_total, self._association_total = int(state["surface_total"]), int(state["association_total"])
 
