@@ -346,6 +346,52 @@ def test_the_moment_kernels_memo_changes_no_bit():
         np.testing.assert_array_equal(with_memo, without)
 
 
+def test_gauss_hermite_sigmoid_moments_against_quadrature():
+    """24 nodes are exact to 1e-10 up to a log-odds deviation of 1 and to 6e-6 at 2 (measured);
+    the error grows beyond (about 2e-4 at 3, 7e-4 at 4, 5e-3 at 6), where the logistic's poles at
+    +-i pi are near the scaled nodes: the filter's variance is least accurate there."""
+    from scipy import integrate
+
+    from radarmap_plugins.filters.moment import sigmoid_moments
+
+    location = np.array([-30.0, -3.0, 0.0, 0.7, 4.0, 25.0])
+    variance = np.array([4.0, 0.0, 1.0, 4.0, 0.25, 2.0])
+    first, second = sigmoid_moments(location, variance)
+    for mu, var, e1, e2 in zip(location, variance, first, second):
+        if var == 0:
+            assert e1 == pytest.approx(expit(mu), abs=1e-15) and e2 == pytest.approx(expit(mu) ** 2, abs=1e-15)
+            continue
+        density = stats.norm(mu, math.sqrt(var)).pdf
+        for power, value in ((1, e1), (2, e2)):
+            exact = integrate.quad(lambda x: expit(x) ** power * density(x), mu - 12 * math.sqrt(var),
+                                   mu + 12 * math.sqrt(var), limit=200, epsabs=1e-13)[0]
+            assert value == pytest.approx(exact, abs=1e-5 if var > 1 else 1e-10)
+
+
+def test_the_compiled_sigmoid_moments_equal_numpys_bit_for_bit():
+    """The moment filter's map() runs the compiled form; numpy's row sums are pairwise, which the
+    kernel reproduces (any other order differs in the last bit for about 60 % of the cells)."""
+    from radarmap_plugins.filters.moment import hermite_rule, sigmoid_moments
+    from radarmap_plugins.filters.moment_kernels import sigmoid_moments_compiled
+
+    rng = np.random.default_rng(7)
+    n = 30_000
+    location = np.concatenate([rng.normal(0.0, 20.0, n), [-800.0, 800.0, 0.0]])
+    variance = np.concatenate([rng.exponential(5.0, n), [1.0, 1.0, 0.0]])
+    variance[:n:7] = 0.0
+    expected = sigmoid_moments(location, variance)
+    for got, want in zip(sigmoid_moments_compiled(location, variance, *hermite_rule()), expected):
+        np.testing.assert_array_equal(got, want)
+    # shorter rules take the other branches of the pairwise sum
+    for h in (5, 8, 13):
+        nodes, weights = np.polynomial.hermite_e.hermegauss(h)
+        weights = weights / weights.sum()
+        s = expit(location[:1000, None] + np.sqrt(variance[:1000])[:, None] * nodes)
+        got = sigmoid_moments_compiled(location[:1000], variance[:1000], nodes, weights)
+        np.testing.assert_array_equal(got[0], np.sum(s * weights, axis=1))
+        np.testing.assert_array_equal(got[1], np.sum(s * s * weights, axis=1))
+
+
 def test_the_memo_tells_apart_keys_that_share_a_slot():
     from radarmap_plugins.filters.moment_kernels import (
         MEMO_SLOTS,

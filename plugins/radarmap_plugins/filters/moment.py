@@ -24,6 +24,7 @@ built.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -32,7 +33,7 @@ from scipy import special
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap
 
-from .moment_kernels import moment_update
+from .moment_kernels import moment_update, sigmoid_moments_compiled
 
 TINY = 1e-12
 HERMITE_NODES = 24
@@ -147,8 +148,20 @@ def log_moments_beta(mean: np.ndarray, std: np.ndarray, tilted: bool) -> tuple[n
     return log_mean, log_var
 
 
+@functools.cache
+def hermite_rule() -> tuple[np.ndarray, np.ndarray]:
+    """The ``HERMITE_NODES`` probabilists' Gauss-Hermite nodes and their weights, normalised to
+    sum to one (read-only)."""
+    nodes, weights = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
+    weights = weights / weights.sum()
+    nodes.flags.writeable = weights.flags.writeable = False
+    return nodes, weights
+
+
 def sigmoid_moments(location: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``E[sigma(X)]`` and ``E[sigma(X)^2]`` for ``X ~ N(location, variance)``, by Gauss-Hermite.
+
+    The numpy form of :func:`.moment_kernels.sigmoid_moments_compiled`, which the filter runs.
 
     Parameters
     ----------
@@ -162,8 +175,7 @@ def sigmoid_moments(location: np.ndarray, variance: np.ndarray) -> tuple[np.ndar
     first, second : ndarray, shape (n,)
         ``E[sigma(X)]`` and ``E[sigma(X)^2]``, in [0, 1].
     """
-    nodes, weights = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
-    weights = weights / weights.sum()
+    nodes, weights = hermite_rule()
     x = location[:, None] + np.sqrt(variance)[:, None] * nodes
     s = special.expit(x)
     # sums, not a BLAS product: its rounding depends on the thread count, and a map must not
@@ -244,8 +256,9 @@ class MomentFilter:
         """
         s = self.cells
         mean = special.expit(s.log_odds[cells])
-        e_occ, e2_occ = sigmoid_moments(s.mean_occupied[cells], s.var_occupied[cells])
-        e_emp, e2_emp = sigmoid_moments(s.mean_empty[cells], s.var_empty[cells])
+        nodes, weights = hermite_rule()
+        e_occ, e2_occ = sigmoid_moments_compiled(s.mean_occupied[cells], s.var_occupied[cells], nodes, weights)
+        e_emp, e2_emp = sigmoid_moments_compiled(s.mean_empty[cells], s.var_empty[cells], nodes, weights)
         mixture_mean = mean * e_occ + (1.0 - mean) * e_emp
         variance = mean * e2_occ + (1.0 - mean) * e2_emp - mixture_mean**2
         return mean, np.maximum(variance, 0.0)

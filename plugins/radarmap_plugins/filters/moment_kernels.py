@@ -223,3 +223,67 @@ def moment_update(log_odds, mean_occupied, var_occupied, mean_empty, var_empty, 
             mean_empty[c] += xe_mean - ye_mean
             var_empty[c] += xe_var + ye_var
             observations[c] += 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _expit(x):
+    # scipy.special.expit's formula, which gives its bits (libm's exp both)
+    return 1.0 / (1.0 + math.exp(-x))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pairwise_sum(terms, n):
+    """numpy's sum of a contiguous run of ``n`` floats, in its order: below 8 in turn; else eight
+    accumulators over the multiple of 8, added as a tree, then the rest in turn."""
+    if n < 8:
+        total = 0.0
+        for i in range(n):
+            total += terms[i]
+        return total
+    r0, r1, r2, r3 = terms[0], terms[1], terms[2], terms[3]
+    r4, r5, r6, r7 = terms[4], terms[5], terms[6], terms[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += terms[i]
+        r1 += terms[i + 1]
+        r2 += terms[i + 2]
+        r3 += terms[i + 3]
+        r4 += terms[i + 4]
+        r5 += terms[i + 5]
+        r6 += terms[i + 6]
+        r7 += terms[i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        total += terms[i]
+        i += 1
+    return total
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def sigmoid_moments_compiled(location, variance, nodes, weights):
+    """``E[sigma(X)]`` and ``E[sigma(X)^2]`` for ``X ~ N(location, variance)`` by Gauss-Hermite:
+    :func:`.moment.sigmoid_moments`'s arithmetic in its order, bit for bit, per cell.
+
+    Parameters
+    ----------
+    location, variance : ndarray of float64, shape (n,)
+    nodes, weights : ndarray of float64, shape (h,)
+        The probabilists' Hermite nodes and their weights normalised to sum to one.
+
+    Returns
+    -------
+    first, second : ndarray of float64, shape (n,)
+    """
+    n, h = location.size, nodes.size
+    first, second = np.empty(n), np.empty(n)
+    for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
+        terms, squares = np.empty(h), np.empty(h)
+        for c in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+            deviation = math.sqrt(variance[c])
+            for k in range(h):
+                s = _expit(location[c] + deviation * nodes[k])
+                terms[k] = s * weights[k]
+                squares[k] = s * s * weights[k]
+            first[c], second[c] = _pairwise_sum(terms, h), _pairwise_sum(squares, h)
+    return first, second
