@@ -24,6 +24,7 @@ from radarmap.pipeline import build_pipeline
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = REPO / "docs" / "figures"
 OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
+RECOMMENDED = REPO / "configs" / "recommended.yaml"
 
 CARPARK_RUNS = {
     "binary_bayes, no clamping (default.yaml)": [],
@@ -88,9 +89,9 @@ def oxford() -> None:
     if not OXFORD.exists():
         print(f"skipped the Oxford figure: {OXFORD} not found", file=sys.stderr)
         return
-    occupancy_map, record = run(REPO / "configs" / "oxford.yaml", [])
-    street, _ = run(REPO / "configs" / "oxford.yaml", ["grid.resolution_m=0.25", "grid.size_m=[110, 90]",
-                                                        "grid.origin_m=[-40, -45]"])
+    occupancy_map, record = run(RECOMMENDED, [f"source.path={OXFORD}"])
+    street, _ = run(RECOMMENDED, [f"source.path={OXFORD}", "grid.resolution_m=0.25", "grid.size_m=[110, 90]",
+                                  "grid.origin_m=[-40, -45]"])
     scans = list(radarmap.create("source", {"type": "oxford", "path": str(OXFORD)}))
     figure = Figure(figsize=(16, 5.6), layout="constrained")
     FigureCanvasAgg(figure)
@@ -109,7 +110,7 @@ def oxford() -> None:
     overlay.legend(loc="lower right", markerscale=20, fontsize=8)
     overlay.set_xlabel("x (m)")
     figure.suptitle("Oxford Radar RobotCar, 2019-01-10-14-36-48 (CC BY-NC-SA 4.0, Barnes et al., ICRA 2020): "
-                    "fixed detector, Pfa 1e-4, binary Bayes", fontsize=10)
+                    "configs/recommended.yaml", fontsize=10)
     figure.savefig(FIGURES / "oxford.png", dpi=80)
     print(f"oxford: {record['scans']['processed']} scans, {record['scans_per_second']} scans/s", file=sys.stderr)
 

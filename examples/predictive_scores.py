@@ -13,6 +13,7 @@ a log that is absent is left out.
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import radarmap
@@ -31,6 +32,9 @@ MODES = {
     "paper, false alarms by context, peaks": ["likelihood.non_detection=paper", "likelihood.pfa_uncertainty=0.5",
                                               "likelihood.adapt_pfa=true", "likelihood.pfa_contexts=true",
                                               "likelihood.spread=peaks"],
+    # the likelihoods of configs/recommended.yaml, as they are written there
+    "recommended (configs/recommended.yaml)": [
+        "likelihood=" + json.dumps(radarmap.read_config("recommended").data["likelihood"])],
 }
 FILTERS = {"moment": ["filter={type: moment}"], "particle (100)": ["filter={type: particle, n_particles: 100}"],
            "binary_bayes": ["filter={type: binary_bayes}"], "evidential": ["filter={type: evidential}"]}
@@ -39,6 +43,8 @@ FILTERS = {"moment": ["filter={type: moment}"], "particle (100)": ["filter={type
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/predictive"))
+    parser.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES), metavar="MODE",
+                        help="the likelihood modes to run (default: all): " + "; ".join(MODES))
     args = parser.parse_args()
     header = ("| log | likelihoods | filter | own: log-likelihood per bin | own: ROC AUC "
               "| reference: log-likelihood per bin | reference: ROC AUC |")
@@ -47,9 +53,10 @@ def main() -> None:
         if not path.is_dir():
             print(f"{log}: {path} is absent; left out")
             continue
-        for mode, mode_keys in MODES.items():
+        for mode in args.modes:
+            mode_keys = MODES[mode]
             for name, filter_keys in FILTERS.items():
-                out = args.out / config / f"{mode}-{name}".replace(" ", "_").replace(",", "")
+                out = args.out / config / "".join(c if c.isalnum() else "_" for c in f"{mode}-{name}")
                 report = radarmap.run(config, overrides=[f"source.path={path}", *extra, *DETECTOR, *mode_keys,
                                                          *filter_keys, "output.exporters=[]"], out=out)
                 score = report.record["predictive_score"]

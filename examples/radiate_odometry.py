@@ -2,8 +2,9 @@
 
     python examples/radiate_odometry.py
 
-Maps the 18 RADIATE scans in ../shared/data/real (configs/radiate.yaml) twice: with the
-source's identity poses (``odometry: none``) and with ``odometry: cfear`` at its defaults, and
+Maps the 18 RADIATE scans in ../shared/data/real with configs/recommended.yaml (its source set
+to them, 0.25 m cells) twice: with the source's identity poses (``odometry: none``) and with
+``odometry: cfear`` at its defaults, and
 writes docs/figures/radiate_odometry.png (RADIATE states no licence for its data; the figure is
 made from it). Prints the scan-to-scan alignment measure of examples/oxford_conventions.py (the
 median distance of one scan's strong returns to their nearest neighbours in another's, in the
@@ -28,14 +29,15 @@ from radarmap.trajectory import read_tum
 
 REPO = Path(__file__).resolve().parents[1]
 RADIATE = REPO.parent / "shared" / "data" / "real" / "radiate-tiny-foggy"
-CONFIG = REPO / "configs" / "radiate.yaml"
+CONFIG = REPO / "configs" / "recommended.yaml"
+SOURCE = [f"source={{type: radiate, path: {RADIATE}}}", "grid.resolution_m=0.25"]
 FIGURE = REPO / "docs" / "figures" / "radiate_odometry.png"
 STRONG_DB, RADIUS_M, MIN_GAP = 30.0, 80.0, 3
 RUNS = {"identity poses (odometry: none)": "none", "cfear": "cfear"}
 
 
 def scans_with_poses(odometry: str) -> list[radarmap.Scan]:
-    pipeline = build_pipeline(radarmap.read_config(CONFIG, [f"odometry.type={odometry}"])).pipeline
+    pipeline = build_pipeline(radarmap.read_config(CONFIG, [*SOURCE, f"odometry.type={odometry}"])).pipeline
     return [pipeline.odometry.estimate(scan) for scan in pipeline.source]
 
 
@@ -58,7 +60,7 @@ def main() -> dict[str, float]:
     for ax, (title, odometry) in zip(axes, RUNS.items()):
         measures[title] = alignment(scans_with_poses(odometry))
         with tempfile.TemporaryDirectory() as out:
-            occupancy = radarmap.run(CONFIG, overrides=[f"odometry.type={odometry}", "output.exporters=[]"],
+            occupancy = radarmap.run(CONFIG, overrides=[*SOURCE, f"odometry.type={odometry}", "output.exporters=[]"],
                                      out=out).occupancy_map
             trajectory = read_tum(Path(out) / "trajectory.tum")
         shown = np.ma.masked_where(occupancy.observations == 0, occupancy.mean)
@@ -71,7 +73,8 @@ def main() -> dict[str, float]:
         ax.set_ylim(-60, 60)
         ax.legend(loc="lower right", fontsize=8)
     axes[0].set_ylabel("y (m)")
-    figure.suptitle("RADIATE fog_6_0, 18 scans (about 45 m of drive): occupancy mean", fontsize=11)
+    figure.suptitle("RADIATE fog_6_0, 18 scans (about 45 m of drive), configs/recommended.yaml: occupancy mean "
+                    "(figure made from the RADIATE data, which state no licence)", fontsize=11)
     FIGURE.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(figure).print_png(str(FIGURE))
     print("| poses | alignment of scans 3 or more apart (m) |")

@@ -186,7 +186,7 @@ def test_packaged_configs_are_found_by_name_and_all_build(host):
     with pytest.raises(ConfigError, match=r"singel_bearing: no such config file.*did you mean 'single_bearing'"):
         locate_config("singel_bearing")
     for name, path in names.items():
-        if name in ("oxford", "radiate") and not (Path(path).parent / "../../shared/data/real").exists():
+        if name in ("oxford", "radiate", "recommended") and not (Path(path).parent / "../../shared/data/real").exists():
             continue                       # real data are not part of the repository
         build_pipeline(load_config(path), host=host)
 

@@ -1,0 +1,28 @@
+# The pipeline the README recommends for real Navtech data, chosen by the measurements of
+# issue 14 (the README's "A recommended configuration"): OS-CFAR, Swerling I likelihoods with
+# the misses weighed at a 12.5 dB target prior, false alarms learned per context (near the
+# sensor, in the shadow of a strong return, in the clear), one detection per return (its
+# peak), and the moment filter (the particle filter's exact limit, at a fortieth of its cost).
+#
+# As written it maps the 11 real Oxford scans in ../shared/data/real (not part of this
+# repository: CC BY-NC-SA 4.0), with the dataset's poses. For another source set `source`;
+# one without poses (RADIATE, a live radar) also needs `odometry: {type: cfear}`:
+#   radarmap run recommended --set "source={type: radiate, path: PATH}" --set odometry.type=cfear
+# (a relative PATH is taken from this file's folder, as below)
+seed: 0
+source:      {type: oxford, path: ../../shared/data/real/oxford-radar-robotcar-tiny}
+noise_model: {type: exponential}
+detector:    {type: os, pfa: 1.0e-6, n_train: 20, n_guard: 2}
+likelihood:
+  type: swerling1
+  non_detection: snr_prior
+  prior_snr_db: 12.5
+  shadow_snr_db: null
+  adapt_pfa: true
+  pfa_uncertainty: 0.5
+  pfa_contexts: true
+  spread: peaks
+filter:      {type: moment}
+odometry:    {type: none}
+grid:        {resolution_m: 0.5}                # grows with the drive
+output:      {dir: out/recommended, exporters: [npz, png, nav2]}
