@@ -300,6 +300,58 @@ def test_the_compiled_registration_equals_the_numpy_reference():
             assert ours.condition == pytest.approx(reference.condition, rel=1e-6)
 
 
+def _brute_force_associations(sp, sn, tp, tn, pose, radius_m):
+    """Every pair compared: the nearest target point below the radius, ties to the lower index."""
+    from radarmap_plugins.odometry.registration_kernels import SIMILAR_NORMALS
+
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    moved = sp @ np.array([[c, s], [-s, c]]) + pose[:2]
+    normals = sn @ np.array([[c, s], [-s, c]])
+    src, tgt = [], []
+    with np.errstate(invalid="ignore", over="ignore"):
+        for i, point in enumerate(moved):
+            d2 = np.sum((point - tp) ** 2, axis=1)
+            d2[~np.isfinite(d2)] = np.inf
+            j = int(np.argmin(d2))
+            if d2[j] < radius_m * radius_m and abs(normals[i] @ tn[j]) >= SIMILAR_NORMALS:
+                src.append(i)
+                tgt.append(j)
+    return np.array(src, dtype=np.int64), np.array(tgt, dtype=np.int64)
+
+
+@pytest.mark.parametrize("case", ["dense", "ties", "spread", "non-finite"])
+def test_the_bucketed_associations_equal_every_pair_compared(case):
+    from radarmap_plugins.odometry.registration_kernels import _associate, _buckets
+
+    rng = np.random.default_rng(5)
+    tp = rng.uniform(-80.0, 80.0, (3000, 2))
+    sp = rng.uniform(-85.0, 85.0, (800, 2))
+    if case == "ties":
+        # repeated target points, and scan points exactly one radius from a target point
+        tp = np.concatenate([tp[:1000], tp[:1000], np.round(tp[1000:1500])])
+        sp = np.concatenate([tp[:300] + rng.normal(0.0, 1.0, (300, 2)), np.round(sp[:300]) + [3.0, 0.0]])
+    elif case == "spread":
+        # a few points kilometres apart: the buckets are made larger than the radius
+        tp = np.concatenate([tp[:20], rng.uniform(-5e4, 5e4, (20, 2))])
+        sp = np.concatenate([sp, tp[20:] + rng.normal(0.0, 2.0, (20, 2))])
+    elif case == "non-finite":
+        tp[::97] = np.nan
+        tp[5] = [np.inf, 0.0]
+        sp[::53] = np.nan
+        sp[7] = [1e300, -1e300]
+    normal = lambda n: (lambda a: np.column_stack([np.cos(a), np.sin(a)]))(rng.uniform(0, np.pi, n))  # noqa: E731
+    tn, sn = normal(len(tp)), normal(len(sp))
+    for pose in (np.zeros(3), np.array([2.5, -1.0, 0.3])):
+        for radius_m in (3.0, 6.0):
+            grid = _buckets(tp, 6.0 * (1.0 + 1e-9))
+            src, tgt = np.empty(len(sp), np.int64), np.empty(len(sp), np.int64)
+            count = _associate(sp, sn, tp, tn, pose, radius_m, src, tgt, grid)
+            want_src, want_tgt = _brute_force_associations(sp, sn, tp, tn, pose, radius_m)
+            assert count == len(want_src) > 0
+            np.testing.assert_array_equal(src[:count], want_src)
+            np.testing.assert_array_equal(tgt[:count], want_tgt)
+
+
 def test_move_truth_puts_the_truth_in_the_maps_frame():
     from radarmap.mapio import move_truth
     from radarmap.types import GroundTruth

@@ -1,8 +1,10 @@
 """The registration's Gauss-Newton in one compiled loop (see :mod:`.registration` for the cost).
 
-Associations are found by brute force: a scan has a few hundred surface points and its keyframes
-a few hundred each, so every pair's distance costs less than building and querying a tree. The
-numpy version (a k-d tree, whole-array passes) is ``tests/reference/registration.py``.
+Associations are found in square buckets of the keyframes' points, one side the largest radius
+(or more, to bound their number), searched three by three around a scan point: the same nearest
+point as comparing every pair (ties to the lower index), which a real Oxford scan's thousand
+surface points against four keyframes' made the registration's largest cost. The numpy version
+(a k-d tree, whole-array passes) is ``tests/reference/registration.py``.
 """
 
 from __future__ import annotations
@@ -19,21 +21,86 @@ SIMILAR_NORMALS = math.cos(math.radians(45.0))
 LEVER_M = 10.0
 
 
+#: Buckets per target point, at most (beyond, the buckets are made larger).
+BUCKETS_PER_POINT = 4
+#: A bucket's side is the radius times this, so that rounding in the bucket index cannot hide a
+#: point nearer than the radius from the three by three searched.
+BUCKET_MARGIN = 1.0 + 1e-9
+
+
 @numba.njit(cache=True, nogil=True)
-def _associate(sp, sn, tp, tn, pose, radius_m, src, tgt):
-    """Fill ``src``/``tgt`` with the associations at ``pose``; return their number."""
+def _buckets(tp, side_m):
+    """The finite target points in square buckets of at least ``side_m``: ``(x0, y0, side, nx,
+    ny, start, order)``; bucket ``b = ix * ny + iy`` holds ``order[start[b]:start[b + 1]]``, in
+    increasing index."""
+    m = tp.shape[0]
+    x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
+    finite = 0
+    for j in range(m):
+        x, y = tp[j, 0], tp[j, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            x0, y0, x1, y1 = min(x0, x), min(y0, y), max(x1, x), max(y1, y)
+            finite += 1
+    if finite == 0:
+        return 0.0, 0.0, side_m, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    side = side_m
+    limit = BUCKETS_PER_POINT * finite + 16
+    while ((x1 - x0) / side + 1.0) * ((y1 - y0) / side + 1.0) > limit:
+        side *= 2.0
+    nx, ny = int((x1 - x0) / side) + 1, int((y1 - y0) / side) + 1
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    bucket = np.full(m, -1, dtype=np.int64)
+    for j in range(m):
+        x, y = tp[j, 0], tp[j, 1]
+        if math.isfinite(x) and math.isfinite(y):
+            ix = min(int((x - x0) / side), nx - 1)
+            iy = min(int((y - y0) / side), ny - 1)
+            bucket[j] = ix * ny + iy
+            start[bucket[j] + 1] += 1
+    for b in range(nx * ny):
+        start[b + 1] += start[b]
+    filled = start[:-1].copy()
+    order = np.empty(finite, dtype=np.int64)
+    for j in range(m):
+        if bucket[j] >= 0:
+            order[filled[bucket[j]]] = j
+            filled[bucket[j]] += 1
+    return x0, y0, side, nx, ny, start, order
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _nearest(mx, my, tp, bound, grid):
+    """The index of the target point nearest to ``(mx, my)`` at a squared distance below
+    ``bound`` (ties to the lower index), or -1."""
+    x0, y0, side, nx, ny, start, order = grid
+    best, nearest = bound, -1
+    fx, fy = math.floor((mx - x0) / side), math.floor((my - y0) / side)
+    if not (-1.0 <= fx <= nx and -1.0 <= fy <= ny):      # also NaN
+        return -1
+    ix, iy = int(fx), int(fy)
+    for bx in range(max(ix - 1, 0), min(ix + 1, nx - 1) + 1):
+        for by in range(max(iy - 1, 0), min(iy + 1, ny - 1) + 1):
+            b = bx * ny + by
+            for k in range(start[b], start[b + 1]):
+                j = order[k]
+                dx, dy = mx - tp[j, 0], my - tp[j, 1]
+                d2 = dx * dx + dy * dy
+                if d2 < best or (d2 == best and j < nearest):
+                    best, nearest = d2, j
+    return nearest
+
+
+@numba.njit(cache=True, nogil=True)
+def _associate(sp, sn, tp, tn, pose, radius_m, src, tgt, grid):
+    """Fill ``src``/``tgt`` with the associations at ``pose``; return their number. ``grid``
+    (:func:`_buckets`) has buckets of at least ``radius_m``."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     bound = radius_m * radius_m
     count = 0
     for i in range(sp.shape[0]):
         mx = c * sp[i, 0] - s * sp[i, 1] + pose[0]
         my = s * sp[i, 0] + c * sp[i, 1] + pose[1]
-        best, nearest = bound, -1
-        for j in range(tp.shape[0]):
-            dx, dy = mx - tp[j, 0], my - tp[j, 1]
-            d2 = dx * dx + dy * dy
-            if d2 < best:
-                best, nearest = d2, j
+        nearest = _nearest(mx, my, tp, bound, grid)
         if nearest < 0:
             continue
         nx, ny = c * sn[i, 0] - s * sn[i, 1], s * sn[i, 0] + c * sn[i, 1]
@@ -159,9 +226,10 @@ def gauss_newton(sp, sn, sw, tp, tn, tw, initial, radii_m, loss_scale_m, iterati
     pose = initial.copy()
     src = np.empty(sp.shape[0], dtype=np.int64)
     tgt = np.empty(sp.shape[0], dtype=np.int64)
+    grid = _buckets(tp, radii_m.max() * BUCKET_MARGIN)
     for radius_m in radii_m:
         for _ in range(iterations):
-            count = _associate(sp, sn, tp, tn, pose, radius_m, src, tgt)
+            count = _associate(sp, sn, tp, tn, pose, radius_m, src, tgt, grid)
             if count < 3:
                 break
             h, g, _ = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, 1.0)
@@ -173,7 +241,7 @@ def gauss_newton(sp, sn, sw, tp, tn, tw, initial, radii_m, loss_scale_m, iterati
             pose[2] -= s2
             if max(abs(s0), abs(s1), abs(s2)) < tolerance:
                 break
-    count = _associate(sp, sn, tp, tn, pose, radii_m[radii_m.size - 1], src, tgt)
+    count = _associate(sp, sn, tp, tn, pose, radii_m[radii_m.size - 1], src, tgt, grid)
     if count < 3:
         return pose, count, 0.0, np.inf
     h, _, support = _normal_equations(sp, sw, tp, tn, tw, pose, src, tgt, count, loss_scale_m, point_to_point, LEVER_M)
