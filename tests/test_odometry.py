@@ -255,6 +255,31 @@ def test_kiss_icp_follows_a_straight_drive():
     assert odometry.report() == {"scans": 10, "empty": 0}
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_the_k_strongest_returns_equal_a_sort_of_each_azimuth(dtype):
+    from radarmap_plugins.odometry.surfaces import k_strongest
+
+    rng = np.random.default_rng(9)
+    power = rng.exponential(1.0, (60, 700)).astype(dtype)
+    power[:, 300:340] = np.round(rng.exponential(40.0, (60, 40)))     # equal powers: the nearer first
+    power[::7, ::3] = np.nan
+    power[5] = 0.0                                                     # an azimuth with nothing
+    power[6, 650:] = 1e3                                               # returns at the row's end
+    ranges_m = 0.2 * (np.arange(700) + 0.5)
+    k, z_min_db, min_range_m = 12, 10.0, 3.0
+    azimuth, bins, excess_db = k_strongest(power, ranges_m, k, z_min_db, min_range_m)
+    threshold = dtype(10.0 ** (z_min_db / 10.0))
+    want_azimuth, want_bins = [], []
+    for a, row in enumerate(power):
+        candidates = [b for b in range(700) if ranges_m[b] >= min_range_m and row[b] >= threshold]
+        chosen = sorted(candidates, key=lambda b: (-row[b], b))[:k]
+        want_azimuth += [a] * len(chosen)
+        want_bins += chosen
+    np.testing.assert_array_equal(azimuth, want_azimuth)
+    np.testing.assert_array_equal(bins, want_bins)
+    np.testing.assert_allclose(excess_db, 10.0 * np.log10(power[azimuth, bins].astype(float)) - z_min_db, rtol=1e-12)
+
+
 def _surfaces_of(scan: Scan):
     from radarmap_plugins.odometry.surfaces import k_strongest, returns_at_reference
 
