@@ -280,6 +280,30 @@ def test_the_k_strongest_returns_equal_a_sort_of_each_azimuth(dtype):
     np.testing.assert_allclose(excess_db, 10.0 * np.log10(power[azimuth, bins].astype(float)) - z_min_db, rtol=1e-12)
 
 
+def test_motion_compensation_moves_each_return_by_its_azimuths_pose():
+    from radarmap_plugins.odometry.surfaces import returns_at_reference
+
+    rng = np.random.default_rng(4)
+    azimuths_rad = np.linspace(0.0, 2 * np.pi, 400, endpoint=False)
+    ranges_m = 0.5 * (np.arange(300) + 0.5)
+    dt_s = np.linspace(-0.125, 0.125, 400)
+    a, b = rng.integers(0, 400, 2000), rng.integers(0, 300, 2000)
+    r, angle = ranges_m[b], azimuths_rad[a]
+    # a pure translation: each return moves by v dt, exactly
+    moved = returns_at_reference(azimuths_rad, ranges_m, a, b, dt_s, np.array([8.0, -1.0, 0.0]))
+    np.testing.assert_allclose(moved, np.column_stack([r * np.cos(angle) + 8.0 * dt_s[a],
+                                                       r * np.sin(angle) - 1.0 * dt_s[a]]), atol=1e-12)
+    # with a turn: the pose exp(dt v) applied to each return, one return at a time
+    velocity = np.array([8.0, 0.3, 0.6])
+    moved = returns_at_reference(azimuths_rad, ranges_m, a, b, dt_s, velocity)
+    for i in range(0, 2000, 97):
+        pose = se2_exp(dt_s[a[i]] * velocity)
+        want = compose(pose, np.array([r[i] * math.cos(angle[i]), r[i] * math.sin(angle[i]), 0.0]))[:2]
+        np.testing.assert_allclose(moved[i], want, atol=1e-12)
+    np.testing.assert_array_equal(returns_at_reference(azimuths_rad, ranges_m, a, b, None, velocity),
+                                  np.column_stack([r * np.cos(angle), r * np.sin(angle)]))
+
+
 def _surfaces_of(scan: Scan):
     from radarmap_plugins.odometry.surfaces import k_strongest, returns_at_reference
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from radarmap.se2 import compose, se2_exp
+from radarmap.se2 import se2_exp
 
 
 @numba.njit(cache=True, nogil=True)
@@ -20,22 +20,27 @@ def _strongest_per_row(power, first, k, threshold, bins, values, counts):
     descending order, ties to the lower column (a row scanned once, a sorted buffer of k)."""
     n_rows, n_columns = power.shape
     for a in range(n_rows):
+        row, kept, kept_bins = power[a], values[a], bins[a]
         count = 0
-        for b in range(first, n_columns):
-            v = power[a, b]
-            if not v >= threshold:             # also NaN
-                continue
-            if count == k and v <= values[a, k - 1]:
-                continue
-            i = count if count < k else k - 1
-            while i > 0 and values[a, i - 1] < v:
-                values[a, i] = values[a, i - 1]
-                bins[a, i] = bins[a, i - 1]
-                i -= 1
-            values[a, i] = v
-            bins[a, i] = b
-            if count < k:
-                count += 1
+        b = first
+        while True:
+            # most bins lie below the threshold: a tight loop passes them
+            while b < n_columns and not row[b] >= threshold:       # also NaN
+                b += 1
+            if b >= n_columns:
+                break
+            v = row[b]
+            if count < k or v > kept[k - 1]:
+                i = count if count < k else k - 1
+                while i > 0 and kept[i - 1] < v:
+                    kept[i] = kept[i - 1]
+                    kept_bins[i] = kept_bins[i - 1]
+                    i -= 1
+                kept[i] = v
+                kept_bins[i] = b
+                if count < k:
+                    count += 1
+            b += 1
         counts[a] = count
 
 
@@ -100,11 +105,16 @@ def returns_at_reference(azimuths_rad: np.ndarray, ranges_m: np.ndarray, azimuth
     ndarray, shape (n, 2)
     """
     angle, r = azimuths_rad[azimuth_index], ranges_m[bin_index]
-    local = np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+    local_x, local_y = r * np.cos(angle), r * np.sin(angle)
     if dt_s is None or not np.any(velocity):
-        return local
-    seen_from = se2_exp(dt_s[azimuth_index, None] * velocity[None, :])
-    return compose(seen_from, np.column_stack([local, np.zeros(len(local))]))[:, :2]
+        return np.column_stack([local_x, local_y])
+    # the pose each azimuth was seen from, once per azimuth, then the arithmetic of
+    # compose(seen_from, local) per return (its yaw is not needed)
+    seen_from = se2_exp(dt_s[:, None] * velocity[None, :])
+    c, s = np.cos(seen_from[:, 2])[azimuth_index], np.sin(seen_from[:, 2])[azimuth_index]
+    x = seen_from[azimuth_index, 0] + c * local_x - s * local_y
+    y = seen_from[azimuth_index, 1] + s * local_x + c * local_y
+    return np.column_stack([x, y])
 
 
 @dataclass(frozen=True)
