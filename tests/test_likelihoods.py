@@ -189,6 +189,28 @@ def test_constant_inverse_model_gives_octomaps_increments_per_cell():
     np.testing.assert_allclose(np.unique(bayes.cells.log_odds[m.cells]), sorted([logit(0.4), logit(0.7)]))
 
 
+@pytest.mark.parametrize("n_az", [1, 2, 40])
+def test_the_compiled_context_and_peak_passes_equal_numpys(n_az):
+    from reference.likelihoods import context_of_bins_reference, non_peaks_reference
+
+    from radarmap_plugins.likelihoods.contexts import context_of_bins
+    from radarmap_plugins.likelihoods.peaks import non_peaks
+
+    rng = np.random.default_rng(n_az)
+    power = np.round(rng.exponential(3.0, (n_az, 300)), 1)        # equal neighbours
+    power[:, 100:110] *= 100.0
+    power[::3, 7] = np.nan
+    mask = rng.random(power.shape) < 0.2
+    mask[:, 100:110] = True
+    for noise in (np.full(power.shape, 1.5), 2.0, rng.uniform(0.5, 2.0, power.shape)):
+        for near_bins, strong_snr in ((20, 30.0), (0, 5.0), (400, 1.0)):
+            np.testing.assert_array_equal(context_of_bins(power, noise, mask, near_bins, strong_snr),
+                                          context_of_bins_reference(power, noise, mask, near_bins, strong_snr))
+    for range_bins, azimuths in ((2, 1), (0, 0), (1, 3)):
+        np.testing.assert_array_equal(non_peaks(power, mask, range_bins, azimuths),
+                                      non_peaks_reference(power, mask, range_bins, azimuths))
+
+
 def test_spread_peaks_keeps_the_strongest_detection_of_each_neighbourhood_by_brute_force():
     from radarmap_plugins.likelihoods.peaks import non_peaks
 

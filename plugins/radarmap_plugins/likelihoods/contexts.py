@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-CONTEXTS = ("clear", "shadow", "near")
-CLEAR, SHADOW, NEAR = range(3)
+from .context_kernels import CLEAR, NEAR, SHADOW, context_codes
+
+CONTEXTS = ("clear", "shadow", "near")            # in the order of their codes
 
 
 def context_of_bins(power: np.ndarray, noise: np.ndarray, mask: np.ndarray, near_bins: int,
@@ -42,15 +43,9 @@ def context_of_bins(power: np.ndarray, noise: np.ndarray, mask: np.ndarray, near
     ndarray of int8, shape (n_azimuths, n_bins)
         :data:`CLEAR`, :data:`SHADOW` or :data:`NEAR` (near wins over shadow).
     """
-    n_az, n_bins = power.shape
-    rows, bins = np.nonzero(mask)
-    snr = power[rows, bins] / np.broadcast_to(noise, power.shape)[rows, bins] - 1.0
-    strong = snr >= strong_snr
-    first = np.full(n_az, n_bins)
-    np.minimum.at(first, rows[strong], bins[strong])
-    codes = np.where(np.arange(n_bins) > first[:, None], SHADOW, CLEAR).astype(np.int8)
-    codes[:, :near_bins] = NEAR
-    return codes
+    power = np.asarray(power, dtype=float)
+    return context_codes(power, np.broadcast_to(np.asarray(noise, dtype=float), power.shape),
+                         np.asarray(mask, dtype=bool), int(near_bins), float(strong_snr))
 
 
 def count_false_alarms(false_alarms: np.ndarray, trials: np.ndarray, of_bin: np.ndarray, prior_mean: np.ndarray,

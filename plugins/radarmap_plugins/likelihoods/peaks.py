@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .context_kernels import suppressed_detections
+
 
 def non_peaks(power: np.ndarray, mask: np.ndarray, range_bins: int, azimuths: int) -> np.ndarray:
     """The detected bins that are not their neighbourhood's strongest detected bin.
@@ -29,21 +31,5 @@ def non_peaks(power: np.ndarray, mask: np.ndarray, range_bins: int, azimuths: in
         True at the detected bins that a stronger detected neighbour suppresses (of equals, the
         first in row-major order is kept).
     """
-    n_az, n_bins = mask.shape
-    rows, bins = np.nonzero(mask)
-    own = power[rows, bins]
-    flat = rows * n_bins + bins
-    suppressed = np.zeros(rows.size, dtype=bool)
-    for da in range(-azimuths, azimuths + 1):
-        for dk in range(-range_bins, range_bins + 1):
-            if da == 0 and dk == 0:
-                continue
-            r, k = (rows + da) % n_az, bins + dk
-            inside = (k >= 0) & (k < n_bins)
-            r, k = r[inside], k[inside]
-            other = np.where(mask[r, k], power[r, k], -np.inf)
-            earlier = r * n_bins + k < flat[inside]
-            suppressed[inside] |= (other > own[inside]) | ((other == own[inside]) & earlier)
-    out = np.zeros(mask.shape, dtype=bool)
-    out[rows[suppressed], bins[suppressed]] = True
-    return out
+    return suppressed_detections(np.asarray(power, dtype=float), np.asarray(mask, dtype=bool),
+                                 int(range_bins), int(azimuths))

@@ -20,6 +20,7 @@ from radarmap import (
     check_range,
 )
 
+from .context_kernels import rates_of_bins
 from .contexts import CONTEXTS, context_of_bins, context_rates, count_false_alarms
 from .peaks import non_peaks
 from .swerling1_kernels import estimate_rows
@@ -329,8 +330,8 @@ class Swerling1Likelihood:
         pfa = np.broadcast_to(np.asarray(detections.pfa, dtype=float), power.shape[-1:])
         mean, std = context_rates(self.context_false_alarms, self.context_trials, pfa,
                                   beta_std(pfa, p.pfa_uncertainty))
-        columns = np.arange(power.shape[1])
-        return mean[codes, columns], std[codes, columns]
+        return rates_of_bins(codes, np.ascontiguousarray(np.broadcast_to(mean, (len(CONTEXTS), power.shape[1]))),
+                             np.ascontiguousarray(np.broadcast_to(std, (len(CONTEXTS), power.shape[1]))))
 
     def _count_by_context(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
         """pfa_contexts: count the last scan's bins in cells the map believed empty, per context."""
