@@ -10,26 +10,7 @@ from radarmap_plugins.likelihoods.contexts import CLEAR, NEAR, SHADOW
 
 def context_of_bins_reference(power: np.ndarray, noise: np.ndarray, mask: np.ndarray, near_bins: int,
                               strong_snr: float) -> np.ndarray:
-    """The context of every bin.
-
-    Parameters
-    ----------
-    power : ndarray, shape (n_azimuths, n_bins)
-        Whitened power, linear.
-    noise : ndarray, broadcastable to ``power``
-        The detector's noise estimate.
-    mask : ndarray of bool, shape (n_azimuths, n_bins)
-        Detections.
-    near_bins : int
-        Bins of the near context at the start of every azimuth.
-    strong_snr : float
-        SNR estimate (linear) of a detection that casts a shadow.
-
-    Returns
-    -------
-    ndarray of int8, shape (n_azimuths, n_bins)
-        :data:`CLEAR`, :data:`SHADOW` or :data:`NEAR` (near wins over shadow).
-    """
+    """``radarmap_plugins.likelihoods.contexts.context_of_bins`` in whole-array numpy."""
     n_az, n_bins = power.shape
     rows, bins = np.nonzero(mask)
     snr = power[rows, bins] / np.broadcast_to(noise, power.shape)[rows, bins] - 1.0
@@ -42,23 +23,7 @@ def context_of_bins_reference(power: np.ndarray, noise: np.ndarray, mask: np.nda
 
 
 def non_peaks_reference(power: np.ndarray, mask: np.ndarray, range_bins: int, azimuths: int) -> np.ndarray:
-    """The detected bins that are not their neighbourhood's strongest detected bin.
-
-    Parameters
-    ----------
-    power : ndarray, shape (n_azimuths, n_bins)
-        Whitened power.
-    mask : ndarray of bool, shape (n_azimuths, n_bins)
-        Detections.
-    range_bins, azimuths : int
-        Half-widths of the neighbourhood, >= 0.
-
-    Returns
-    -------
-    ndarray of bool, shape (n_azimuths, n_bins)
-        True at the detected bins that a stronger detected neighbour suppresses (of equals, the
-        first in row-major order is kept).
-    """
+    """``radarmap_plugins.likelihoods.peaks.non_peaks`` in whole-array numpy."""
     n_az, n_bins = mask.shape
     rows, bins = np.nonzero(mask)
     own = power[rows, bins]
