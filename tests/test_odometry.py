@@ -368,7 +368,7 @@ def _brute_force_associations(sp, sn, tp, tn, pose, radius_m):
     return np.array(src, dtype=np.int64), np.array(tgt, dtype=np.int64)
 
 
-@pytest.mark.parametrize("case", ["dense", "ties", "spread", "non-finite"])
+@pytest.mark.parametrize("case", ["dense", "ties", "spread", "non-finite", "beyond floats"])
 def test_the_bucketed_associations_equal_every_pair_compared(case):
     from radarmap_plugins.odometry.registration_kernels import _associate, _buckets
 
@@ -383,6 +383,9 @@ def test_the_bucketed_associations_equal_every_pair_compared(case):
         # a few points kilometres apart: the buckets are made larger than the radius
         tp = np.concatenate([tp[:20], rng.uniform(-5e4, 5e4, (20, 2))])
         sp = np.concatenate([sp, tp[20:] + rng.normal(0.0, 2.0, (20, 2))])
+    elif case == "beyond floats":
+        # spans that overflow a float: one bucket, searched whole
+        tp = np.concatenate([tp, [[1e308, -1e308], [-1e308, 1e308]]])
     elif case == "non-finite":
         tp[::97] = np.nan
         tp[5] = [np.inf, 0.0]

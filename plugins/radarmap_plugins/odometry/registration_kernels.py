@@ -45,16 +45,19 @@ def _buckets(tp, side_m):
         return 0.0, 0.0, side_m, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
     side = side_m
     limit = BUCKETS_PER_POINT * finite + 16
-    while ((x1 - x0) / side + 1.0) * ((y1 - y0) / side + 1.0) > limit:
-        side *= 2.0
-    nx, ny = int((x1 - x0) / side) + 1, int((y1 - y0) / side) + 1
+    if not (math.isfinite(x1 - x0) and math.isfinite(y1 - y0)):
+        side, nx, ny = math.inf, 1, 1            # spans beyond floats: one bucket, searched whole
+    else:
+        while ((x1 - x0) / side + 1.0) * ((y1 - y0) / side + 1.0) > limit:
+            side *= 2.0
+        nx, ny = int((x1 - x0) / side) + 1, int((y1 - y0) / side) + 1
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     bucket = np.full(m, -1, dtype=np.int64)
     for j in range(m):
         x, y = tp[j, 0], tp[j, 1]
         if math.isfinite(x) and math.isfinite(y):
-            ix = min(int((x - x0) / side), nx - 1)
-            iy = min(int((y - y0) / side), ny - 1)
+            ix = min(int((x - x0) / side), nx - 1) if nx > 1 else 0
+            iy = min(int((y - y0) / side), ny - 1) if ny > 1 else 0
             bucket[j] = ix * ny + iy
             start[bucket[j] + 1] += 1
     for b in range(nx * ny):
@@ -74,10 +77,15 @@ def _nearest(mx, my, tp, bound, grid):
     ``bound`` (ties to the lower index), or -1."""
     x0, y0, side, nx, ny, start, order = grid
     best, nearest = bound, -1
-    fx, fy = math.floor((mx - x0) / side), math.floor((my - y0) / side)
-    if not (-1.0 <= fx <= nx and -1.0 <= fy <= ny):      # also NaN
+    if not (math.isfinite(mx) and math.isfinite(my)):
         return -1
-    ix, iy = int(fx), int(fy)
+    if nx == 1 and ny == 1:
+        ix = iy = 0
+    else:
+        fx, fy = math.floor((mx - x0) / side), math.floor((my - y0) / side)
+        if not (-1.0 <= fx <= nx and -1.0 <= fy <= ny):
+            return -1
+        ix, iy = int(fx), int(fy)
     for bx in range(max(ix - 1, 0), min(ix + 1, nx - 1) + 1):
         for by in range(max(iy - 1, 0), min(iy + 1, ny - 1) + 1):
             b = bx * ny + by
