@@ -95,6 +95,13 @@ def cells_of_bins(cos_heading, sin_heading, ranges, pose_x, pose_y, lo_x, lo_y, 
     return cell, counts, int(n_inside)
 
 
+def _slots(cells: np.ndarray, n_cells: int, dtype: type) -> np.ndarray:
+    """Per window cell, its index among the occupied ``cells`` (-1 where it is not one)."""
+    slot = np.full(n_cells, -1, dtype=dtype)
+    slot[cells] = np.arange(cells.size, dtype=dtype)
+    return slot
+
+
 def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d, *, sum_values, strongest_score):
     """Per occupied cell: any detection, the sums of ``log_keep`` and ``fa_sensitivity`` over its
     bins, and its strongest bin.
@@ -119,8 +126,7 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
     strongest : ndarray of int64, shape (m,)
         Flat (row-major) index of each cell's strongest bin.
     """
-    slot = np.full(n_cells, -1, dtype=np.int64)
-    slot[cells] = np.arange(cells.size)
+    slot = _slots(cells, n_cells, np.int64)
     m = cells.size
     detected = np.zeros(m, dtype=np.bool_)
     log_q, fa = np.zeros(m), np.zeros(m)
@@ -155,8 +161,7 @@ def measurement_of_bins(cell, cells, n_cells):
     -------
     ndarray of int32, shape (n_azimuths, n_bins)
     """
-    slot = np.full(n_cells, -1, dtype=np.int32)
-    slot[cells] = np.arange(cells.size, dtype=np.int32)
+    slot = _slots(cells, n_cells, np.int32)
     out = np.empty(cell.shape, dtype=np.int32)
     _measurement_of_bin(cell, slot, out)
     return out

@@ -330,8 +330,7 @@ class Swerling1Likelihood:
         pfa = np.broadcast_to(np.asarray(detections.pfa, dtype=float), power.shape[-1:])
         mean, std = context_rates(self.context_false_alarms, self.context_trials, pfa,
                                   beta_std(pfa, p.pfa_uncertainty))
-        return rates_of_bins(codes, np.ascontiguousarray(np.broadcast_to(mean, (len(CONTEXTS), power.shape[1]))),
-                             np.ascontiguousarray(np.broadcast_to(std, (len(CONTEXTS), power.shape[1]))))
+        return rates_of_bins(codes, mean, std)                 # each (n_contexts, n_bins)
 
     def _count_by_context(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
         """pfa_contexts: count the last scan's bins in cells the map believed empty, per context."""
