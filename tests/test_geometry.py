@@ -374,3 +374,45 @@ def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     expected = cells_crossed_by_beams_reference(scan, poses, counts, bins, window)
     assert got.cells.size > {"window cut by bounds": 5, "sector": 300}.get(case, 1000)
     assert_same_measurements(got, expected)
+
+
+FA_TERM_CASES = ["contexts", "constant rate, per-bin spread", "per-bin rate, constant spread", "a row broadcast",
+                 "too many to memo", "signed zeros and NaN"]
+
+
+@pytest.mark.parametrize("case", FA_TERM_CASES)
+def test_false_alarm_terms_once_per_distinct_pair_equal_numpy_per_bin(case):
+    from radarmap.projection import FA_MAX, _false_alarm_terms, _squeeze
+
+    rng = np.random.default_rng(FA_TERM_CASES.index(case))
+    shape = (60, 500)
+    rates = rng.uniform(1e-9, 0.5, 7)
+    codes = rng.integers(0, 7, shape)
+    theta_fa, theta_fa_std = {
+        "contexts": (rates[codes], rates[codes] * 0.5),
+        "constant rate, per-bin spread": (np.array(1e-6), rates[codes]),
+        "per-bin rate, constant spread": (rates[codes], np.array(0.01)),
+        "a row broadcast": (np.broadcast_to(rates[codes[0]], shape), np.array(0.0)),
+        "too many to memo": (rng.uniform(0.0, 1.0, shape), rng.uniform(0.0, 1.0, shape)),
+        "signed zeros and NaN": (np.array([0.0, -0.0, np.nan, 1.0, 0.3])[codes % 5], np.array(1e-3)),
+    }[case]
+    theta_fa, theta_fa_std = _squeeze(theta_fa, shape), _squeeze(theta_fa_std, shape)
+    log_keep, sensitivity = _false_alarm_terms(theta_fa, theta_fa_std)
+    expected_log_keep = np.log1p(-np.minimum(theta_fa, FA_MAX))
+    expected_sensitivity = theta_fa_std / np.exp(expected_log_keep)
+    assert np.shape(log_keep) == np.shape(expected_log_keep)
+    assert np.shape(sensitivity) == np.shape(expected_sensitivity)
+    np.testing.assert_array_equal(np.asarray(log_keep).view(np.uint64), expected_log_keep.view(np.uint64))
+    np.testing.assert_array_equal(np.asarray(sensitivity).view(np.uint64), expected_sensitivity.view(np.uint64))
+
+
+def test_distinct_pairs_numbers_pairs_in_order_of_first_appearance_and_gives_up_past_its_limit():
+    from radarmap.projection_kernels import distinct_pairs
+
+    first = np.array([[0.5, 0.5, 0.25, 0.5], [0.25, -0.0, 0.0, 0.5]])
+    second = np.array([[1.0, 2.0, 1.0, 1.0], [1.0, 1.0, 1.0, 2.0]])
+    codes, first_at = distinct_pairs(first, second)
+    np.testing.assert_array_equal(codes, [[0, 1, 2, 0], [2, 3, 4, 1]])
+    np.testing.assert_array_equal(first_at, [0, 1, 2, 5, 6])
+    assert distinct_pairs(first, second, limit=4) is None
+    assert distinct_pairs(first, second, limit=5) is not None

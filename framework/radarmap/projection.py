@@ -30,7 +30,7 @@ import numpy as np
 from .crossing_kernels import cells_crossed
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
-from .projection_kernels import cells_of_bins, measurement_of_bins, sums_per_cell
+from .projection_kernels import cells_of_bins, distinct_pairs, measurement_of_bins, sums_per_cell, values_of_codes
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
@@ -143,9 +143,8 @@ class _BinValues:
         self.informative = np.broadcast_to(likelihoods.informative, shape)
         self.theta_d = _squeeze(likelihoods.theta_d, shape)
         self.theta_d_std = _squeeze(likelihoods.theta_d_std, shape)
-        self.log_keep = np.log1p(-np.minimum(_squeeze(likelihoods.theta_fa, shape), FA_MAX))
         theta_fa_std = _squeeze(likelihoods.theta_fa_std, shape)
-        self.fa_sensitivity = theta_fa_std / np.exp(self.log_keep)      # d(1 - theta_fa) terms
+        self.log_keep, self.fa_sensitivity = _false_alarm_terms(_squeeze(likelihoods.theta_fa, shape), theta_fa_std)
         self.theta_fa_std = theta_fa_std
         self.per_cell = likelihoods.per_cell
         self.uniform = all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, self.log_keep, theta_fa_std))
@@ -155,6 +154,31 @@ def _squeeze(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """``values`` broadcast to ``shape``, or a 0-d array when it is one value for all bins."""
     values = np.asarray(values, dtype=float)
     return values.reshape(()) if values.size == 1 else np.broadcast_to(values, shape)
+
+
+def _false_alarm_terms(theta_fa: np.ndarray, theta_fa_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``log(1 - theta_fa)`` and ``theta_fa_std / (1 - theta_fa)`` (the sensitivities of the
+    ``1 - theta_fa`` terms) of every bin, each the shape of its inputs.
+
+    A scan's false-alarm likelihoods take a few values (one per context), so numpy's functions
+    run once per distinct pair of values and the bins take theirs: the same numbers as numpy
+    computing every bin, without a logarithm per bin.
+    """
+    def terms(fa, std):
+        log_keep = np.log1p(-np.minimum(fa, FA_MAX))
+        return log_keep, std / np.exp(log_keep)
+
+    if np.ndim(theta_fa) == 0 and np.ndim(theta_fa_std) == 0:
+        return terms(theta_fa, theta_fa_std)
+    shape = np.broadcast_shapes(theta_fa.shape, theta_fa_std.shape)
+    fa, std = np.broadcast_to(theta_fa, shape), np.broadcast_to(theta_fa_std, shape)
+    found = distinct_pairs(fa, std)
+    if found is None:
+        return terms(theta_fa, theta_fa_std)
+    codes, first_at = found
+    log_keep, sensitivity = terms(fa.flat[first_at], std.flat[first_at])
+    return (log_keep[0].reshape(()) if np.ndim(theta_fa) == 0 else values_of_codes(codes, log_keep),
+            values_of_codes(codes, sensitivity))
 
 
 def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:

@@ -137,6 +137,71 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
 
 
 @numba.njit(cache=True, nogil=True)
+def _pair_codes(first_bits, second_bits, codes, first_at):
+    n_az, n_bins = codes.shape
+    limit = first_at.size
+    keys = np.empty((limit, 2), dtype=np.uint64)
+    n, code = 0, -1
+    for a in range(n_az):
+        for k in range(n_bins):
+            x, y = first_bits[a, k], second_bits[a, k]
+            if code >= 0 and x == keys[code, 0] and y == keys[code, 1]:   # the run goes on
+                codes[a, k] = code
+                continue
+            code = -1
+            for j in range(n):
+                if x == keys[j, 0] and y == keys[j, 1]:
+                    code = j
+                    break
+            if code < 0:
+                if n == limit:
+                    return -1
+                keys[n, 0], keys[n, 1], first_at[n] = x, y, a * n_bins + k
+                code, n = n, n + 1
+            codes[a, k] = code
+    return n
+
+
+def distinct_pairs(first, second, limit=64):
+    """The distinct pairs ``(first, second)`` of a scan's per-bin values, by their bits.
+
+    Parameters
+    ----------
+    first, second : ndarray of float64, shape (n_azimuths, n_bins)
+        Broadcast views allowed.
+    limit : int
+        At most this many distinct pairs (at most 255).
+
+    Returns
+    -------
+    codes : ndarray of uint8, shape (n_azimuths, n_bins)
+        Each bin's pair, numbered in order of first appearance (row by row).
+    first_at : ndarray of int64, shape (m,)
+        Flat (row-major) index of each pair's first bin.
+    None where there are more than ``limit`` pairs.
+    """
+    codes = np.empty(first.shape, dtype=np.uint8)
+    first_at = np.empty(min(limit, 255), dtype=np.int64)
+    n = _pair_codes(first.view(np.uint64), second.view(np.uint64), codes, first_at)
+    return None if n < 0 else (codes, first_at[:n])
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _decode(codes, table, out):
+    n_az, n_bins = codes.shape
+    for a in numba.prange(n_az):
+        for k in range(n_bins):
+            out[a, k] = table[codes[a, k]]
+
+
+def values_of_codes(codes, table):
+    """``table[codes]``, shape of ``codes``: each bin's value of its pair (:func:`distinct_pairs`)."""
+    out = np.empty(codes.shape, dtype=table.dtype)
+    _decode(codes, table, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _measurement_of_bin(cell, slot, out):
     n_az, n_bins = cell.shape
     for a in range(n_az):
