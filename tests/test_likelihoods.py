@@ -211,6 +211,28 @@ def test_the_compiled_context_and_peak_passes_equal_numpys(n_az):
                                       non_peaks_reference(power, mask, range_bins, azimuths))
 
 
+@pytest.mark.parametrize("n_az", [1, 40])
+def test_the_compiled_count_of_false_alarms_by_context_equals_numpys(n_az):
+    from reference.likelihoods import count_false_alarms_reference
+
+    from radarmap_plugins.likelihoods.contexts import count_false_alarms
+
+    rng = np.random.default_rng(n_az)
+    shape = (n_az, 300)
+    of_bin = rng.integers(-1, 500, shape).astype(np.int32)
+    prior_mean = rng.uniform(0.0, 1.0, 500)
+    prior_mean[::7] = np.nan
+    mask, codes = rng.random(shape) < 0.3, rng.integers(0, 3, shape).astype(np.int8)
+    got = (np.array([1.0, 2.0, 3.0]), np.array([10.0, 20.0, 30.0]))
+    expected = tuple(v.copy() for v in got)
+    for empty_below in (0.2, 0.0, 1.5):
+        count_false_alarms(*got, of_bin, prior_mean, mask, codes, empty_below)
+        count_false_alarms_reference(*expected, of_bin, prior_mean, mask, codes, empty_below)
+        for g, e in zip(got, expected):
+            np.testing.assert_array_equal(g, e)
+    assert got[1][0] > 10.0 + n_az * 300 * 0.9 * 0.3 / 3
+
+
 def test_spread_peaks_keeps_the_strongest_detection_of_each_neighbourhood_by_brute_force():
     from radarmap_plugins.likelihoods.peaks import non_peaks
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from radarmap_plugins.likelihoods.contexts import CLEAR, NEAR, SHADOW
+from radarmap_plugins.likelihoods.contexts import CLEAR, CONTEXTS, NEAR, SHADOW
 
 
 def context_of_bins_reference(power: np.ndarray, noise: np.ndarray, mask: np.ndarray, near_bins: int,
@@ -42,3 +42,14 @@ def non_peaks_reference(power: np.ndarray, mask: np.ndarray, range_bins: int, az
     out = np.zeros(mask.shape, dtype=bool)
     out[rows[suppressed], bins[suppressed]] = True
     return out
+
+
+def count_false_alarms_reference(false_alarms: np.ndarray, trials: np.ndarray, of_bin: np.ndarray,
+                                 prior_mean: np.ndarray, mask: np.ndarray, codes: np.ndarray, empty_below: float) -> None:
+    """``radarmap_plugins.likelihoods.contexts.count_false_alarms`` in whole-array numpy."""
+    measured = of_bin >= 0
+    empty = np.zeros(of_bin.shape, dtype=bool)
+    empty[measured] = prior_mean[of_bin[measured]] < empty_below
+    context = codes[empty]
+    trials += np.bincount(context, minlength=len(CONTEXTS))
+    false_alarms += np.bincount(context, weights=mask[empty], minlength=len(CONTEXTS))

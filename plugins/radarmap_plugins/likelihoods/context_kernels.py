@@ -65,6 +65,38 @@ def rates_of_bins(codes, mean, std):
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
+def empty_bin_counts(of_bin, prior_mean, mask, codes, empty_below, n_contexts):
+    """Per context, the bins whose cell the map believed empty (``prior_mean`` of their
+    measurement below ``empty_below``) and the detections among them.
+
+    Parameters
+    ----------
+    of_bin : ndarray of int32, shape (n_azimuths, n_bins)
+        Each bin's measurement, -1 for none.
+    prior_mean : ndarray of float, shape (n_measurements,)
+    mask : ndarray of bool, shape (n_azimuths, n_bins)
+    codes : ndarray of int8, shape (n_azimuths, n_bins)
+        Contexts, in [0, n_contexts).
+    empty_below : float
+    n_contexts : int
+
+    Returns
+    -------
+    trials, false_alarms : ndarray of int64, shape (n_contexts,)
+    """
+    n_az, n_bins = of_bin.shape
+    per_row = np.zeros((n_az, 2, n_contexts), dtype=np.int64)      # integer counts: any order adds up the same
+    for a in numba.prange(n_az):
+        for b in range(n_bins):
+            m = of_bin[a, b]
+            if m >= 0 and prior_mean[m] < empty_below:
+                per_row[a, 0, codes[a, b]] += 1
+                per_row[a, 1, codes[a, b]] += mask[a, b]
+    totals = per_row.sum(axis=0)
+    return totals[0], totals[1]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def suppressed_detections(power, mask, range_bins, azimuths):
     """The detected bins that a detected neighbour within ``range_bins`` along range and
     ``azimuths`` across (wrapping round) beats: stronger, or as strong and earlier in row-major

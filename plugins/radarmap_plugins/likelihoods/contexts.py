@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .context_kernels import CLEAR, NEAR, SHADOW, context_codes
+from .context_kernels import CLEAR, NEAR, SHADOW, context_codes, empty_bin_counts
 
 CONTEXTS = ("clear", "shadow", "near")            # in the order of their codes
 
@@ -65,12 +65,10 @@ def count_false_alarms(false_alarms: np.ndarray, trials: np.ndarray, of_bin: np.
         From :func:`context_of_bins`.
     empty_below : float
     """
-    measured = of_bin >= 0
-    empty = np.zeros(of_bin.shape, dtype=bool)
-    empty[measured] = prior_mean[of_bin[measured]] < empty_below
-    context = codes[empty]
-    trials += np.bincount(context, minlength=len(CONTEXTS))
-    false_alarms += np.bincount(context, weights=mask[empty], minlength=len(CONTEXTS))
+    counted, detected = empty_bin_counts(of_bin, np.asarray(prior_mean, dtype=float), mask, codes, float(empty_below),
+                                         len(CONTEXTS))
+    trials += counted
+    false_alarms += detected
 
 
 def context_rates(false_alarms: np.ndarray, trials: np.ndarray, pfa: np.ndarray,
