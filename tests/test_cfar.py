@@ -65,6 +65,17 @@ def test_richards_published_os_value():
     assert theory.os_factor(1e-3, 20, 15) == pytest.approx(6.8554, abs=5e-5)
 
 
+def test_os_log_pfa_of_one_window_equals_the_whole_array_path_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 80))
+        k = int(rng.integers(1, n + 1))
+        factor = float(rng.choice([0.0, rng.uniform(0.0, 3.0), 10.0 ** rng.uniform(-3.0, 4.0)]))
+        one = theory.os_log_pfa(factor, n, k)
+        as_array = theory.os_log_pfa(np.array([factor]), n, k)[0]       # the loop over ranks
+        assert np.ndim(one) == 0 and np.float64(one).view(np.uint64) == np.float64(as_array).view(np.uint64)
+
+
 def test_swerling1_detection_probabilities_and_kanter():
     snr = 100.0    # 20 dB, N = 24, k = 18, Pfa = 1e-6 (method.md 3.1)
     assert float(theory.swerling1_pd(theory.ca_pfa, theory.ca_factor(1e-6, 24), snr, 24)) == pytest.approx(0.8317, abs=5e-5)

@@ -91,6 +91,11 @@ def os_log_pfa(factor: np.ndarray, n: np.ndarray, k: np.ndarray) -> np.ndarray:
         Natural logarithm of the false-alarm probability, <= 0.
     """
     factor, n, k = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n, float), np.asarray(k, int))
+    if factor.ndim == 0:
+        # one window (a threshold being solved): the same terms as below, as one array, and
+        # their running sum in the same order
+        remaining = n - np.arange(int(k))
+        return np.cumsum(np.log(remaining) - np.log(remaining + factor))[-1] if k > 0 else np.float64(0.0)
     total = np.zeros(factor.shape)
     for i in range(int(k.max(initial=0))):
         use = i < k
