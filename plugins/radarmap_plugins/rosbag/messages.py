@@ -6,10 +6,10 @@ The project's own ``.msg`` texts, written from the field lists of navtech-protoc
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 RADAR_FFT_DATA_MSG = """\
 std_msgs/Header header
@@ -99,6 +99,8 @@ IMAGE = "sensor_msgs/msg/Image"
 
 def message_typestore(*, ros2: bool) -> Typestore:
     """A fresh typestore of ROS 2 Humble or ROS 1 Noetic with :data:`MESSAGE_DEFINITIONS` registered."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     types: dict[str, Any] = {}
     for name, text in MESSAGE_DEFINITIONS.items():

@@ -39,13 +39,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
-
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag1 import ReaderError as Rosbag1Error
-from rosbags.rosbag2 import ReaderError as Rosbag2Error
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
+from functools import cache
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from radarmap import BuildContext, ConfigError, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
 from radarmap.formats import oxford
@@ -55,8 +50,20 @@ from radarmap_plugins.navtech.counts import EncoderCounts, HighPrecisionCounts, 
 from .decoding import CONFIGURATION_FORMATS, DATA_FORMATS, AzimuthRows, FieldError, Geometry
 from .messages import IMAGE, message_typestore
 
-_BAG_ERRORS = (AnyReaderError, Rosbag1Error, Rosbag2Error, SerdeError, TypesysError, sqlite3.DatabaseError,
-               OSError)
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
+
+
+@cache
+def _reading_errors() -> tuple[type[BaseException], ...]:
+    # rosbags is imported when a bag is read, not when the plugins load
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Rosbag1Error
+    from rosbags.rosbag2 import ReaderError as Rosbag2Error
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    return AnyReaderError, Rosbag1Error, Rosbag2Error, SerdeError, TypesysError, sqlite3.DatabaseError, OSError
 
 
 def _listing(topics: dict[str, str | None]) -> str:
@@ -67,7 +74,7 @@ def _listing(topics: dict[str, str | None]) -> str:
 def _bag_errors(path: Path) -> Iterator[None]:
     try:
         yield
-    except _BAG_ERRORS as exc:
+    except _reading_errors() as exc:
         raise DataError(f"{path}: cannot read the bag: {exc} (expected a ROS 1 .bag file, or a ROS 2 bag: a folder "
                         "with metadata.yaml, or its .db3 or .mcap file)") from exc
 
@@ -153,6 +160,8 @@ class RosbagSource(ScanSource):
 
     @contextmanager
     def _open(self) -> Iterator[AnyReader]:
+        from rosbags.highlevel import AnyReader
+
         with _bag_errors(self.params.path):
             with AnyReader([self.params.path], default_typestore=self._typestore) as reader:
                 yield reader
@@ -210,7 +219,7 @@ class RosbagSource(ScanSource):
             counts[topic] += 1
             try:
                 msg = deserializers[msgtype](raw, msgtype)
-            except (*_BAG_ERRORS, ValueError, IndexError, KeyError) as exc:
+            except (*_reading_errors(), ValueError, IndexError, KeyError) as exc:
                 raise DataError(f"{self._where(topic, index)}: cannot decode a {msgtype}: {exc}") from exc
             yield topic, index, msg
 
