@@ -115,12 +115,20 @@ def _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, refere
     sums[0], sums[1], sums[2] = own, ref, count
 
 
-@numba.njit(cache=True, nogil=True)
-def _reference_terms(mean, ref_d, ref_fa):
-    """Per measurement: the reference model's log q, log(1 - q) and bin of q."""
-    hit, miss = np.empty(mean.size), np.empty(mean.size)
-    index = np.empty(mean.size, dtype=np.int64)
-    for j in range(mean.size):
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _reference_terms(of_bin, mean, ref_d, ref_fa):
+    """Per measurement some bin refers to: the reference model's log q, log(1 - q) and bin of q."""
+    n_az = of_bin.shape[0]
+    part_limit = np.zeros(CHUNKS, dtype=np.int64)
+    for c in numba.prange(CHUNKS):
+        for a in range(c * n_az // CHUNKS, (c + 1) * n_az // CHUNKS):
+            for j in of_bin[a]:
+                part_limit[c] = max(part_limit[c], j + 1)
+    # the bins' measurements come first (the cells crossed by beams, which hold none, after them)
+    used = min(part_limit.max(), mean.size)
+    hit, miss = np.empty(used), np.empty(used)
+    index = np.empty(used, dtype=np.int64)
+    for j in numba.prange(used):
         q = _clip(mean[j] * ref_d + (1.0 - mean[j]) * ref_fa)
         hit[j], miss[j], index[j] = math.log(q), math.log1p(-q), _bin_of(q)
     return hit, miss, index
@@ -131,7 +139,7 @@ def _score_bins(of_bin, mean, detected, theta_d, theta_fa, ref_d, ref_fa, sums, 
     # a fixed number of chunks of rows, each with its own sums and histograms, added in chunk
     # order: the same numbers for any thread count
     n_az = of_bin.shape[0]
-    reference_hit, reference_miss, reference_bin = _reference_terms(mean, ref_d, ref_fa)
+    reference_hit, reference_miss, reference_bin = _reference_terms(of_bin, mean, ref_d, ref_fa)
     part_sums = np.zeros((CHUNKS, 3))
     part_hist = np.zeros((CHUNKS, 2, 2, AUC_BINS), dtype=np.int64)
     for c in numba.prange(CHUNKS):
