@@ -30,8 +30,7 @@ import numpy as np
 from .crossing_kernels import cells_crossed
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
-from .projection_kernels import (cells_of_bins, distinct_pairs, measurement_of_bins, sums_per_cell, values_at,
-                                 values_of_codes)
+from .projection_kernels import cells_of_bins, distinct_pairs, measurement_of_bins, sums_per_cell, values_of_codes
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
@@ -182,6 +181,18 @@ def _false_alarm_terms(theta_fa: np.ndarray, theta_fa_std: np.ndarray) -> tuple[
             values_of_codes(codes, sensitivity))
 
 
+def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
+    """The values of the bins at flat (row-major) indices; a scalar stays a scalar."""
+    if np.ndim(values) == 0:
+        return values
+    if values.flags.c_contiguous:
+        return values.reshape(-1)[flat_index]
+    if values.strides[0] == 0:                      # one row broadcast to every azimuth
+        return values[0, flat_index % values.shape[1]]
+    a, k = np.divmod(flat_index, values.shape[1])
+    return values[a, k]
+
+
 def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
                per_cell: bool = False, fa_std=None) -> CellMeasurements:
     """Cell likelihoods from the sums over its bins and the values of its strongest bin."""
@@ -233,8 +244,8 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, windo
         theta_d, theta_d_std, log_keep, fa_std = bins.theta_d, bins.theta_d_std, bins.log_keep, bins.theta_fa_std
     else:
         # the strongest bin of each cell: highest theta_d (the last of equals)
-        theta_d, theta_d_std, log_keep, fa_std = values_at(strongest, bins.theta_d, bins.theta_d_std, bins.log_keep,
-                                                           bins.theta_fa_std)
+        theta_d, theta_d_std = _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest)
+        log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
     aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
                             bins.per_cell, fa_std)
     if index_bins:
@@ -257,7 +268,6 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
         AzimuthLookup(scan.azimuths_rad), scan.resolution_m, values)
     if cells.size == 0:
         return None
-    theta_d, theta_d_std, log_keep, fa_std = values_at(strongest, bins.theta_d, bins.theta_d_std, bins.log_keep,
-                                                       bins.theta_fa_std)
-    return _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep, bins.per_cell,
-                      fa_std)
+    return _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, _value(bins.theta_d, strongest),
+                      _value(bins.theta_d_std, strongest), _value(bins.log_keep, strongest), bins.per_cell,
+                      _value(bins.theta_fa_std, strongest))

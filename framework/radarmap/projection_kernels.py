@@ -201,36 +201,6 @@ def values_of_codes(codes, table):
     return out
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _gather(first, second, third, fourth, flat_index, out):
-    n_bins = first.shape[1]
-    for i in numba.prange(flat_index.size):
-        a = flat_index[i] // n_bins
-        k = flat_index[i] - a * n_bins
-        out[0, i], out[1, i], out[2, i], out[3, i] = first[a, k], second[a, k], third[a, k], fourth[a, k]
-
-
-def values_at(flat_index, *values):
-    """Four per-bin arrays' values at the same bins, in one pass; a 0-d array stays itself.
-
-    Parameters
-    ----------
-    flat_index : ndarray of int, shape (m,)
-        Flat (row-major) bin indices.
-    *values : four ndarray of float64, shape (n_azimuths, n_bins) (broadcast views allowed), or 0-d
-
-    Returns
-    -------
-    list of four ndarray, shape (m,) (or 0-d, as given)
-    """
-    shape = next((v.shape for v in values if np.ndim(v) == 2), None)
-    if shape is None:
-        return list(values)
-    out = np.empty((4, flat_index.size))
-    _gather(*(np.broadcast_to(np.asarray(v, dtype=np.float64), shape) for v in values), flat_index, out)
-    return [v if np.ndim(v) == 0 else row for v, row in zip(values, out)]
-
-
 @numba.njit(cache=True, nogil=True)
 def _measurement_of_bin(cell, slot, out):
     n_az, n_bins = cell.shape

@@ -6,20 +6,8 @@ import numba
 import numpy as np
 
 from radarmap.geometry import AzimuthLookup
-from radarmap.projection import _aggregate
+from radarmap.projection import _aggregate, _value
 from radarmap.se2 import wrap_angle
-
-
-def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
-    """The values of the bins at flat (row-major) indices; a scalar stays a scalar."""
-    if np.ndim(values) == 0:
-        return values
-    if values.flags.c_contiguous:
-        return values.reshape(-1)[flat_index]
-    if values.strides[0] == 0:                      # one row broadcast to every azimuth
-        return values[0, flat_index % values.shape[1]]
-    a, k = np.divmod(flat_index, values.shape[1])
-    return values[a, k]
 
 
 def cells_of_bin_centres_reference(scan, poses, bins, window):
