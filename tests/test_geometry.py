@@ -306,7 +306,7 @@ def test_azimuth_lookup_agrees_with_a_brute_force_search():
 
 
 PASS_CASES = ["non-uniform", "uniform", "partly informative", "window cut by bounds", "irregular azimuths",
-              "sector"]
+              "sector", "false alarms by context"]
 
 
 def pass_inputs(case):
@@ -330,6 +330,15 @@ def pass_inputs(case):
     shape = (n_az, n_bins)
     if case == "uniform":
         lik = Likelihoods(np.array(0.7), np.array(0.0), np.array(1e-3), np.array(0.0), np.ones(1, bool))
+    elif case == "false alarms by context":
+        # three rates in runs along range (near, clear, shadow behind a random bin) and a few
+        # lone bins on another
+        rates, spreads = np.array([3e-3, 1e-6, 4e-5]), np.array([1e-3, 5e-7, 2e-5])
+        context = np.where(np.arange(n_bins) < 40, 0, 1) * np.ones((n_az, 1), dtype=int)
+        context[np.arange(n_bins) > rng.integers(100, n_bins, n_az)[:, None]] = 2
+        context[rng.random(shape) < 0.01] = 0
+        lik = Likelihoods(theta_d, rng.uniform(0, 0.1, shape), rates[context], spreads[context],
+                          rng.random(shape) < 0.9)
     else:
         informative = rng.random(shape) < 0.8 if case == "partly informative" else np.ones(1, bool)
         lik = Likelihoods(theta_d, rng.uniform(0, 0.1, shape), rng.uniform(1e-4, 1e-2, shape),
@@ -361,8 +370,8 @@ def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
 
 # each case compiles the pass for other array layouts (a minute of CI's time in all): two of
 # them in the README's test command, the others with the heavy tests
-@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector") else pytest.param(c, marks=pytest.mark.heavy)
-                                  for c in PASS_CASES])
+@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector", "false alarms by context")
+                                  else pytest.param(c, marks=pytest.mark.heavy) for c in PASS_CASES])
 def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     from reference.projection import cells_crossed_by_beams_reference
 
