@@ -23,7 +23,6 @@ import math
 
 import numba
 import numpy as np
-from scipy import optimize
 from scipy.special import gammaln, logsumexp
 
 #: The largest threshold factor :func:`solve_factor` searches before it gives up.
@@ -275,6 +274,8 @@ def solve_factor(log_pfa_of_factor, pfa: float) -> float:
         high *= 4.0
         if high > FACTOR_MAX:
             raise ValueError(f"no threshold factor below {FACTOR_MAX:g} reaches pfa {pfa:g}")
+    from scipy import optimize          # imported where a threshold is solved: it takes ~0.5 s to import
+
     return optimize.brentq(lambda factor: log_pfa_of_factor(factor) - target, low, high, xtol=1e-14, rtol=1e-13,
                            maxiter=500)
 

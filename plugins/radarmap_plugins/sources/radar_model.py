@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy import ndimage
 
 OPAQUE = np.inf
 
@@ -322,6 +321,8 @@ def expected_snr(mean_snr: np.ndarray, spread_bins: float) -> np.ndarray:
     mean_snr : ndarray, shape (n_azimuths, n_bins)
     spread_bins : float
     """
+    from scipy import ndimage
+
     return ndimage.convolve1d(mean_snr, spread_kernel(spread_bins) ** 2, axis=-1, mode="constant")
 
 
@@ -347,6 +348,8 @@ def draw_target_power(mean_snr: np.ndarray, spread_bins: float, rng: np.random.G
     shape = mean_snr.shape
     scale = np.sqrt(mean_snr / 2.0)
     kernel = spread_kernel(spread_bins)
+    from scipy import ndimage
+
     real = ndimage.convolve1d(scale * rng.standard_normal(shape), kernel, axis=-1, mode="constant")
     imag = ndimage.convolve1d(scale * rng.standard_normal(shape), kernel, axis=-1, mode="constant")
     if noise:
