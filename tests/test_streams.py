@@ -86,3 +86,12 @@ def test_log_gamma_draws_match_scipys_gamma(shape):
     assert np.isfinite(log_x).all()
     # compare on the log scale: a shape of 0.01 puts most draws below 1e-30
     assert stats.kstest(log_x, lambda t: stats.gamma(shape).cdf(np.exp(t))).pvalue > 1e-3
+
+
+@pytest.mark.parametrize("a, b", [(4.0, 4e6), (0.3, 2.0), (1.0, 1.0), (50.0, 0.05)])
+def test_beta_draws_with_the_squeeze_are_the_draws_without_it(a, b):
+    from reference.particles import beta_draws_without_squeeze
+
+    n = 200_000
+    got = draws(BETA, KEY, 7, n, a, b)
+    np.testing.assert_array_equal(got.view(np.uint64), beta_draws_without_squeeze(KEY, 7, n, a, b).view(np.uint64))

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
+from radarmap_plugins.filters import streams
 from radarmap_plugins.filters.particle_kernels import draw_likelihoods
 
 
@@ -90,3 +94,34 @@ def full_update_reference(particles, detected, theta_d, theta_d_std, theta_fa, t
     candidates = (l1 * p / gamma).reshape(p.shape[0], -1)
     chosen = stratified_reference(gamma.reshape(p.shape[0], -1), particles.shape[1], rng)
     return np.take_along_axis(candidates, chosen, axis=1)
+
+
+@numba.njit(cache=True)
+def beta_draws_without_squeeze(key, index, n, a, b):
+    """``n`` Beta(a, b) draws of stream ``index`` of ``key`` by Marsaglia and Tsang's Gamma
+    draws with the logarithmic test only (:func:`radarmap_plugins.filters.streams.beta` before
+    it took the squeeze): the same stream, so the same draws where the squeeze is right."""
+    state = streams.seed(key, index)
+    out = np.empty(n)
+    for i in range(n):
+        logs = np.empty(2)
+        for j, shape in enumerate((a, b)):
+            boost = 0.0
+            if shape < 1.0:
+                u, state = streams.uniform(state)
+                boost = math.log(1.0 - u) / shape
+                shape += 1.0
+            d = shape - 1.0 / 3.0
+            c = 1.0 / math.sqrt(9.0 * d)
+            while True:
+                x, state = streams.normal(state)
+                v = 1.0 + c * x
+                if v <= 0.0:
+                    continue
+                v = v * v * v
+                u, state = streams.uniform(state)
+                if math.log(1.0 - u) < 0.5 * x * x + d - d * v + d * math.log(v):
+                    logs[j] = math.log(d) + math.log(v) + boost
+                    break
+        out[i] = 0.0 if logs[1] - logs[0] > 745.0 else 1.0 / (1.0 + math.exp(logs[1] - logs[0]))
+    return out

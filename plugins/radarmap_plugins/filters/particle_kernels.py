@@ -30,7 +30,7 @@ import math
 import numba
 import numpy as np
 
-from .streams import beta, normal, seed, uniform
+from .streams import beta_prepared, gamma_constants, normal, seed, uniform
 
 # Acklam's rational approximation of the standard normal quantile (relative error 1.15e-9).
 _A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02,
@@ -96,19 +96,23 @@ def _truncation(mean, std):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _beta_shapes(mean, std):
-    """Beta's (a, b) of a mean and a standard deviation > 0, each floored at 1e-9 as in
-    :func:`draw_likelihoods`."""
+    """What the Beta draws of a mean and a standard deviation need of them: each shape's
+    :func:`.streams.gamma_constants`, the shapes floored at 1e-9 as in :func:`draw_likelihoods`
+    (NaN constants where the std is 0, which draws nothing)."""
+    if std * std <= 0.0:
+        return gamma_constants(math.nan), gamma_constants(math.nan)
     common = mean * (1.0 - mean) / (std * std) - 1.0
-    return max(mean * common, 1e-9), max((1.0 - mean) * common, 1e-9)
+    return gamma_constants(max(mean * common, 1e-9)), gamma_constants(max((1.0 - mean) * common, 1e-9))
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _beta(mean, std, a, b, state):
-    """A Beta draw of the given mean and std; the mean itself where the std is 0 or the shapes
-    are not usable (a NaN mean, a std whose square underflows)."""
+def _beta(mean, std, shapes, state):
+    """A Beta draw of the given mean and std (``shapes`` from :func:`_beta_shapes`); the mean
+    itself where the std is 0 or the shapes are not usable (a NaN mean, a std whose square
+    underflows)."""
     if std * std <= 0.0:
         return mean, state
-    draw, state = beta(a, b, state)
+    draw, state = beta_prepared(shapes[0], shapes[1], state)
     return (mean if math.isnan(draw) else draw), state
 
 
@@ -161,12 +165,12 @@ def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, r
     """One cell's paired update (see :func:`paired_update`), in place, from stream ``state``."""
     n_particles = particles.shape[1]
     low, span = _truncation(td_mean, td_std)
-    a, b = _beta_shapes(tf_mean, tf_std) if tf_std * tf_std > 0.0 else (1.0, 1.0)
+    shapes = _beta_shapes(tf_mean, tf_std)
     total = 0.0
     square = 0.0
     for i in range(n_particles):
         td, state = _truncated_normal(td_mean, td_std, low, span, state)
-        tf, state = _beta(tf_mean, tf_std, a, b, state)
+        tf, state = _beta(tf_mean, tf_std, shapes, state)
         p_new[i], gamma = _bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
         w_new[i] = weights[r, i] * gamma
         total += w_new[i]
@@ -237,10 +241,10 @@ def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, sta
     """One cell's full-mixing update (see :func:`full_update`), in place, from stream ``state``."""
     n_particles, n_samples = particles.shape[1], l1s.size
     low, span = _truncation(td_mean, td_std)
-    a, b = _beta_shapes(tf_mean, tf_std) if tf_std * tf_std > 0.0 else (1.0, 1.0)
+    shapes = _beta_shapes(tf_mean, tf_std)
     for j in range(n_samples):
         td, state = _truncated_normal(td_mean, td_std, low, span, state)
-        tf, state = _beta(tf_mean, tf_std, a, b, state)
+        tf, state = _beta(tf_mean, tf_std, shapes, state)
         l1s[j] = td if hit else 1.0 - td
         l0s[j] = tf if hit else 1.0 - tf
     running = 0.0

@@ -138,20 +138,31 @@ def normal(state):
             return x, state
 
 
-@numba.njit(cache=True, nogil=True)
-def log_gamma_draw(shape, state):
-    """The logarithm of a Gamma(shape, 1) draw, shape > 0, and the advanced state (Marsaglia
-    and Tsang; for shape < 1, log G(shape + 1) + log(U) / shape). NaN for a shape that is not a
-    positive finite number."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def gamma_constants(shape):
+    """What a Gamma(shape, 1) draw needs of its shape alone, computed once for many draws:
+    Marsaglia and Tsang's ``d`` and ``c``, ``log d``, and the shape itself where it is below 1
+    (0 otherwise); ``d`` is NaN for a shape that is not a positive finite number."""
     if not 0.0 < shape < math.inf:
-        return math.nan, state
-    boost = 0.0
+        return math.nan, math.nan, math.nan, 0.0
+    small = 0.0
     if shape < 1.0:
-        u, state = uniform(state)
-        boost = math.log(1.0 - u) / shape
+        small = shape
         shape += 1.0
     d = shape - 1.0 / 3.0
-    c = 1.0 / math.sqrt(9.0 * d)
+    return d, 1.0 / math.sqrt(9.0 * d), math.log(d), small
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def log_gamma_prepared(constants, state):
+    """:func:`log_gamma_draw` from the shape's :func:`gamma_constants`."""
+    d, c, log_d, small = constants
+    if math.isnan(d):
+        return math.nan, state
+    boost = 0.0
+    if small > 0.0:
+        u, state = uniform(state)
+        boost = math.log(1.0 - u) / small
     while True:
         x, state = normal(state)
         v = 1.0 + c * x
@@ -159,21 +170,42 @@ def log_gamma_draw(shape, state):
             continue
         v = v * v * v
         u, state = uniform(state)
-        if math.log(1.0 - u) < 0.5 * x * x + d - d * v + d * math.log(v):
-            return math.log(d) + math.log(v) + boost, state
+        # Marsaglia and Tsang's squeeze lies inside the acceptance region (below it by x^4/(108 d)
+        # at small x, d >= 2/3), so it accepts the same draws as the test after it, without its
+        # logarithms; the two could part only where both bounds round to 1 (x within 1e-4 of 0
+        # and 1 - u within an ulp of them)
+        if 1.0 - u < 1.0 - 0.0331 * (x * x) * (x * x):
+            return log_d + math.log(v) + boost, state
+        log_v = math.log(v)
+        if math.log(1.0 - u) < 0.5 * x * x + d - d * v + d * log_v:
+            return log_d + log_v + boost, state
+
+
+@numba.njit(cache=True, nogil=True)
+def log_gamma_draw(shape, state):
+    """The logarithm of a Gamma(shape, 1) draw, shape > 0, and the advanced state (Marsaglia
+    and Tsang; for shape < 1, log G(shape + 1) + log(U) / shape). NaN for a shape that is not a
+    positive finite number."""
+    return log_gamma_prepared(gamma_constants(shape), state)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def beta_prepared(constants_a, constants_b, state):
+    """:func:`beta` from the shapes' :func:`gamma_constants`."""
+    log_x, state = log_gamma_prepared(constants_a, state)
+    log_y, state = log_gamma_prepared(constants_b, state)
+    if math.isnan(log_x) or math.isnan(log_y):
+        return math.nan, state
+    if log_y - log_x > 745.0:
+        return 0.0, state
+    return 1.0 / (1.0 + math.exp(log_y - log_x)), state
 
 
 @numba.njit(cache=True, nogil=True)
 def beta(a, b, state):
     """A Beta(a, b) draw, a, b > 0, and the advanced state: X / (X + Y) of Gamma draws, from
     their logarithms (NaN for shapes that are not positive finite numbers)."""
-    log_x, state = log_gamma_draw(a, state)
-    log_y, state = log_gamma_draw(b, state)
-    if math.isnan(log_x) or math.isnan(log_y):
-        return math.nan, state
-    if log_y - log_x > 745.0:
-        return 0.0, state
-    return 1.0 / (1.0 + math.exp(log_y - log_x)), state
+    return beta_prepared(gamma_constants(a), gamma_constants(b), state)
 
 
 @numba.njit(cache=True)
