@@ -170,10 +170,10 @@ def log_gamma_prepared(constants, state):
             continue
         v = v * v * v
         u, state = uniform(state)
-        # Marsaglia and Tsang's squeeze lies inside the acceptance region (below it by x^4/(108 d)
-        # at small x, d >= 2/3), so it accepts the same draws as the test after it, without its
-        # logarithms; the two could part only where both bounds round to 1 (x within 1e-4 of 0
-        # and 1 - u within an ulp of them)
+        # Marsaglia and Tsang's squeeze, 1 - 0.0331 x^4, lies inside the acceptance region (whose
+        # bound falls as exp(-x^4 / (108 d)) at small x, slower for d >= 2/3), so it accepts the
+        # same draws as the test after it, without its logarithms; the two could part only where
+        # both bounds round to 1 (x within about 1e-4 of 0, 1 - u within an ulp of 1)
         if 1.0 - u < 1.0 - 0.0331 * (x * x) * (x * x):
             return log_d + math.log(v) + boost, state
         log_v = math.log(v)
