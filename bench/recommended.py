@@ -20,13 +20,11 @@ Then the whole pipeline (the moment filter) over the 11 scans: scans per second,
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-import numba
 import numpy as np
-from baselines import median_ms
+from baselines import OXFORD, THREADS, median_ms, oxford_scan_arguments, per_thread, print_rows
 
 import radarmap
 from radarmap.pipeline import build_pipeline
@@ -35,19 +33,8 @@ from radarmap_plugins.filters.streams import draws
 from radarmap_plugins.likelihoods.contexts import context_of_bins, count_false_alarms
 
 REPO = Path(__file__).resolve().parents[1]
-OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
 SOURCE = f"source.path={OXFORD}"
-THREADS = (1, 2)
 N_DRAWS = 1_000_000
-
-
-def per_thread(function, repeats: int) -> list[float]:
-    out = []
-    for threads in THREADS:
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        out.append(median_ms(function, repeats))
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return out
 
 
 def pass_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str, float]]:
@@ -95,25 +82,15 @@ def pass_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str
                               output_dir=Path("/tmp/radarmap-bench")).pipeline
     cells = project_to_grid(step.scan, step.detections, step.likelihoods, particle.store)
     rows.append((f"particle (100) update of {len(cells)} cells, uncertain theta_fa",
-                 per_thread(lambda: particle.filter.update(cells), max(3, repeats // 2)), "", float("nan")))
+                 per_thread(lambda: particle.filter.update(cells), max(3, repeats // 2)), "", None))
     return rows
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--scan", type=int, default=6)
-    args = parser.parse_args()
-    if not OXFORD.is_dir():
-        raise SystemExit(f"bench/recommended.py: the real Oxford scans are not in {OXFORD}")
+    args = oxford_scan_arguments("recommended.py", __doc__.splitlines()[0], 6)
     rows = pass_rows(args.scan, args.repeats)
     print(f"real Oxford scan {args.scan} (400 x 3768), configs/recommended.yaml, median of {args.repeats} runs\n")
-    print("| pass | 1 thread, ms | 2 threads, ms | baseline (same process) | baseline, ms | 1 thread vs baseline |")
-    print("|---|---|---|---|---|---|")
-    for name, (one, two), baseline, baseline_ms in rows:
-        ratio = "" if np.isnan(baseline_ms) else f"{baseline_ms / one:.2f}x faster"
-        shown = "" if np.isnan(baseline_ms) else f"{baseline_ms:.1f}"
-        print(f"| {name} | {one:.1f} | {'' if two is None else f'{two:.1f}'} | {baseline} | {shown} | {ratio} |")
+    print_rows("pass", rows)
     for threads in THREADS:
         report = radarmap.run("recommended", overrides=[SOURCE, f"threads={threads}", "output.exporters=[]"],
                               out=Path("/tmp/radarmap-bench") / "recommended")

@@ -17,12 +17,11 @@ Baselines: ``sliding_window_view`` + ``np.partition`` (OS) and ``scipy.ndimage.c
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-import numba
-from baselines import N_GUARD, N_TRAIN, RANK, correlate_ca, median_ms, partition_os
+from baselines import (N_GUARD, N_TRAIN, OXFORD, RANK, THREADS, correlate_ca, median_ms, oxford_scan_arguments,
+                       partition_os, per_thread, print_rows)
 
 import radarmap
 from radarmap.grid import BlockStore
@@ -30,20 +29,9 @@ from radarmap.pipeline import build_pipeline
 from radarmap.projection import _BinValues, _cells_crossed_by_beams, _cells_of_bin_centres, _Window, project_to_grid
 
 REPO = Path(__file__).resolve().parents[1]
-OXFORD = REPO.parent / "shared" / "data" / "real" / "oxford-radar-robotcar-tiny"
 PIPELINE = ["detector.type=os", "detector.pfa=1e-6", f"detector.rank={RANK}", "likelihood.type=swerling1",
             "likelihood.non_detection=snr_prior", "filter.type=moment", "output.exporters=[]",
             f"source.path={OXFORD}"]
-THREADS = (1, 2)
-
-
-def per_thread(function, repeats: int) -> list[float]:
-    out = []
-    for threads in THREADS:
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-        out.append(median_ms(function, repeats))
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return out
 
 
 def stage_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str, float | None]]:
@@ -113,20 +101,10 @@ def pipeline_rates() -> list[tuple[str, list[float]]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--scan", type=int, default=0)
-    args = parser.parse_args()
-    if not OXFORD.is_dir():
-        raise SystemExit(f"bench/stages.py: the real Oxford scans are not in {OXFORD}")
+    args = oxford_scan_arguments("stages.py", __doc__.splitlines()[0], 0)
     rows = stage_rows(args.scan, args.repeats)
     print(f"one real Oxford scan (400 x 3768), median of {args.repeats} runs, numba threads {THREADS}\n")
-    print("| stage | 1 thread, ms | 2 threads, ms | baseline | baseline, ms | 1 thread vs baseline |")
-    print("|---|---|---|---|---|---|")
-    for name, (one, two), baseline, baseline_ms in rows:
-        ratio = f"{baseline_ms / one:.1f}x faster" if baseline_ms else ""
-        print(f"| {name} | {one:.1f} | {two:.1f} | {baseline} | {'' if baseline_ms is None else f'{baseline_ms:.1f}'} "
-              f"| {ratio} |")
+    print_rows("stage", rows)
     for name, (one, two) in pipeline_rates():
         print(f"| {name} | {one:.2f} | {two:.2f} | | | |")
 
