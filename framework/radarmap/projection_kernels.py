@@ -43,22 +43,32 @@ def _count(cell, counts):
 @numba.njit(cache=True, nogil=True)
 def _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score,
                 detected, log_q, fa, best, strongest):
+    # a beam's consecutive bins often share a cell: its sums stay in registers over the run
+    # (the same additions in the same order as going through memory), written back at its end
     n_az, n_bins = cell.shape
     for a in range(n_az):
+        s = -1
+        hit, q, f, top, index = False, 0.0, 0.0, 0.0, 0
         for k in range(n_bins):
             c = cell[a, k]
             if c < 0:
                 continue
-            s = slot[c]
-            detected[s] |= mask[a, k]
+            if slot[c] != s:
+                if s >= 0:
+                    detected[s], log_q[s], fa[s], best[s], strongest[s] = hit, q, f, top, index
+                s = slot[c]
+                hit, q, f, top, index = detected[s], log_q[s], fa[s], best[s], strongest[s]
+            hit |= mask[a, k]
             if sum_values:
-                log_q[s] += log_keep[a, k]
-                fa[s] += fa_sensitivity[a, k]
+                q += log_keep[a, k]
+                f += fa_sensitivity[a, k]
             if strongest_score:
                 score = theta_d[a, k]
-                if score >= best[s]:
-                    best[s] = score
-                    strongest[s] = a * n_bins + k
+                if score >= top:
+                    top = score
+                    index = a * n_bins + k
+        if s >= 0:
+            detected[s], log_q[s], fa[s], best[s], strongest[s] = hit, q, f, top, index
 
 
 def cells_of_bins(cos_heading, sin_heading, ranges, pose_x, pose_y, lo_x, lo_y, n_x, n_y, informative):
