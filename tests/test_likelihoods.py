@@ -230,7 +230,9 @@ def test_the_compiled_count_of_false_alarms_by_context_equals_numpys(n_az):
         count_false_alarms_reference(*expected, of_bin, prior_mean, mask, codes, empty_below)
         for g, e in zip(got, expected):
             np.testing.assert_array_equal(g, e)
-    assert got[1][0] > 10.0 + n_az * 300 * 0.9 * 0.3 / 3
+    # at empty_below 1.5 every bin of a measurement with a finite prior counts: the counts grew
+    counted_last = np.bincount(codes[(of_bin >= 0) & np.isfinite(prior_mean[np.maximum(of_bin, 0)])], minlength=3)
+    assert (got[1] - [10.0, 20.0, 30.0] >= counted_last).all() and counted_last.min() > 0
 
 
 def test_spread_peaks_keeps_the_strongest_detection_of_each_neighbourhood_by_brute_force():
