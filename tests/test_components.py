@@ -122,6 +122,38 @@ def test_clamping_reproduces_octomap():
     assert octomap.map().mean[0, 2] == pytest.approx(expit(-2.0 + logit(0.7)), abs=1e-4)
 
 
+@pytest.mark.parametrize("low, high", [(-2.0, 3.5), (-np.inf, np.inf)])
+def test_the_compiled_binary_bayes_update_is_numpys_bit_for_bit(low, high):
+    """Repeated and unique likelihoods, hits and misses, a broadcast row, clamped cells and NaN,
+    cells in shuffled order; the memo changes no bit."""
+    from radarmap_plugins.filters.binary_bayes_kernels import add_log_likelihood_ratios
+
+    n, n_pool = 30_000, 50_000
+    rng = np.random.default_rng(21)
+    theta_d = np.where(rng.random(n) < 0.7, rng.choice(rng.uniform(0.01, 0.99, 6), n), rng.uniform(1e-9, 1 - 1e-9, n))
+    theta_fa = np.where(rng.random(n) < 0.7, rng.choice([1e-6, 1.7e-5, 2.3e-3], n), rng.uniform(1e-9, 0.5, n))
+    theta_fa[:3] = np.nan
+    detected = rng.random(n) < 0.3
+    cells = rng.permutation(n_pool)[:n]
+    start = rng.normal(0.0, 3.0, n_pool)
+    expected = start.copy()
+    expected[cells] = np.clip(expected[cells] + log_likelihood_ratio(detected, theta_d, theta_fa), low, high)
+    counts = np.zeros(n_pool, np.int32)
+    counts[cells] = 1
+    for memo in (True, False):
+        log_odds, observations = start.copy(), np.zeros(n_pool, np.int32)
+        add_log_likelihood_ratios(log_odds, observations, cells, detected, theta_d, theta_fa, low, high, memo)
+        np.testing.assert_array_equal(log_odds, expected)
+        np.testing.assert_array_equal(observations, counts)
+    assert np.isnan(log_odds[cells[:3]]).all() and np.isfinite(log_odds[cells[3:]]).all()
+    one = np.broadcast_to(0.3, (n,))                   # a likelihood the same for every cell
+    log_odds = start.copy()
+    add_log_likelihood_ratios(log_odds, observations, cells, detected, one, theta_fa, low, high)
+    expected = start.copy()
+    expected[cells] = np.clip(expected[cells] + log_likelihood_ratio(detected, np.full(n, 0.3), theta_fa), low, high)
+    np.testing.assert_array_equal(log_odds, expected)
+
+
 @pytest.mark.parametrize("params, message", [
     ({"p_prior": 1.0}, "filter.p_prior: must be in (0, 1), got 1.0"),
     ({"clamp_max": 0.3}, "filter.clamp_max: 0.3 is below p_prior 0.5"),

@@ -396,15 +396,15 @@ def test_the_memo_tells_apart_keys_that_share_a_slot():
     from radarmap_plugins.filters.moment_kernels import (
         MEMO_SLOTS,
         _detection_terms,
-        _memo_slot,
+        memo_slot,
         _remembered,
     )
 
     x, y = 0.4358, 0.3396
-    slot = _memo_slot.py_func(x, y, True)
+    slot = memo_slot.py_func(x, y, True)
     near = x + 1e-9 * np.arange(1, 200_000)
-    other_x = next(v for v in near if _memo_slot.py_func(v, y, True) == slot)
-    other_y = next(v for v in y + 1e-9 * np.arange(1, 200_000) if _memo_slot.py_func(x, v, True) == slot)
+    other_x = next(v for v in near if memo_slot.py_func(v, y, True) == slot)
+    other_y = next(v for v in y + 1e-9 * np.arange(1, 200_000) if memo_slot.py_func(x, v, True) == slot)
     keys, values = np.full((MEMO_SLOTS, 3), np.nan), np.empty((MEMO_SLOTS, 5))
     for key in [(x, y, True), (other_x, y, True), (x, other_y, True), (x, y, False), (x, y, True)] * 2:
         assert _remembered(keys, values, *key, _detection_terms) == _detection_terms(*key)

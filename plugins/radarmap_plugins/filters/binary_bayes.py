@@ -10,6 +10,8 @@ from scipy.special import expit, logit
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, ParameterError, check_range
 
+from .binary_bayes_kernels import add_log_likelihood_ratios
+
 
 def log_likelihood_ratio(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarray) -> np.ndarray:
     """Log-odds increment of a decision: ``log(theta_d / theta_fa)`` on D, else
@@ -90,10 +92,12 @@ class BinaryBayesFilter:
         -------
         None
         """
-        cells, state = measurements.cells, self.cells
-        llr = log_likelihood_ratio(measurements.detected, measurements.theta_d, measurements.theta_fa)
-        state.log_odds[cells] = np.clip(state.log_odds[cells] + llr, self._low, self._high)
-        state.observations[cells] += 1
+        m = measurements
+        theta_d, theta_fa = (np.broadcast_to(np.asarray(v, dtype=np.float64), m.cells.shape)
+                             for v in (m.theta_d, m.theta_fa))
+        add_log_likelihood_ratios(self.cells.log_odds, self.cells.observations, m.cells,
+                                  np.broadcast_to(m.detected, m.cells.shape), theta_d, theta_fa,
+                                  self._low, self._high)
 
     def mean_at(self, cells: np.ndarray) -> np.ndarray:
         """Current occupancy probability of the given flat cells.

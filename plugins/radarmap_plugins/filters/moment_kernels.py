@@ -147,7 +147,7 @@ def _false_alarm_terms(theta_fa, theta_fa_std, hit):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _memo_slot(x, y, hit):
+def memo_slot(x, y, hit):
     """A slot of the memo for the key ``(x, y, hit)``: any slot would do, the key is compared;
     ``hit`` picks the slot's parity."""
     h = (x * 7919.0 + y * 104729.0) * 65536.0
@@ -159,7 +159,7 @@ def _memo_slot(x, y, hit):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _remembered(memo_keys, memo_values, x, y, hit, terms):
-    slot = _memo_slot(x, y, hit)
+    slot = memo_slot(x, y, hit)
     if memo_keys[slot, 0] == x and memo_keys[slot, 1] == y and memo_keys[slot, 2] == hit:
         v = memo_values[slot]
         return v[0], v[1], v[2], v[3], v[4]
