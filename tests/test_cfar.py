@@ -350,7 +350,7 @@ def test_detect_equals_whole_array_numpy_bit_for_bit(name, data, noise_floor):
     from reference.cfar import detect_reference
 
     rng = np.random.default_rng(11)
-    power = rng.exponential(1.0, (40, 300))
+    power = rng.exponential(1.0, (42, 300))       # rows in fours and two more
     power[:, 100] += 80.0                         # a wall along every azimuth
     if data != "float":
         counts = np.clip(np.rint(10 * np.log10(power) / 0.5) + 40, 0, 255)

@@ -44,28 +44,35 @@ RESUM = 32
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _row_half_sums(row, n_train, n_guard, leading, lagging):
+def step_half_sums(row, k, n_train, n_guard, lead, lag):
+    """One row's leading and lagging window sums at bin ``k`` from those at ``k - 1`` (re-summed
+    from the row every ``RESUM`` bins, and at bin 0)."""
     n_bins = row.size
-    lead = 0.0
-    lag = 0.0
-    for k in range(n_bins):
-        if k % RESUM == 0:
-            lead = 0.0
-            for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
-                lead += row[j]
-            lag = 0.0
-            for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
-                lag += row[j]
-        else:
-            # from bin k - 1 to k each window gains one cell and loses one, where they exist
-            if k - n_guard - 1 >= 0:
-                lead += row[k - n_guard - 1]
-            if k - n_guard - n_train - 1 >= 0:
-                lead -= row[k - n_guard - n_train - 1]
-            if k + n_guard <= n_bins - 1:
-                lag -= row[k + n_guard]
-            if k + n_guard + n_train <= n_bins - 1:
-                lag += row[k + n_guard + n_train]
+    if k % RESUM == 0:
+        lead = 0.0
+        for j in range(max(k - n_guard - n_train, 0), max(k - n_guard, 0)):
+            lead += row[j]
+        lag = 0.0
+        for j in range(min(k + n_guard + 1, n_bins), min(k + n_guard + n_train + 1, n_bins)):
+            lag += row[j]
+    else:
+        # from bin k - 1 to k each window gains one cell and loses one, where they exist
+        if k - n_guard - 1 >= 0:
+            lead += row[k - n_guard - 1]
+        if k - n_guard - n_train - 1 >= 0:
+            lead -= row[k - n_guard - n_train - 1]
+        if k + n_guard <= n_bins - 1:
+            lag -= row[k + n_guard]
+        if k + n_guard + n_train <= n_bins - 1:
+            lag += row[k + n_guard + n_train]
+    return lead, lag
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row_half_sums(row, n_train, n_guard, leading, lagging):
+    lead = lag = 0.0
+    for k in range(row.size):
+        lead, lag = step_half_sums(row, k, n_train, n_guard, lead, lag)
         # a running sum of non-negative values may round below zero; the true sum cannot
         leading[k] = max(lead, 0.0)
         lagging[k] = max(lag, 0.0)
@@ -77,33 +84,61 @@ def _half_sums(power, n_train, n_guard, leading, lagging):
         _row_half_sums(power[a], n_train, n_guard, leading[a], lagging[a])
 
 
-#: :func:`half_window_statistic`'s statistics
+#: the statistics of :func:`statistic_of_sums`
 CELL_AVERAGING, GREATEST_OF, SMALLEST_OF = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def statistic_of_sums(lead, lag, kind, n_leading, n_lagging):
+    """The CA mean of both halves, or the GO / SO larger / smaller half mean (where one half is
+    empty, the other's mean), of one bin from its running sums ``lead`` and ``lag`` (clipped
+    at 0) over ``n_leading`` and ``n_lagging`` cells; ``kind`` one of the three above."""
+    leading, lagging = max(lead, 0.0), max(lag, 0.0)
+    if kind == CELL_AVERAGING:
+        return (leading + lagging) / max(n_leading + n_lagging, 1)
+    lead_mean = leading / max(n_leading, 1)
+    lag_mean = lagging / max(n_lagging, 1)
+    # with one half empty (the first and last bins) the other half alone is the statistic
+    if n_leading == 0:
+        return lag_mean
+    if n_lagging == 0:
+        return lead_mean
+    if kind == GREATEST_OF:
+        return max(lead_mean, lag_mean)
+    return min(lead_mean, lag_mean)
+
+
+#: rows whose running sums one thread advances together: independent chains of additions, which
+#: the processor overlaps, where one row's sums wait on each addition in turn
+ROWS_TOGETHER = 4
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _half_window_statistic(power, n_train, n_guard, kind, n_leading, n_lagging, out):
-    n_bins = power.shape[1]
-    for a in numba.prange(power.shape[0]):
-        leading = np.empty(n_bins)
-        lagging = np.empty(n_bins)
-        _row_half_sums(power[a], n_train, n_guard, leading, lagging)
-        row = out[a]
-        for k in range(n_bins):
-            if kind == CELL_AVERAGING:
-                row[k] = (leading[k] + lagging[k]) / max(n_leading[k] + n_lagging[k], 1)
-            else:
-                lead_mean = leading[k] / max(n_leading[k], 1)
-                lag_mean = lagging[k] / max(n_lagging[k], 1)
-                # with one half empty (the first and last bins) the other half alone is the statistic
-                if n_leading[k] == 0:
-                    row[k] = lag_mean
-                elif n_lagging[k] == 0:
-                    row[k] = lead_mean
-                elif kind == GREATEST_OF:
-                    row[k] = max(lead_mean, lag_mean)
-                else:
-                    row[k] = min(lead_mean, lag_mean)
+    n_az, n_bins = power.shape
+    for group in numba.prange((n_az + ROWS_TOGETHER - 1) // ROWS_TOGETHER):
+        a = group * ROWS_TOGETHER
+        if a + ROWS_TOGETHER <= n_az:
+            r0, r1, r2, r3 = power[a], power[a + 1], power[a + 2], power[a + 3]
+            o0, o1, o2, o3 = out[a], out[a + 1], out[a + 2], out[a + 3]
+            l0 = g0 = l1 = g1 = l2 = g2 = l3 = g3 = 0.0
+            for k in range(n_bins):
+                l0, g0 = step_half_sums(r0, k, n_train, n_guard, l0, g0)
+                l1, g1 = step_half_sums(r1, k, n_train, n_guard, l1, g1)
+                l2, g2 = step_half_sums(r2, k, n_train, n_guard, l2, g2)
+                l3, g3 = step_half_sums(r3, k, n_train, n_guard, l3, g3)
+                nl, ng = n_leading[k], n_lagging[k]
+                o0[k] = statistic_of_sums(l0, g0, kind, nl, ng)
+                o1[k] = statistic_of_sums(l1, g1, kind, nl, ng)
+                o2[k] = statistic_of_sums(l2, g2, kind, nl, ng)
+                o3[k] = statistic_of_sums(l3, g3, kind, nl, ng)
+        else:
+            for b in range(a, n_az):
+                row, o = power[b], out[b]
+                lead = lag = 0.0
+                for k in range(n_bins):
+                    lead, lag = step_half_sums(row, k, n_train, n_guard, lead, lag)
+                    o[k] = statistic_of_sums(lead, lag, kind, n_leading[k], n_lagging[k])
 
 
 def half_window_statistic(power: np.ndarray, n_train: int, n_guard: int, kind: int) -> np.ndarray:
