@@ -306,7 +306,7 @@ def test_azimuth_lookup_agrees_with_a_brute_force_search():
 
 
 PASS_CASES = ["non-uniform", "uniform", "partly informative", "window cut by bounds", "irregular azimuths",
-              "sector", "false alarms by context"]
+              "sector", "false alarms by context", "an inverse sensor model"]
 
 
 def pass_inputs(case):
@@ -330,6 +330,10 @@ def pass_inputs(case):
     shape = (n_az, n_bins)
     if case == "uniform":
         lik = Likelihoods(np.array(0.7), np.array(0.0), np.array(1e-3), np.array(0.0), np.ones(1, bool))
+    elif case == "an inverse sensor model":
+        # per-cell likelihoods: the strongest bin's values are the cell's
+        lik = Likelihoods(theta_d, rng.uniform(0, 0.1, shape), rng.uniform(1e-4, 1e-2, shape), np.full(shape, 1e-4),
+                          rng.random(shape) < 0.9, per_cell=True)
     elif case == "false alarms by context":
         # three rates in runs along range (near, clear, shadow behind a random bin) and a few
         # lone bins on another
@@ -370,7 +374,7 @@ def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
 
 # each case compiles the pass for other array layouts (a minute of CI's time in all): two of
 # them in the README's test command, the others with the heavy tests
-@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector", "false alarms by context")
+@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector", "false alarms by context", "an inverse sensor model")
                                   else pytest.param(c, marks=pytest.mark.heavy) for c in PASS_CASES])
 def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     from reference.projection import cells_crossed_by_beams_reference
