@@ -372,7 +372,7 @@ def test_the_compiled_bin_centre_pass_equals_whole_array_numpy(case):
     assert_same_measurements(got[0], expected[0])
 
 
-# each case compiles the pass for other array layouts (a minute of CI's time in all): two of
+# each case compiles the pass for other array layouts (a minute of CI's time in all): four of
 # them in the README's test command, the others with the heavy tests
 @pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector", "false alarms by context", "an inverse sensor model")
                                   else pytest.param(c, marks=pytest.mark.heavy) for c in PASS_CASES])
