@@ -306,7 +306,7 @@ def test_azimuth_lookup_agrees_with_a_brute_force_search():
 
 
 PASS_CASES = ["non-uniform", "uniform", "partly informative", "window cut by bounds", "irregular azimuths",
-              "sector", "false alarms by context", "an inverse sensor model"]
+              "sector", "false alarms by context", "an inverse sensor model", "beams through cell centres"]
 
 
 def pass_inputs(case):
@@ -317,6 +317,10 @@ def pass_inputs(case):
     rng = np.random.default_rng(4)
     n_az, n_bins = 90, 400
     motion = np.cumsum(np.full((n_az, 3), [0.02, 0.01, 0.002]), axis=0) + [1.3, -0.7, 0.2]
+    if case == "beams through cell centres":
+        # still, at the origin, a beam every 5 degrees: the cells on the diagonals lie on beams,
+        # where the side of the neighbour is decided by libm's bearing
+        n_az, motion = 72, np.zeros((72, 3))
     azimuths = None
     if case == "irregular azimuths":
         azimuths = np.sort(rng.uniform(0, 2 * np.pi, n_az))
@@ -399,10 +403,14 @@ def test_bin_centre_sums_split_between_threads_equal_a_loop_over_the_bins(n_part
         assert strongest[i] == (members[chosen[-1]] if len(chosen) else 0)
 
 
-# each case compiles the pass for other array layouts (a minute of CI's time in all): four of
+# each case compiles the pass for other array layouts (a minute of CI's time in all): five of
 # them in the README's test command, the others with the heavy tests
-@pytest.mark.parametrize("case", [c if c in ("non-uniform", "sector", "false alarms by context", "an inverse sensor model")
-                                  else pytest.param(c, marks=pytest.mark.heavy) for c in PASS_CASES])
+QUICK_PASS_CASES = ("non-uniform", "sector", "false alarms by context", "an inverse sensor model",
+                    "beams through cell centres")
+
+
+@pytest.mark.parametrize("case", [c if c in QUICK_PASS_CASES else pytest.param(c, marks=pytest.mark.heavy)
+                                  for c in PASS_CASES])
 def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     from reference.projection import cells_crossed_by_beams_reference
 
@@ -414,6 +422,80 @@ def test_the_compiled_crossed_cell_pass_equals_whole_array_numpy(case):
     expected = cells_crossed_by_beams_reference(scan, poses, counts, bins, window)
     assert got.cells.size > {"window cut by bounds": 5, "sector": 300}.get(case, 1000)
     assert_same_measurements(got, expected)
+
+
+def test_the_near_bearing_is_within_its_bound_everywhere():
+    from radarmap.crossing_kernels import ATAN2_NEAR_RAD, _atan2_near
+
+    rng = np.random.default_rng(11)
+    angle = np.concatenate([rng.uniform(-np.pi, np.pi, 200_000), np.arange(-8, 9) * np.pi / 8])
+    radius = np.concatenate([10.0 ** rng.uniform(-3, 3, 200_000), np.ones(17)])
+    y = np.concatenate([radius * np.sin(angle), [0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 1e-300, 5e-324]])
+    x = np.concatenate([radius * np.cos(angle), [1.0, 1.0, -1.0, -1.0, 0.0, 0.0, -1.0, 1.0]])
+    near = np.array([_atan2_near(a, b) for a, b in zip(y, x)])
+    error = np.abs(near - np.arctan2(y, x))
+    error = np.minimum(error, 2 * np.pi - error)                  # -pi and pi are one bearing
+    assert error.max() <= ATAN2_NEAR_RAD, error.max()
+    assert error.max() > ATAN2_NEAR_RAD / 10                      # the bound is the fit's, not loose
+    assert np.isnan(_atan2_near(0.0, 0.0)) and np.isnan(_atan2_near(-0.0, -0.0))
+
+
+def test_decisions_from_a_near_bearing_are_the_exact_ones_or_none():
+    """Every decision taken from a bearing off by up to ATAN2_NEAR_RAD is the one taken from
+    the exact bearing, or is left to it (-1), on bearings crowded at the boundaries."""
+    from radarmap.crossing_kernels import (ATAN2_NEAR_RAD, _nearest_azimuth, _reaches, _sure_reaches,
+                                           _sure_uniform_row)
+    from radarmap.geometry import AzimuthLookup
+
+    rng = np.random.default_rng(12)
+    n = 400
+    lookup = AzimuthLookup(2 * np.pi * np.arange(n) / n + 0.003)
+    step = 2 * np.pi / n
+    # bearings at, and within a few margins of, the half-way lines and 0 / 2 pi
+    boundaries = np.concatenate([(np.arange(n) + 0.5) * step + 0.003, [0.0, 2 * np.pi, -2 * np.pi]])
+    exact = np.concatenate([rng.uniform(-7.0, 7.0, 20_000),
+                            rng.choice(boundaries, 20_000) + rng.uniform(-3e-6, 3e-6, 20_000)])
+    near = exact + rng.uniform(-ATAN2_NEAR_RAD, ATAN2_NEAR_RAD, exact.size)
+    decided = 0
+    for b, b_near in zip(exact, near):
+        row = _sure_uniform_row(b_near, lookup.sorted[0], lookup.step, n)
+        if row >= 0:
+            decided += 1
+            assert lookup.order[row] == _nearest_azimuth(b, lookup.sorted, lookup.order, lookup.half_width,
+                                                         lookup.step, lookup.uniform)[0], b
+    assert exact.size // 2 < decided < exact.size                   # both ways taken
+    # reaching the neighbour: offsets around half a gap less the cell's angular half-width
+    distance = rng.uniform(5.0, 150.0, 40_000)
+    half_diagonal, half_gap = 0.35, 0.5 * step
+    offset = half_gap - np.arcsin(half_diagonal / distance) + rng.uniform(-4e-6, 4e-6, distance.size)
+    offset[::2] = rng.uniform(-half_gap, half_gap, distance.size // 2)
+    offset_near = offset + rng.uniform(-ATAN2_NEAR_RAD, ATAN2_NEAR_RAD, offset.size)
+    decided = 0
+    for o, o_near, d in zip(offset, offset_near, distance):
+        sure = _sure_reaches(o_near, half_diagonal, d, half_gap)
+        if sure >= 0:
+            decided += 1
+            assert bool(sure) == _reaches(o, half_diagonal, d, half_gap, d, 0.0), (o, d)
+    assert 0.5 * offset.size < decided < offset.size
+
+
+def test_bin_spans_by_square_root_are_those_by_hypot():
+    from radarmap.crossing_kernels import _bin_span
+
+    rng = np.random.default_rng(13)
+    bin_m, half_diagonal = 0.0432, 0.25 * np.sqrt(0.5)
+    # distances whose (d -/+ h) / bin are integers to within a few units in the last place
+    k = rng.integers(1, 3768, 20_000)
+    distance = np.where(rng.random(k.size) < 0.5, k * bin_m + half_diagonal, k * bin_m - half_diagonal)
+    distance = distance * (1.0 + rng.integers(-4, 5, k.size) * 2.0 ** -52)
+    angle = rng.uniform(-np.pi, np.pi, k.size)
+    for d, a in zip(np.concatenate([distance, rng.uniform(0.0, 170.0, 5000)]),
+                    np.concatenate([angle, rng.uniform(-np.pi, np.pi, 5000)])):
+        dx, dy = d * np.cos(a), d * np.sin(a)
+        first, last, _ = _bin_span(dx, dy, half_diagonal, bin_m)
+        d_exact = float(np.hypot(dx, dy))           # libm's, as numba's and the numpy reference's (not CPython's own)
+        assert (first, last) == (math.floor(max(d_exact - half_diagonal, 0.0) / bin_m),
+                                 math.floor((d_exact + half_diagonal) / bin_m))
 
 
 FA_TERM_CASES = ["contexts", "constant rate, per-bin spread", "per-bin rate, constant spread", "a row broadcast",

@@ -1,10 +1,13 @@
 """The compiled pass of :mod:`radarmap.projection` over the cells that hold no bin centre.
 
-It repeats the whole-array arithmetic of ``tests/reference/projection.py`` operation for
-operation in float64: the same bearings, the same nearest-azimuth search (numpy's ``%`` on
-floats is ``fmod`` corrected to the divisor's sign), the same runs of bins summed in the order
-of the bins. The transcendental functions are libm's; numpy may use its own vectorised ones,
-which agree to within a few units in the last place.
+It gives what the whole-array arithmetic of ``tests/reference/projection.py`` gives, bit for
+bit: the same nearest azimuths, bins and neighbours, the same runs of bins summed in the order
+of the bins. Those are discrete decisions of bearings and distances, which it takes first from
+cheaper ones (a polynomial arctangent within 1e-7 rad, a square root of the sum of squares),
+keeping each only where it clears its boundary by ten times that error; the rest it takes
+operation for operation as the reference does (numpy's ``%`` on floats is ``fmod`` corrected
+to the divisor's sign; libm's ``atan2`` and ``hypot``, as numpy's, to within a few units in
+the last place where numpy vectorises its own).
 """
 
 from __future__ import annotations
@@ -66,16 +69,95 @@ def _within(dx, dy, limit):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _reaches(offset, half_diagonal_m, distance, half_gap):
-    """``|offset| + asin(min(h / max(d, h), 1)) > half_gap``, the arcsine only where its bounds
-    ``z <= asin(z) <= z / sqrt(1 - z^2)`` leave the answer open."""
+def _reaches(offset, half_diagonal_m, distance, half_gap, dx, dy):
+    """``|offset| + asin(min(h / max(d, h), 1)) > half_gap`` with ``d = hypot(dx, dy)``, the
+    arcsine only where its bounds ``z <= asin(z) <= z / sqrt(1 - z^2)`` leave the answer open;
+    ``distance`` may be ``d`` to within a few units in the last place (the bounds' margins hold
+    for both), and is computed again by ``hypot`` where they do not decide."""
     z = min(half_diagonal_m / max(distance, half_diagonal_m), 1.0)
     lower = abs(offset) + z
     if z < 0.5 and lower > half_gap * (1.0 + 1e-9):
         return True
     if z < 0.5 and lower + z * z * z / (2.0 * math.sqrt(1.0 - z * z)) * 1.01 < half_gap * (1.0 - 1e-9):
         return False
+    z = min(half_diagonal_m / max(math.hypot(dx, dy), half_diagonal_m), 1.0)
     return abs(offset) + math.asin(z) > half_gap
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bin_span(dx, dy, half_diagonal_m, bin_m):
+    """``floor(max(d - h, 0) / bin_m)``, ``floor((d + h) / bin_m)`` and ``d`` for the distance
+    ``d = hypot(dx, dy)``: from the square root of the sum of squares (within a few units in the
+    last place of ``hypot``) where both quotients are farther than 1e-9 from an integer, else
+    from ``hypot`` itself. The floors are ``hypot``'s either way."""
+    distance = math.sqrt(dx * dx + dy * dy)
+    near = max(distance - half_diagonal_m, 0.0) / bin_m
+    far = (distance + half_diagonal_m) / bin_m
+    first, last = math.floor(near), math.floor(far)
+    if ((near == 0.0 or 1e-9 < near - first < 1.0 - 1e-9) and 1e-9 < far - last < 1.0 - 1e-9):
+        return np.int64(first), np.int64(last), distance
+    distance = math.hypot(dx, dy)
+    return (np.int64(math.floor(max(distance - half_diagonal_m, 0.0) / bin_m)),
+            np.int64(math.floor((distance + half_diagonal_m) / bin_m)), distance)
+
+
+#: A bound on ``|_atan2_near(y, x) - atan2(y, x)|`` (tested; the fit's own error is 8.9e-8),
+#: and the margin by which a decision taken from it must clear its boundary to stand.
+ATAN2_NEAR_RAD = 1e-7
+_SURE_RAD = 1e-6
+# atan(t) / t as a polynomial in t^2 on [0, 1]: a Chebyshev least-squares fit of degree 7
+_ATAN = (0.9999999581994904, -0.3333230282729243, 0.19973681152878803, -0.14040136836816527,
+         0.09967915929861605, -0.060218991621391146, 0.024756665611357573, -0.0048311311869978)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _atan2_near(y, x):
+    """``atan2(y, x)`` to within :data:`ATAN2_NEAR_RAD` (NaN at the origin), cheaper than libm's:
+    for decisions taken only where they clear their boundaries by more."""
+    ax, ay = abs(x), abs(y)
+    big = max(ax, ay)
+    if not big > 0.0:
+        return math.nan
+    t = min(ax, ay) / big
+    u = t * t
+    u2 = u * u
+    p = t * ((_ATAN[0] + _ATAN[1] * u) + u2 * (_ATAN[2] + _ATAN[3] * u)
+             + u2 * u2 * ((_ATAN[4] + _ATAN[5] * u) + u2 * (_ATAN[6] + _ATAN[7] * u)))
+    if ay > ax:
+        p = 0.5 * np.pi - p
+    if x < 0.0:
+        p = np.pi - p
+    return -p if y < 0.0 else p
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sure_uniform_row(bearing, first_rad, step, n):
+    """The position (in the lookup's sorted order) of the uniform azimuth nearest ``bearing``,
+    as :func:`_nearest_azimuth` finds it from the exact bearing, given ``bearing`` within
+    :data:`ATAN2_NEAR_RAD` of that; -1 where that margin could change it."""
+    b = _mod(bearing, TWO_PI)
+    if not _SURE_RAD < b < TWO_PI - _SURE_RAD:
+        return -1
+    u = (b - first_rad) / step
+    k = np.rint(u)
+    if not abs(u - k) < 0.5 - _SURE_RAD / step:
+        return -1
+    return _wrap_index(np.int64(k), n)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sure_reaches(offset, half_diagonal_m, distance, half_gap):
+    """:func:`_reaches` (1 or 0) for an ``offset`` within :data:`ATAN2_NEAR_RAD` of the exact
+    one, by its bounds cleared by :data:`_SURE_RAD`; -1 where they are not."""
+    z = min(half_diagonal_m / max(distance, half_diagonal_m), 1.0)
+    if not z < 0.5:
+        return -1
+    lower = abs(offset) + z
+    if lower > half_gap + _SURE_RAD:
+        return 1
+    if lower + z * z * z / (2.0 * math.sqrt(1.0 - z * z)) * 1.01 < half_gap - _SURE_RAD:
+        return 0
+    return -1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -122,21 +204,33 @@ def _span(a, first, last, n_bins, detected, informative, theta_d, log_keep, fa_s
 def _crossed(counts, n_x, n_y, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
              poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
              detected, informative, theta_d, log_keep, fa_sensitivity,
-             n_out, detected_out, log_q_out, fa_out, strongest_out):
-    # the row in a function of its own: numba compiles a prange body less well
+             cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out, found):
+    # each row's cells go to the start of the row's own stretch of the outputs, ``found[ey]``
+    # of them; the row in a function of its own: numba compiles a prange body less well
     for ey in numba.prange(n_y):
-        _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
-                     poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
-                     detected, informative, theta_d, log_keep, fa_sensitivity,
-                     n_out, detected_out, log_q_out, fa_out, strongest_out)
+        found[ey] = _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m,
+                                 half_diagonal_m, poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width,
+                                 step, uniform, bin_m, detected, informative, theta_d, log_keep, fa_sensitivity,
+                                 cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _gather_rows(n_x, found, starts, cell_in, n_in, detected_in, log_q_in, fa_in, strongest_in,
+                 cells, n_bins, detected, log_q, fa, strongest):
+    for ey in numba.prange(found.size):
+        for j in range(found[ey]):
+            i, o = ey * n_x + j, starts[ey] + j
+            cells[o], n_bins[o], detected[o] = cell_in[i], n_in[i], detected_in[i]
+            log_q[o], fa[o], strongest[o] = log_q_in[i], fa_in[i], strongest_in[i]
 
 
 @numba.njit(cache=True, nogil=True)
 def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
                  poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
                  detected, informative, theta_d, log_keep, fa_sensitivity,
-                 n_out, detected_out, log_q_out, fa_out, strongest_out):
+                 cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out):
     n_az, n_bins = detected.shape
+    out = ey * n_x
     sx, sy, syaw = scan_pose[0], scan_pose[1], scan_pose[2]
     cy = anchor_y + (ey + y0 + 0.5) * cell_m
     for ex in range(n_x):
@@ -146,36 +240,65 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
         cx = anchor_x + (ex + x0 + 0.5) * cell_m
         if not _within(cx - sx, cy - sy, reach_m):
             continue
-        # bearing from the scan pose, then once more from the pose of the azimuth found
-        a0, _ = _nearest_azimuth(math.atan2(cy - sy, cx - sx) - syaw, sorted_rad, order, half_width, step, uniform)
-        dx, dy = cx - poses[a0, 0], cy - poses[a0, 1]
-        bearing = math.atan2(dy, dx)
-        a, within = _nearest_azimuth(bearing - poses[a0, 2], sorted_rad, order, half_width, step, uniform)
-        if a != a0:
-            dx, dy = cx - poses[a, 0], cy - poses[a, 1]
+        # bearing from the scan pose, then once more from the pose of the azimuth found; the
+        # bearings first by _atan2_near, by libm's atan2 where a decision is too close to call
+        a = -1
+        if uniform:
+            a0 = _sure_uniform_row(_atan2_near(cy - sy, cx - sx) - syaw, sorted_rad[0], step, n_az)
+            if a0 >= 0:
+                a0 = order[a0]
+                dx, dy = cx - poses[a0, 0], cy - poses[a0, 1]
+                bearing = _atan2_near(dy, dx)
+                a = _sure_uniform_row(bearing - poses[a0, 2], sorted_rad[0], step, n_az)
+                if a >= 0:
+                    a = order[a]
+                    if a != a0:
+                        dx, dy = cx - poses[a, 0], cy - poses[a, 1]
+                        bearing = _atan2_near(dy, dx)
+        exact = a < 0
+        within = True
+        if exact:
+            a0, _ = _nearest_azimuth(math.atan2(cy - sy, cx - sx) - syaw, sorted_rad, order, half_width, step,
+                                     uniform)
+            dx, dy = cx - poses[a0, 0], cy - poses[a0, 1]
             bearing = math.atan2(dy, dx)
-        distance = math.hypot(dx, dy)
-        first = np.int64(math.floor(max(distance - half_diagonal_m, 0.0) / bin_m))
+            a, within = _nearest_azimuth(bearing - poses[a0, 2], sorted_rad, order, half_width, step, uniform)
+            if a != a0:
+                dx, dy = cx - poses[a, 0], cy - poses[a, 1]
+                bearing = math.atan2(dy, dx)
+        first, last, distance = _bin_span(dx, dy, half_diagonal_m, bin_m)
         if not within or first >= n_bins:
             continue
-        last = min(np.int64(math.floor((distance + half_diagonal_m) / bin_m)), n_bins - 1)
+        last = min(last, n_bins - 1)
         offset = _wrap(bearing - poses[a, 2] - azimuths_rad[a])
+        if not exact and not _SURE_RAD < abs(offset) < 1.0:
+            exact = True
+            offset = _wrap(math.atan2(dy, dx) - poses[a, 2] - azimuths_rad[a])
         # the neighbouring beam on the side the cell leans to, if the cell reaches past half-way
         r = rank[a]
         if offset >= 0:
             neighbour, gap = order[_wrap_index(r + 1, n_az)], gaps[r]
         else:
             neighbour, gap = order[_wrap_index(r - 1, n_az)], gaps[_wrap_index(r - 1, n_az)]
+        reaches = -1 if exact else _sure_reaches(offset, half_diagonal_m, distance, 0.5 * gap)
+        if reaches < 0:
+            if not exact:
+                offset = _wrap(math.atan2(dy, dx) - poses[a, 2] - azimuths_rad[a])
+            reaches = _reaches(offset, half_diagonal_m, distance, 0.5 * gap, dx, dy)
         c, d, q, f, best, top = _span(a, first, last, n_bins, detected, informative, theta_d, log_keep,
                                       fa_sensitivity)
-        if _reaches(offset, half_diagonal_m, distance, 0.5 * gap):
+        if reaches:
             c2, d2, q2, f2, best2, top2 = _span(neighbour, first, last, n_bins, detected, informative,
                                                 theta_d, log_keep, fa_sensitivity)
             c, d, q, f = c + c2, d + d2, q + q2, f + f2
             if top2 > top:
                 best = best2
-        n_out[cell], detected_out[cell], log_q_out[cell], fa_out[cell] = c, d > 0, q, f
-        strongest_out[cell] = best
+        if c == 0.0:
+            continue
+        cell_out[out], n_out[out], detected_out[out], log_q_out[out], fa_out[out] = cell, np.intp(c), d > 0, q, f
+        strongest_out[out] = best
+        out += 1
+    return out - ey * n_x
 
 
 def cells_crossed(counts, window, scan_pose, reach_m, half_diagonal_m, poses, azimuths_rad, lookup, bin_m, values):
@@ -213,13 +336,20 @@ def cells_crossed(counts, window, scan_pose, reach_m, half_diagonal_m, poses, az
         beam, the nearest beam's on a tie between beams).
     """
     n_cells = window.n_x * window.n_y
-    n = np.zeros(n_cells)
-    detected, strongest = np.empty(n_cells, dtype=np.bool_), np.empty(n_cells, dtype=np.int64)
-    log_q, fa = np.empty(n_cells), np.empty(n_cells)
+    cell_in, n_in = np.empty(n_cells, dtype=np.intp), np.empty(n_cells, dtype=np.intp)
+    detected_in, strongest_in = np.empty(n_cells, dtype=np.bool_), np.empty(n_cells, dtype=np.int64)
+    log_q_in, fa_in = np.empty(n_cells), np.empty(n_cells)
+    found = np.empty(window.n_y, dtype=np.int64)
     _crossed(counts, window.n_x, window.n_y, window.x0, window.y0, float(window.anchor_m[0]),
              float(window.anchor_m[1]), float(window.resolution_m), np.asarray(scan_pose, dtype=float),
              float(reach_m), float(half_diagonal_m), poses, azimuths_rad, lookup.sorted, lookup.order, lookup.rank,
              lookup.gaps, lookup.half_width, float(lookup.step), lookup.uniform, float(bin_m), *values,
-             n, detected, log_q, fa, strongest)
-    cells = np.flatnonzero(n)
-    return cells, n[cells].astype(np.intp), detected[cells], log_q[cells], fa[cells], strongest[cells]
+             cell_in, n_in, detected_in, log_q_in, fa_in, strongest_in, found)
+    starts = np.concatenate([[0], np.cumsum(found)[:-1]]).astype(np.int64)
+    m = int(found.sum())
+    cells, n_bins = np.empty(m, dtype=np.intp), np.empty(m, dtype=np.intp)
+    detected, strongest = np.empty(m, dtype=np.bool_), np.empty(m, dtype=np.int64)
+    log_q, fa = np.empty(m), np.empty(m)
+    _gather_rows(window.n_x, found, starts, cell_in, n_in, detected_in, log_q_in, fa_in, strongest_in,
+                 cells, n_bins, detected, log_q, fa, strongest)
+    return cells, n_bins, detected, log_q, fa, strongest
