@@ -392,9 +392,9 @@ def test_bin_centre_sums_split_between_threads_equal_a_loop_over_the_bins(n_part
     cell[:, 40:43] = -1
     cell[0, 40:43], theta_d[0, 40:43] = 49, -np.inf                 # in the first row only, -inf only
     cells = np.unique(cell[cell >= 0])
-    zero = np.zeros((n_az, n_bins))
-    detected, _, _, strongest = sums_per_cell(cell, cells, n_cells, mask, zero, zero, theta_d, sum_values=False,
-                                              strongest_score=True, n_parts=n_parts)
+    codes, zero = np.zeros((n_az, n_bins), dtype=np.uint8), np.zeros(1)
+    detected, _, _, strongest = sums_per_cell(cell, cells, n_cells, mask, codes, zero, zero, theta_d,
+                                              sum_values=False, strongest_score=True, n_parts=n_parts)
     for i, c in enumerate(cells):
         members = np.flatnonzero(cell.ravel() == c)
         assert detected[i] == mask.ravel()[members].any()

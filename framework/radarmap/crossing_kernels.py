@@ -184,7 +184,7 @@ def _nearest_azimuth(bearing, sorted_rad, order, half_width, step, uniform):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _span(a, first, last, n_bins, detected, informative, theta_d, log_keep, fa_sensitivity):
+def _span(a, first, last, n_bins, detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity):
     c, d, q, f = 0.0, 0.0, 0.0, 0.0
     index, top = first, -np.inf
     for k in range(first, last + 1):
@@ -192,8 +192,9 @@ def _span(a, first, last, n_bins, detected, informative, theta_d, log_keep, fa_s
         if informative[a, k]:
             c += 1.0
             d += detected[a, k]
-            q += log_keep[a, k]
-            f += fa_sensitivity[a, k]
+            code = fa_codes[a, k]
+            q += log_keep[code]
+            f += fa_sensitivity[code]
             score = theta_d[a, k]
         if score > top:
             index, top = k, score
@@ -203,15 +204,15 @@ def _span(a, first, last, n_bins, detected, informative, theta_d, log_keep, fa_s
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _crossed(counts, n_x, n_y, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
              poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
-             detected, informative, theta_d, log_keep, fa_sensitivity,
+             detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity,
              cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out, found):
     # each row's cells go to the start of the row's own stretch of the outputs, ``found[ey]``
     # of them; the row in a function of its own: numba compiles a prange body less well
     for ey in numba.prange(n_y):
         found[ey] = _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m,
                                  half_diagonal_m, poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width,
-                                 step, uniform, bin_m, detected, informative, theta_d, log_keep, fa_sensitivity,
-                                 cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out)
+                                 step, uniform, bin_m, detected, informative, theta_d, fa_codes, log_keep,
+                                 fa_sensitivity, cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -227,7 +228,7 @@ def _gather_rows(n_x, found, starts, cell_in, n_in, detected_in, log_q_in, fa_in
 @numba.njit(cache=True, nogil=True)
 def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
                  poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
-                 detected, informative, theta_d, log_keep, fa_sensitivity,
+                 detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity,
                  cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out):
     n_az, n_bins = detected.shape
     out = ey * n_x
@@ -285,11 +286,11 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
             if not exact:
                 offset = _wrap(math.atan2(dy, dx) - poses[a, 2] - azimuths_rad[a])
             reaches = _reaches(offset, half_diagonal_m, distance, 0.5 * gap, dx, dy)
-        c, d, q, f, best, top = _span(a, first, last, n_bins, detected, informative, theta_d, log_keep,
-                                      fa_sensitivity)
+        c, d, q, f, best, top = _span(a, first, last, n_bins, detected, informative, theta_d, fa_codes,
+                                      log_keep, fa_sensitivity)
         if reaches:
             c2, d2, q2, f2, best2, top2 = _span(neighbour, first, last, n_bins, detected, informative,
-                                                theta_d, log_keep, fa_sensitivity)
+                                                theta_d, fa_codes, log_keep, fa_sensitivity)
             c, d, q, f = c + c2, d + d2, q + q2, f + f2
             if top2 > top:
                 best = best2
@@ -320,9 +321,10 @@ def cells_crossed(counts, window, scan_pose, reach_m, half_diagonal_m, poses, az
     lookup : radarmap.geometry.AzimuthLookup
     bin_m : float
         Range bin size.
-    values : tuple of five ndarrays, shape (n_azimuths, n_bins)
-        The bins' decisions, informative flags, ``theta_d``, ``log(1 - theta_fa)`` and
-        false-alarm sensitivities (broadcast views allowed).
+    values : tuple of six ndarrays
+        The bins' decisions, informative flags, ``theta_d`` and false-alarm codes, shape
+        (n_azimuths, n_bins) (broadcast views allowed), and the codes' tables of
+        ``log(1 - theta_fa)`` and false-alarm sensitivities (``radarmap.projection._BinValues``).
 
     Returns
     -------

@@ -135,7 +135,13 @@ class _Window:
 
 
 class _BinValues:
-    """A scan's per-bin values, broadcast to ``(n_azimuths, n_bins)`` (scalars kept as scalars)."""
+    """A scan's per-bin values, broadcast to ``(n_azimuths, n_bins)`` (scalars kept as scalars).
+
+    The false-alarm terms ``log(1 - theta_fa)`` and ``theta_fa_std / (1 - theta_fa)`` and
+    ``theta_fa_std`` are kept as tables indexed by a code per bin (``fa_codes``), one entry per
+    distinct ``(theta_fa, theta_fa_std)`` of the scan (a few: one per context); where there are
+    too many, the codes are the bins' flat indices into tables of every bin.
+    """
 
     def __init__(self, shape: tuple[int, int], detections: Detections, likelihoods: Likelihoods) -> None:
         self.shape = shape
@@ -143,11 +149,43 @@ class _BinValues:
         self.informative = np.broadcast_to(likelihoods.informative, shape)
         self.theta_d = _squeeze(likelihoods.theta_d, shape)
         self.theta_d_std = _squeeze(likelihoods.theta_d_std, shape)
-        theta_fa_std = _squeeze(likelihoods.theta_fa_std, shape)
-        self.log_keep, self.fa_sensitivity = _false_alarm_terms(_squeeze(likelihoods.theta_fa, shape), theta_fa_std)
+        theta_fa, theta_fa_std = _squeeze(likelihoods.theta_fa, shape), _squeeze(likelihoods.theta_fa_std, shape)
+        self.fa_codes, self.log_keep_table, self.fa_sensitivity_table, self.theta_fa_std_table = \
+            _false_alarm_codes(theta_fa, theta_fa_std)
         self.theta_fa_std = theta_fa_std
+        #: one ``log(1 - theta_fa)`` for all bins; one sensitivity too
+        self.log_keep_scalar = np.ndim(theta_fa) == 0
+        self.fa_sensitivity_scalar = self.log_keep_scalar and np.ndim(theta_fa_std) == 0
         self.per_cell = likelihoods.per_cell
-        self.uniform = all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, self.log_keep, theta_fa_std))
+        self.uniform = (self.log_keep_scalar
+                        and all(np.ndim(v) == 0 for v in (self.theta_d, self.theta_d_std, theta_fa_std)))
+
+    @property
+    def log_keep(self) -> np.ndarray:
+        """``log(1 - theta_fa)`` of every bin (0-d where it is one value)."""
+        return self._decoded(self.log_keep_table, self.log_keep_scalar)
+
+    @property
+    def fa_sensitivity(self) -> np.ndarray:
+        """``theta_fa_std / (1 - theta_fa)`` of every bin (0-d where it is one value)."""
+        return self._decoded(self.fa_sensitivity_table, self.fa_sensitivity_scalar)
+
+    def _decoded(self, table: np.ndarray, scalar: bool) -> np.ndarray:
+        if scalar:
+            return table[0].reshape(())
+        if self.fa_codes.dtype == np.int64:
+            return table.reshape(self.shape)
+        return values_of_codes(self.fa_codes, table)
+
+    def false_alarm_values(self, flat_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``log(1 - theta_fa)`` and ``theta_fa_std`` of the bins at flat (row-major) indices; a
+        value that is one for all bins stays a scalar."""
+        std_scalar = np.ndim(self.theta_fa_std) == 0
+        if self.log_keep_scalar and std_scalar:
+            return self.log_keep, self.theta_fa_std
+        codes = self.fa_codes.reshape(-1)[flat_index]
+        return (self.log_keep if self.log_keep_scalar else self.log_keep_table[codes],
+                self.theta_fa_std if std_scalar else self.theta_fa_std_table[codes])
 
 
 def _squeeze(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -156,29 +194,60 @@ def _squeeze(values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return values.reshape(()) if values.size == 1 else np.broadcast_to(values, shape)
 
 
-def _false_alarm_terms(theta_fa: np.ndarray, theta_fa_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``log(1 - theta_fa)`` and ``theta_fa_std / (1 - theta_fa)`` (the sensitivities of the
-    ``1 - theta_fa`` terms) of every bin, each the shape of its inputs.
+def _false_alarm_codes(theta_fa: np.ndarray,
+                       theta_fa_std: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each bin's code into tables of ``log(1 - theta_fa)``, ``theta_fa_std / (1 - theta_fa)``
+    (the sensitivities of the ``1 - theta_fa`` terms) and ``theta_fa_std``.
 
     A scan's false-alarm likelihoods take a few values (one per context), so numpy's functions
-    run once per distinct pair of values and the bins take theirs: the same numbers as numpy
-    computing every bin, without a logarithm per bin.
+    run once per distinct pair of values: the same numbers as numpy computing every bin, without
+    a logarithm per bin, and a byte per bin to read instead of two floats.
+
+    Parameters
+    ----------
+    theta_fa, theta_fa_std : ndarray, shape () or (n_azimuths, n_bins)
+        As :func:`_squeeze` gives them (broadcast views allowed).
+
+    Returns
+    -------
+    codes : ndarray of uint8, shape (n_azimuths, n_bins) (a broadcast of one code where both
+        inputs are scalars), or of int64: the bins' flat indices where there are more than 64
+        distinct pairs
+    log_keep, sensitivity, std : ndarray of float64, shape (m,)
     """
     def terms(fa, std):
         log_keep = np.log1p(-np.minimum(fa, FA_MAX))
         return log_keep, std / np.exp(log_keep)
 
     if np.ndim(theta_fa) == 0 and np.ndim(theta_fa_std) == 0:
-        return terms(theta_fa, theta_fa_std)
+        log_keep, sensitivity = terms(theta_fa, theta_fa_std)
+        return (np.zeros((1, 1), dtype=np.uint8), log_keep.reshape(1), sensitivity.reshape(1),
+                np.reshape(theta_fa_std, 1).astype(float))
     shape = np.broadcast_shapes(theta_fa.shape, theta_fa_std.shape)
     fa, std = np.broadcast_to(theta_fa, shape), np.broadcast_to(theta_fa_std, shape)
     found = distinct_pairs(fa, std)
     if found is None:
-        return terms(theta_fa, theta_fa_std)
+        log_keep, sensitivity = terms(fa, std)
+        return (np.arange(fa.size, dtype=np.int64).reshape(shape), np.ascontiguousarray(log_keep).reshape(-1),
+                np.ascontiguousarray(sensitivity).reshape(-1), np.ascontiguousarray(std).reshape(-1))
     codes, first_at = found
     log_keep, sensitivity = terms(fa.flat[first_at], std.flat[first_at])
-    return (log_keep[0].reshape(()) if np.ndim(theta_fa) == 0 else values_of_codes(codes, log_keep),
-            values_of_codes(codes, sensitivity))
+    return codes, log_keep, sensitivity, std.flat[first_at]
+
+
+def _false_alarm_terms(theta_fa: np.ndarray, theta_fa_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``log(1 - theta_fa)`` and ``theta_fa_std / (1 - theta_fa)`` of every bin from
+    :func:`_false_alarm_codes`, each the shape of its inputs (0-d where they are)."""
+    codes, log_keep, sensitivity, _ = _false_alarm_codes(theta_fa, theta_fa_std)
+    shape = np.broadcast_shapes(np.shape(theta_fa), np.shape(theta_fa_std))
+
+    def decoded(table, scalar):
+        if scalar:
+            return table[0].reshape(())
+        return table.reshape(shape) if codes.dtype == np.int64 else values_of_codes(codes, table)
+
+    return (decoded(log_keep, np.ndim(theta_fa) == 0),
+            decoded(sensitivity, np.ndim(theta_fa) == 0 and np.ndim(theta_fa_std) == 0))
 
 
 def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
@@ -231,21 +300,21 @@ def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, windo
     cells = np.flatnonzero(counts)
     n_bins = counts[cells]
     shape = bins.shape
-    scalar_sums = np.ndim(bins.log_keep) == 0 and np.ndim(bins.fa_sensitivity) == 0
+    scalar_sums = bins.fa_sensitivity_scalar
     detected, log_q, fa_sensitivity, strongest = sums_per_cell(
-        cell, cells, counts.size, bins.mask, np.broadcast_to(bins.log_keep, shape),
-        np.broadcast_to(bins.fa_sensitivity, shape), np.broadcast_to(bins.theta_d, shape),
+        cell, cells, counts.size, bins.mask, np.broadcast_to(bins.fa_codes, shape), bins.log_keep_table,
+        bins.fa_sensitivity_table, np.broadcast_to(bins.theta_d, shape),
         sum_values=not scalar_sums, strongest_score=not bins.uniform)
-    if np.ndim(bins.log_keep) == 0:
+    if bins.log_keep_scalar:
         log_q = n_bins * bins.log_keep
-    if np.ndim(bins.fa_sensitivity) == 0:
+    if bins.fa_sensitivity_scalar:
         fa_sensitivity = n_bins * bins.fa_sensitivity
     if bins.uniform:
         theta_d, theta_d_std, log_keep, fa_std = bins.theta_d, bins.theta_d_std, bins.log_keep, bins.theta_fa_std
     else:
         # the strongest bin of each cell: highest theta_d (the last of equals)
         theta_d, theta_d_std = _value(bins.theta_d, strongest), _value(bins.theta_d_std, strongest)
-        log_keep, fa_std = _value(bins.log_keep, strongest), _value(bins.theta_fa_std, strongest)
+        log_keep, fa_std = bins.false_alarm_values(strongest)
     aggregated = _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_std, log_keep,
                             bins.per_cell, fa_std)
     if index_bins:
@@ -261,13 +330,13 @@ def _cells_crossed_by_beams(scan: Scan, poses: np.ndarray, counts: np.ndarray, b
     half_diagonal = window.resolution_m * np.sqrt(0.5)
     spread = float(np.max(np.hypot(poses[:, 0] - scan.pose.x_m, poses[:, 1] - scan.pose.y_m)))
     reach = scan.n_bins * scan.resolution_m + spread + half_diagonal
-    values = tuple(np.broadcast_to(v, bins.shape) for v in (bins.mask, bins.informative, bins.theta_d, bins.log_keep,
-                                                            bins.fa_sensitivity))
+    values = (*(np.broadcast_to(v, bins.shape) for v in (bins.mask, bins.informative, bins.theta_d, bins.fa_codes)),
+              bins.log_keep_table, bins.fa_sensitivity_table)
     cells, n_bins, detected, log_q, fa_sensitivity, strongest = cells_crossed(
         counts, window, scan.pose.as_array(), reach, half_diagonal, poses, scan.azimuths_rad,
         AzimuthLookup(scan.azimuths_rad), scan.resolution_m, values)
     if cells.size == 0:
         return None
+    log_keep, fa_std = bins.false_alarm_values(strongest)
     return _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, _value(bins.theta_d, strongest),
-                      _value(bins.theta_d_std, strongest), _value(bins.log_keep, strongest), bins.per_cell,
-                      _value(bins.theta_fa_std, strongest))
+                      _value(bins.theta_d_std, strongest), log_keep, bins.per_cell, fa_std)

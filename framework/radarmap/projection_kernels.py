@@ -41,7 +41,7 @@ def _count(cell, counts):
 
 
 @numba.njit(cache=True, nogil=True)
-def _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score, rows,
+def _accumulate(cell, slot, mask, fa_codes, log_keep, fa_sensitivity, theta_d, sum_values, strongest_score, rows,
                 detected, log_q, fa, best, strongest):
     # a beam's consecutive bins often share a cell: its sums stay in registers over the run
     # (the same additions in the same order as going through memory), written back at its end
@@ -64,8 +64,9 @@ def _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values,
                     q, f = log_q[s], fa[s]
             hit |= mask[a, k]
             if sum_values:
-                q += log_keep[a, k]
-                f += fa_sensitivity[a, k]
+                code = fa_codes[a, k]
+                q += log_keep[code]
+                f += fa_sensitivity[code]
             if strongest_score:
                 score = theta_d[a, k]
                 if score >= top:
@@ -81,10 +82,10 @@ def _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, sum_values,
 def _accumulate_parts(cell, slot, mask, theta_d, strongest_score, bounds, detected, best, strongest):
     # part t takes the rows bounds[t]:bounds[t + 1] into its own row of the outputs (no sums:
     # the sums' arrays are never touched)
-    unused = np.zeros((1, 1))
+    no_codes, unused = np.zeros((1, 1), dtype=np.uint8), np.zeros(1)
     for t in numba.prange(bounds.size - 1):
-        _accumulate(cell, slot, mask, unused, unused, theta_d, False, strongest_score, bounds[t:t + 2],
-                    detected[t], unused[0], unused[0], best[t], strongest[t])
+        _accumulate(cell, slot, mask, no_codes, unused, unused, theta_d, False, strongest_score, bounds[t:t + 2],
+                    detected[t], unused, unused, best[t], strongest[t])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -142,8 +143,8 @@ def _slots(cells: np.ndarray, n_cells: int, dtype: type) -> np.ndarray:
     return slot
 
 
-def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d, *, sum_values, strongest_score,
-                  n_parts=None):
+def sums_per_cell(cell, cells, n_cells, mask, fa_codes, log_keep, fa_sensitivity, theta_d, *, sum_values,
+                  strongest_score, n_parts=None):
     """Per occupied cell: any detection, the sums of ``log_keep`` and ``fa_sensitivity`` over its
     bins, and its strongest bin.
 
@@ -155,8 +156,10 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
         The occupied window cells, ascending.
     n_cells : int
         Cells of the window.
-    mask, log_keep, fa_sensitivity, theta_d : ndarray, shape (n_azimuths, n_bins)
-        Per-bin values (broadcast views allowed).
+    mask, fa_codes, theta_d : ndarray, shape (n_azimuths, n_bins)
+        Per-bin decisions, false-alarm codes and ``theta_d`` (broadcast views allowed).
+    log_keep, fa_sensitivity : ndarray of float64, shape (n_codes,)
+        The false-alarm terms of each code.
     sum_values, strongest_score : bool
         Whether to sum the two false-alarm terms, and to find the strongest bins.
     n_parts : int or None
@@ -176,7 +179,7 @@ def sums_per_cell(cell, cells, n_cells, mask, log_keep, fa_sensitivity, theta_d,
         detected = np.zeros(m, dtype=np.bool_)
         log_q, fa = np.zeros(m), np.zeros(m)
         best, strongest = np.full(m, -np.inf), np.zeros(m, dtype=np.int64)
-        _accumulate(cell, slot, mask, log_keep, fa_sensitivity, theta_d, True, strongest_score,
+        _accumulate(cell, slot, mask, fa_codes, log_keep, fa_sensitivity, theta_d, True, strongest_score,
                     np.array([0, n_az]), detected, log_q, fa, best, strongest)
         return detected, log_q, fa, strongest
     # without sums, any detection and the last strongest bin do not depend on the order of the
