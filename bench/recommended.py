@@ -7,8 +7,8 @@ Runs ``configs/recommended.yaml`` on the real Oxford scans in ../shared/data/rea
 ``--scan`` (so that the contexts' rates have been learned; the script stops with a message where
 the scans are absent), then times with 1 and 2 threads (median of ``--repeats``):
 
-- the projection's false-alarm terms (``log(1 - theta_fa)`` and its sensitivity, per bin), once
-  per distinct pair of rate and spread, against numpy per bin;
+- the projection's false-alarm terms (``log(1 - theta_fa)`` and its sensitivity): a code per bin
+  into tables with one entry per distinct pair of rate and spread, against numpy per bin;
 - the count of each context's bins in cells the map believes empty, against the numpy count
   (``tests/reference/likelihoods.py``);
 - Beta draws of the clear context's ``theta_fa`` with Marsaglia and Tsang's squeeze, against the
@@ -28,7 +28,7 @@ from baselines import OXFORD, THREADS, median_ms, oxford_scan_arguments, per_thr
 
 import radarmap
 from radarmap.pipeline import build_pipeline
-from radarmap.projection import FA_MAX, _false_alarm_terms, _squeeze, project_to_grid
+from radarmap.projection import FA_MAX, _false_alarm_codes, _squeeze, project_to_grid
 from radarmap_plugins.filters.streams import draws
 from radarmap_plugins.likelihoods.contexts import context_of_bins, count_false_alarms
 
@@ -56,8 +56,8 @@ def pass_rows(scan_index: int, repeats: int) -> list[tuple[str, list[float], str
         log_keep = np.log1p(-np.minimum(theta_fa, FA_MAX))
         return log_keep, theta_fa_std / np.exp(log_keep)
 
-    rows = [("false-alarm terms, once per distinct pair", per_thread(lambda: _false_alarm_terms(theta_fa, theta_fa_std),
-                                                                    repeats),
+    rows = [("false-alarm terms, codes into per-pair tables",
+             per_thread(lambda: _false_alarm_codes(theta_fa, theta_fa_std), repeats),
              "numpy per bin", median_ms(per_bin, repeats))]
 
     power = p.noise_model.whiten(step.scan.power, step.scan.ranges_m)
