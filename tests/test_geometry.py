@@ -438,6 +438,32 @@ def test_the_near_bearing_is_within_its_bound_everywhere():
     assert error.max() <= ATAN2_NEAR_RAD, error.max()
     assert error.max() > ATAN2_NEAR_RAD / 10                      # the bound is the fit's, not loose
     assert np.isnan(_atan2_near(0.0, 0.0)) and np.isnan(_atan2_near(-0.0, -0.0))
+    assert np.isnan(_atan2_near(np.nan, 1.0)) and np.isnan(_atan2_near(1.0, np.nan))
+
+
+def test_the_crossed_cell_pass_at_a_yaw_of_2_to_the_34_equals_numpy():
+    """A yaw so large that subtracting it rounds to 2e-6 rad: the near bearings must not be
+    used (their margin would not hold), and the exact path gives numpy's cells."""
+    from reference.projection import cells_crossed_by_beams_reference
+
+    from radarmap.grid import BlockStore
+    from radarmap.projection import _BinValues, _cells_crossed_by_beams, _cells_of_bin_centres, _Window
+
+    rng = np.random.default_rng(0)
+    shape = (3600, 80)
+    lik = Likelihoods(np.round(rng.uniform(0.2, 0.9, shape), 2), np.array(0.0), np.array(1e-3), np.array(0.0),
+                      np.ones(1, bool))
+    mask = rng.random(shape) < 0.1
+    bins = _BinValues(shape, detections(mask), lik)
+    # with the near bearings these three yaws gave a cell another strongest bin or decision
+    for yaw in (2.0 ** 34 + 0.37, 2.0 ** 34 + 7 * 0.37, 2.0 ** 34 + 12 * 0.37):
+        scan = make_scan(np.ones(shape), resolution_m=0.5, pose=Pose2D(0.1, 0.2, yaw))
+        poses = scan.poses_per_azimuth()
+        window = _Window.of(scan, poses, BlockStore(GridSpec(resolution_m=0.25)))
+        counts = _cells_of_bin_centres(scan, poses, bins, window)[1]
+        got = _cells_crossed_by_beams(scan, poses, counts, bins, window)
+        assert got.cells.size > 1000
+        assert_same_measurements(got, cells_crossed_by_beams_reference(scan, poses, counts, bins, window))
 
 
 def test_decisions_from_a_near_bearing_are_the_exact_ones_or_none():
@@ -489,8 +515,13 @@ def test_bin_spans_by_square_root_are_those_by_hypot():
     distance = np.where(rng.random(k.size) < 0.5, k * bin_m + half_diagonal, k * bin_m - half_diagonal)
     distance = distance * (1.0 + rng.integers(-4, 5, k.size) * 2.0 ** -52)
     angle = rng.uniform(-np.pi, np.pi, k.size)
-    for d, a in zip(np.concatenate([distance, rng.uniform(0.0, 170.0, 5000)]),
-                    np.concatenate([angle, rng.uniform(-np.pi, np.pi, 5000)])):
+    cases = [(d, a, bin_m) for d, a in zip(np.concatenate([distance, rng.uniform(0.0, 170.0, 5000)]),
+                                           np.concatenate([angle, rng.uniform(-np.pi, np.pi, 5000)]))]
+    # and quotients of millions of bins (tiny bins), where a fixed margin would not hold
+    tiny = 1.2336765239467071e-06
+    k = rng.integers(2 ** 20, 2 ** 25, 5000)
+    cases += [(kk * tiny + half_diagonal, a, tiny) for kk, a in zip(k, rng.uniform(-np.pi, np.pi, k.size))]
+    for d, a, bin_m in cases:
         dx, dy = d * np.cos(a), d * np.sin(a)
         first, last, _ = _bin_span(dx, dy, half_diagonal, bin_m)
         d_exact = float(np.hypot(dx, dy))           # libm's, as numba's and the numpy reference's (not CPython's own)

@@ -88,13 +88,15 @@ def _reaches(offset, half_diagonal_m, distance, half_gap, dx, dy):
 def _bin_span(dx, dy, half_diagonal_m, bin_m):
     """``floor(max(d - h, 0) / bin_m)``, ``floor((d + h) / bin_m)`` and ``d`` for the distance
     ``d = hypot(dx, dy)``: from the square root of the sum of squares (within a few units in the
-    last place of ``hypot``) where both quotients are farther than 1e-9 from an integer, else
-    from ``hypot`` itself. The floors are ``hypot``'s either way."""
+    last place of ``hypot``) where both quotients are farther from an integer than 1e-9 and
+    4e-15 of themselves, else from ``hypot`` itself. The floors are ``hypot``'s either way."""
     distance = math.sqrt(dx * dx + dy * dy)
     near = max(distance - half_diagonal_m, 0.0) / bin_m
     far = (distance + half_diagonal_m) / bin_m
     first, last = math.floor(near), math.floor(far)
-    if ((near == 0.0 or 1e-9 < near - first < 1.0 - 1e-9) and 1e-9 < far - last < 1.0 - 1e-9):
+    # the two distances differ by a few units in the last place: at most ~1e-15 of the quotients
+    margin = 1e-9 + 4e-15 * far
+    if ((near == 0.0 or margin < near - first < 1.0 - margin) and margin < far - last < 1.0 - margin):
         return np.int64(first), np.int64(last), distance
     distance = math.hypot(dx, dy)
     return (np.int64(math.floor(max(distance - half_diagonal_m, 0.0) / bin_m)),
@@ -105,6 +107,9 @@ def _bin_span(dx, dy, half_diagonal_m, bin_m):
 #: and the margin by which a decision taken from it must clear its boundary to stand.
 ATAN2_NEAR_RAD = 1e-7
 _SURE_RAD = 1e-6
+#: Near bearings only where every yaw and azimuth is below this (their spacing of floats,
+#: 2.3e-10 rad, then keeps the subtractions' rounding far inside the margin)
+NEAR_ANGLES_BELOW_RAD = 2.0 ** 20
 # atan(t) / t as a polynomial in t^2 on [0, 1]: a Chebyshev least-squares fit of degree 7
 _ATAN = (0.9999999581994904, -0.3333230282729243, 0.19973681152878803, -0.14040136836816527,
          0.09967915929861605, -0.060218991621391146, 0.024756665611357573, -0.0048311311869978)
@@ -112,11 +117,12 @@ _ATAN = (0.9999999581994904, -0.3333230282729243, 0.19973681152878803, -0.140401
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _atan2_near(y, x):
-    """``atan2(y, x)`` to within :data:`ATAN2_NEAR_RAD` (NaN at the origin), cheaper than libm's:
-    for decisions taken only where they clear their boundaries by more."""
+    """``atan2(y, x)`` to within :data:`ATAN2_NEAR_RAD` (NaN at the origin, for a NaN argument
+    and for two infinite ones), cheaper than libm's: for decisions taken only where they clear
+    their boundaries by more."""
     ax, ay = abs(x), abs(y)
     big = max(ax, ay)
-    if not big > 0.0:
+    if not big > 0.0 or math.isnan(x) or math.isnan(y):
         return math.nan
     t = min(ax, ay) / big
     u = t * t
@@ -204,7 +210,7 @@ def _span(a, first, last, n_bins, detected, informative, theta_d, fa_codes, log_
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _crossed(counts, n_x, n_y, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
              poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
-             detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity,
+             detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity, near_bearings,
              cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out, found):
     # each row's cells go to the start of the row's own stretch of the outputs, ``found[ey]``
     # of them; the row in a function of its own: numba compiles a prange body less well
@@ -212,7 +218,8 @@ def _crossed(counts, n_x, n_y, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, re
         found[ey] = _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m,
                                  half_diagonal_m, poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width,
                                  step, uniform, bin_m, detected, informative, theta_d, fa_codes, log_keep,
-                                 fa_sensitivity, cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out)
+                                 fa_sensitivity, near_bearings, cell_out, n_out, detected_out, log_q_out, fa_out,
+                                 strongest_out)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -228,7 +235,7 @@ def _gather_rows(n_x, found, starts, cell_in, n_in, detected_in, log_q_in, fa_in
 @numba.njit(cache=True, nogil=True)
 def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose, reach_m, half_diagonal_m,
                  poses, azimuths_rad, sorted_rad, order, rank, gaps, half_width, step, uniform, bin_m,
-                 detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity,
+                 detected, informative, theta_d, fa_codes, log_keep, fa_sensitivity, near_bearings,
                  cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out):
     n_az, n_bins = detected.shape
     out = ey * n_x
@@ -244,7 +251,7 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
         # bearing from the scan pose, then once more from the pose of the azimuth found; the
         # bearings first by _atan2_near, by libm's atan2 where a decision is too close to call
         a = -1
-        if uniform:
+        if near_bearings:
             a0 = _sure_uniform_row(_atan2_near(cy - sy, cx - sx) - syaw, sorted_rad[0], step, n_az)
             if a0 >= 0:
                 a0 = order[a0]
@@ -342,11 +349,14 @@ def cells_crossed(counts, window, scan_pose, reach_m, half_diagonal_m, poses, az
     detected_in, strongest_in = np.empty(n_cells, dtype=np.bool_), np.empty(n_cells, dtype=np.int64)
     log_q_in, fa_in = np.empty(n_cells), np.empty(n_cells)
     found = np.empty(window.n_y, dtype=np.int64)
+    # near bearings for uniform azimuths, and angles whose subtraction rounds far below the margin
+    angles = np.abs(np.concatenate([poses[:, 2], azimuths_rad, np.asarray(scan_pose, dtype=float)[2:3]]))
+    near_bearings = bool(lookup.uniform and np.all(angles < NEAR_ANGLES_BELOW_RAD))
     _crossed(counts, window.n_x, window.n_y, window.x0, window.y0, float(window.anchor_m[0]),
              float(window.anchor_m[1]), float(window.resolution_m), np.asarray(scan_pose, dtype=float),
              float(reach_m), float(half_diagonal_m), poses, azimuths_rad, lookup.sorted, lookup.order, lookup.rank,
              lookup.gaps, lookup.half_width, float(lookup.step), lookup.uniform, float(bin_m), *values,
-             cell_in, n_in, detected_in, log_q_in, fa_in, strongest_in, found)
+             near_bearings, cell_in, n_in, detected_in, log_q_in, fa_in, strongest_in, found)
     starts = np.concatenate([[0], np.cumsum(found)[:-1]]).astype(np.int64)
     m = int(found.sum())
     cells, n_bins = np.empty(m, dtype=np.intp), np.empty(m, dtype=np.intp)

@@ -162,12 +162,14 @@ class _BinValues:
 
     @property
     def log_keep(self) -> np.ndarray:
-        """``log(1 - theta_fa)`` of every bin (0-d where it is one value)."""
+        """``log(1 - theta_fa)`` of every bin (0-d where it is one value), decoded at every
+        access (for the numpy reference; the passes read the codes)."""
         return self._decoded(self.log_keep_table, self.log_keep_scalar)
 
     @property
     def fa_sensitivity(self) -> np.ndarray:
-        """``theta_fa_std / (1 - theta_fa)`` of every bin (0-d where it is one value)."""
+        """``theta_fa_std / (1 - theta_fa)`` of every bin (0-d where it is one value), decoded at
+        every access."""
         return self._decoded(self.fa_sensitivity_table, self.fa_sensitivity_scalar)
 
     def _decoded(self, table: np.ndarray, scalar: bool) -> np.ndarray:
@@ -222,7 +224,7 @@ def _false_alarm_codes(theta_fa: np.ndarray,
     if np.ndim(theta_fa) == 0 and np.ndim(theta_fa_std) == 0:
         log_keep, sensitivity = terms(theta_fa, theta_fa_std)
         return (np.zeros((1, 1), dtype=np.uint8), log_keep.reshape(1), sensitivity.reshape(1),
-                np.reshape(theta_fa_std, 1).astype(float))
+                np.reshape(theta_fa_std, 1))
     shape = np.broadcast_shapes(theta_fa.shape, theta_fa_std.shape)
     fa, std = np.broadcast_to(theta_fa, shape), np.broadcast_to(theta_fa_std, shape)
     found = distinct_pairs(fa, std)
