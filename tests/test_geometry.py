@@ -484,7 +484,7 @@ def test_decisions_from_a_near_bearing_are_the_exact_ones_or_none():
     near = exact + rng.uniform(-ATAN2_NEAR_RAD, ATAN2_NEAR_RAD, exact.size)
     decided = 0
     for b, b_near in zip(exact, near):
-        row = _sure_uniform_row(b_near, lookup.sorted[0], lookup.step, n)
+        row = _sure_uniform_row(b_near, lookup.sorted[0], 1.0 / lookup.step, n)
         if row >= 0:
             decided += 1
             assert lookup.order[row] == _nearest_azimuth(b, lookup.sorted, lookup.order, lookup.half_width,
@@ -523,7 +523,7 @@ def test_bin_spans_by_square_root_are_those_by_hypot():
     cases += [(kk * tiny + half_diagonal, a, tiny) for kk, a in zip(k, rng.uniform(-np.pi, np.pi, k.size))]
     for d, a, bin_m in cases:
         dx, dy = d * np.cos(a), d * np.sin(a)
-        first, last, _ = _bin_span(dx, dy, half_diagonal, bin_m)
+        first, last, _ = _bin_span(dx, dy, half_diagonal, bin_m, 1.0 / bin_m)
         d_exact = float(np.hypot(dx, dy))           # libm's, as numba's and the numpy reference's (not CPython's own)
         assert (first, last) == (math.floor(max(d_exact - half_diagonal, 0.0) / bin_m),
                                  math.floor((d_exact + half_diagonal) / bin_m))

@@ -85,14 +85,15 @@ def _reaches(offset, half_diagonal_m, distance, half_gap, dx, dy):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _bin_span(dx, dy, half_diagonal_m, bin_m):
+def _bin_span(dx, dy, half_diagonal_m, bin_m, per_bin):
     """``floor(max(d - h, 0) / bin_m)``, ``floor((d + h) / bin_m)`` and ``d`` for the distance
     ``d = hypot(dx, dy)``: from the square root of the sum of squares (within a few units in the
-    last place of ``hypot``) where both quotients are farther from an integer than 1e-9 and
-    4e-15 of themselves, else from ``hypot`` itself. The floors are ``hypot``'s either way."""
+    last place of ``hypot``) times ``per_bin = 1 / bin_m`` where both quotients are farther from
+    an integer than 1e-9 and 4e-15 of themselves, else from ``hypot`` and the division. The
+    floors are those of ``hypot`` and the division either way."""
     distance = math.sqrt(dx * dx + dy * dy)
-    near = max(distance - half_diagonal_m, 0.0) / bin_m
-    far = (distance + half_diagonal_m) / bin_m
+    near = max(distance - half_diagonal_m, 0.0) * per_bin
+    far = (distance + half_diagonal_m) * per_bin
     first, last = math.floor(near), math.floor(far)
     # the two distances differ by a few units in the last place: at most ~1e-15 of the quotients
     margin = 1e-9 + 4e-15 * far
@@ -137,16 +138,17 @@ def _atan2_near(y, x):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _sure_uniform_row(bearing, first_rad, step, n):
+def _sure_uniform_row(bearing, first_rad, per_step, n):
     """The position (in the lookup's sorted order) of the uniform azimuth nearest ``bearing``,
     as :func:`_nearest_azimuth` finds it from the exact bearing, given ``bearing`` within
-    :data:`ATAN2_NEAR_RAD` of that; -1 where that margin could change it."""
+    :data:`ATAN2_NEAR_RAD` of that (``per_step``: one over the azimuth step); -1 where that
+    margin could change it."""
     b = _mod(bearing, TWO_PI)
     if not _SURE_RAD < b < TWO_PI - _SURE_RAD:
         return -1
-    u = (b - first_rad) / step
+    u = (b - first_rad) * per_step
     k = np.rint(u)
-    if not abs(u - k) < 0.5 - _SURE_RAD / step:
+    if not abs(u - k) < 0.5 - _SURE_RAD * per_step:
         return -1
     return _wrap_index(np.int64(k), n)
 
@@ -239,6 +241,7 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
                  cell_out, n_out, detected_out, log_q_out, fa_out, strongest_out):
     n_az, n_bins = detected.shape
     out = ey * n_x
+    per_step, per_bin = 1.0 / step, 1.0 / bin_m
     sx, sy, syaw = scan_pose[0], scan_pose[1], scan_pose[2]
     cy = anchor_y + (ey + y0 + 0.5) * cell_m
     for ex in range(n_x):
@@ -252,12 +255,12 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
         # bearings first by _atan2_near, by libm's atan2 where a decision is too close to call
         a = -1
         if near_bearings:
-            a0 = _sure_uniform_row(_atan2_near(cy - sy, cx - sx) - syaw, sorted_rad[0], step, n_az)
+            a0 = _sure_uniform_row(_atan2_near(cy - sy, cx - sx) - syaw, sorted_rad[0], per_step, n_az)
             if a0 >= 0:
                 a0 = order[a0]
                 dx, dy = cx - poses[a0, 0], cy - poses[a0, 1]
                 bearing = _atan2_near(dy, dx)
-                a = _sure_uniform_row(bearing - poses[a0, 2], sorted_rad[0], step, n_az)
+                a = _sure_uniform_row(bearing - poses[a0, 2], sorted_rad[0], per_step, n_az)
                 if a >= 0:
                     a = order[a]
                     if a != a0:
@@ -274,7 +277,7 @@ def _crossed_row(ey, counts, n_x, x0, y0, anchor_x, anchor_y, cell_m, scan_pose,
             if a != a0:
                 dx, dy = cx - poses[a, 0], cy - poses[a, 1]
                 bearing = math.atan2(dy, dx)
-        first, last, distance = _bin_span(dx, dy, half_diagonal_m, bin_m)
+        first, last, distance = _bin_span(dx, dy, half_diagonal_m, bin_m, per_bin)
         if not within or first >= n_bins:
             continue
         last = min(last, n_bins - 1)
