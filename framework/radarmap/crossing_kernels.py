@@ -95,7 +95,8 @@ def _bin_span(dx, dy, half_diagonal_m, bin_m, per_bin):
     near = max(distance - half_diagonal_m, 0.0) * per_bin
     far = (distance + half_diagonal_m) * per_bin
     first, last = math.floor(near), math.floor(far)
-    # the two distances differ by a few units in the last place: at most ~1e-15 of the quotients
+    # the two distances, and a product for a quotient, differ by a few units in the last place:
+    # at most ~1e-15 of the quotients
     margin = 1e-9 + 4e-15 * far
     if ((near == 0.0 or margin < near - first < 1.0 - margin) and margin < far - last < 1.0 - margin):
         return np.int64(first), np.int64(last), distance
