@@ -23,12 +23,21 @@ def matrix(p) -> np.ndarray:
     return Pose2D(*p).as_matrix()
 
 
+def assert_same_pose(got, expected, atol=1e-9):
+    """Positions within ``atol``, headings within ``atol`` of each other on the circle (a yaw of
+    pi and one of -pi are one heading; the matrix's atan2 and a wrapped sum may pick either)."""
+    got, expected = np.asarray(got, dtype=float), np.asarray(expected, dtype=float)
+    np.testing.assert_allclose(got[:2], expected[:2], atol=atol)
+    turn = (got[2] - expected[2] + np.pi) % (2 * np.pi) - np.pi
+    assert abs(turn) <= atol, (got, expected)
+
+
 @given(poses, poses)
 def test_compose_and_inverse_match_matrix_products(a, b):
-    np.testing.assert_allclose(Pose2D.from_matrix(matrix(a) @ matrix(b)).as_array(), compose(a, b), atol=1e-9)
-    np.testing.assert_allclose(Pose2D.from_matrix(np.linalg.inv(matrix(a))).as_array(), inverse(a), atol=1e-9)
-    np.testing.assert_allclose(Pose2D(*a).compose(Pose2D(*b)).as_array(), compose(a, b), atol=1e-9)
-    np.testing.assert_allclose(Pose2D(*a).inverse().as_array(), inverse(a), atol=1e-9)
+    assert_same_pose(Pose2D.from_matrix(matrix(a) @ matrix(b)).as_array(), compose(a, b))
+    assert_same_pose(Pose2D.from_matrix(np.linalg.inv(matrix(a))).as_array(), inverse(a))
+    assert_same_pose(Pose2D(*a).compose(Pose2D(*b)).as_array(), compose(a, b))
+    assert_same_pose(Pose2D(*a).inverse().as_array(), inverse(a))
 
 
 @given(poses)
@@ -119,7 +128,8 @@ def nearest_bin(point, pose, azimuths, resolution):
 def test_a_point_target_anywhere_is_detected_in_its_cell_or_next_to_it(r, bearing, yaw, position):
     """Oxford geometry: 0.9 degree beams, 4.32 cm bins, 0.5 m cells. The target's own cell
     detects it, unless that cell holds bin centres but not the target's; then the cell holding
-    the target bin's centre, next to it, does."""
+    the target bin's centre does: next to it, or (beyond 64 m, where half the beams' gap is wider
+    than a cell) as many cells away as that gap and half a bin reach."""
     n_az, n_bins, resolution, cell_m = 400, 3768, 0.0432, 0.5
     azimuths = -2 * np.pi * (np.arange(n_az) + 0.5) / n_az
     pose = Pose2D(position[0], position[1], yaw)
@@ -144,7 +154,9 @@ def test_a_point_target_anywhere_is_detected_in_its_cell_or_next_to_it(r, bearin
         assert m.n_bins[m.cells == own].item() >= 1 and holder != own     # the own cell has bins of its own
         oy, ox = divmod(holder, n_x)
         ty, tx = divmod(own, n_x)
-        assert max(abs(ox - tx), abs(oy - ty)) == 1
+        # the target lies within half a gap across and half a bin along of the bin's centre
+        reach_m = math.hypot(r * math.pi / n_az, resolution / 2)
+        assert 1 <= max(abs(ox - tx), abs(oy - ty)) <= 1 + math.floor(reach_m / cell_m)
 
 
 def brute_force_cells(scan, mask, theta_d, theta_fa, grid):
@@ -535,7 +547,7 @@ FA_TERM_CASES = ["contexts", "constant rate, per-bin spread", "per-bin rate, con
 
 @pytest.mark.parametrize("case", FA_TERM_CASES)
 def test_false_alarm_terms_once_per_distinct_pair_equal_numpy_per_bin(case):
-    from radarmap.projection import FA_MAX, _false_alarm_terms, _squeeze
+    from radarmap.projection import FA_MAX, _decoded, _false_alarm_codes, _squeeze
 
     rng = np.random.default_rng(FA_TERM_CASES.index(case))
     shape = (60, 500)
@@ -550,7 +562,13 @@ def test_false_alarm_terms_once_per_distinct_pair_equal_numpy_per_bin(case):
         "signed zeros and NaN": (np.array([0.0, -0.0, np.nan, 1.0, 0.3])[codes % 5], np.array(1e-3)),
     }[case]
     theta_fa, theta_fa_std = _squeeze(theta_fa, shape), _squeeze(theta_fa_std, shape)
-    log_keep, sensitivity = _false_alarm_terms(theta_fa, theta_fa_std)
+    codes, log_keep_table, sensitivity_table, std_table = _false_alarm_codes(theta_fa, theta_fa_std)
+    one_rate, one_std = np.ndim(theta_fa) == 0, np.ndim(theta_fa_std) == 0
+    log_keep = _decoded(codes, log_keep_table, one_rate, shape)
+    sensitivity = _decoded(codes, sensitivity_table, one_rate and one_std, shape)
+    if not one_std:                     # the spread of every bin read back through its code
+        np.testing.assert_array_equal(_decoded(codes, std_table, False, shape).view(np.uint64),
+                                      np.asarray(theta_fa_std).view(np.uint64))
     expected_log_keep = np.log1p(-np.minimum(theta_fa, FA_MAX))
     expected_sensitivity = theta_fa_std / np.exp(expected_log_keep)
     assert np.shape(log_keep) == np.shape(expected_log_keep)

@@ -69,16 +69,26 @@ def _within(dx, dy, limit):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _reaches(offset, half_diagonal_m, distance, half_gap, dx, dy):
-    """``|offset| + asin(min(h / max(d, h), 1)) > half_gap`` with ``d = hypot(dx, dy)``, the
-    arcsine only where its bounds ``z <= asin(z) <= z / sqrt(1 - z^2)`` leave the answer open;
-    ``distance`` may be ``d`` to within a few units in the last place (the bounds' margins hold
-    for both), and is computed again by ``hypot`` where they do not decide."""
+def _arcsine_bounds(offset, half_diagonal_m, distance):
+    """``z = min(h / max(d, h), 1)`` and bounds on ``|offset| + asin(z)`` from
+    ``z <= asin(z) <= z + z^3 / (2 sqrt(1 - z^2))`` (with 1 % to spare; for z < 1/2)."""
     z = min(half_diagonal_m / max(distance, half_diagonal_m), 1.0)
     lower = abs(offset) + z
+    if not z < 0.5:
+        return z, lower, np.inf
+    return z, lower, lower + z * z * z / (2.0 * math.sqrt(1.0 - z * z)) * 1.01
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _reaches(offset, half_diagonal_m, distance, half_gap, dx, dy):
+    """``|offset| + asin(min(h / max(d, h), 1)) > half_gap`` with ``d = hypot(dx, dy)``, the
+    arcsine only where :func:`_arcsine_bounds` leave the answer open;
+    ``distance`` may be ``d`` to within a few units in the last place (the bounds' margins hold
+    for both), and is computed again by ``hypot`` where they do not decide."""
+    z, lower, upper = _arcsine_bounds(offset, half_diagonal_m, distance)
     if z < 0.5 and lower > half_gap * (1.0 + 1e-9):
         return True
-    if z < 0.5 and lower + z * z * z / (2.0 * math.sqrt(1.0 - z * z)) * 1.01 < half_gap * (1.0 - 1e-9):
+    if upper < half_gap * (1.0 - 1e-9):
         return False
     z = min(half_diagonal_m / max(math.hypot(dx, dy), half_diagonal_m), 1.0)
     return abs(offset) + math.asin(z) > half_gap
@@ -158,13 +168,12 @@ def _sure_uniform_row(bearing, first_rad, per_step, n):
 def _sure_reaches(offset, half_diagonal_m, distance, half_gap):
     """:func:`_reaches` (1 or 0) for an ``offset`` within :data:`ATAN2_NEAR_RAD` of the exact
     one, by its bounds cleared by :data:`_SURE_RAD`; -1 where they are not."""
-    z = min(half_diagonal_m / max(distance, half_diagonal_m), 1.0)
+    z, lower, upper = _arcsine_bounds(offset, half_diagonal_m, distance)
     if not z < 0.5:
         return -1
-    lower = abs(offset) + z
     if lower > half_gap + _SURE_RAD:
         return 1
-    if lower + z * z * z / (2.0 * math.sqrt(1.0 - z * z)) * 1.01 < half_gap - _SURE_RAD:
+    if upper < half_gap - _SURE_RAD:
         return 0
     return -1
 

@@ -164,20 +164,13 @@ class _BinValues:
     def log_keep(self) -> np.ndarray:
         """``log(1 - theta_fa)`` of every bin (0-d where it is one value), decoded at every
         access (for the numpy reference; the passes read the codes)."""
-        return self._decoded(self.log_keep_table, self.log_keep_scalar)
+        return _decoded(self.fa_codes, self.log_keep_table, self.log_keep_scalar, self.shape)
 
     @property
     def fa_sensitivity(self) -> np.ndarray:
         """``theta_fa_std / (1 - theta_fa)`` of every bin (0-d where it is one value), decoded at
         every access."""
-        return self._decoded(self.fa_sensitivity_table, self.fa_sensitivity_scalar)
-
-    def _decoded(self, table: np.ndarray, scalar: bool) -> np.ndarray:
-        if scalar:
-            return table[0].reshape(())
-        if self.fa_codes.dtype == np.int64:
-            return table.reshape(self.shape)
-        return values_of_codes(self.fa_codes, table)
+        return _decoded(self.fa_codes, self.fa_sensitivity_table, self.fa_sensitivity_scalar, self.shape)
 
     def false_alarm_values(self, flat_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``log(1 - theta_fa)`` and ``theta_fa_std`` of the bins at flat (row-major) indices; a
@@ -237,19 +230,14 @@ def _false_alarm_codes(theta_fa: np.ndarray,
     return codes, log_keep, sensitivity, std.flat[first_at]
 
 
-def _false_alarm_terms(theta_fa: np.ndarray, theta_fa_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``log(1 - theta_fa)`` and ``theta_fa_std / (1 - theta_fa)`` of every bin from
-    :func:`_false_alarm_codes`, each the shape of its inputs (0-d where they are)."""
-    codes, log_keep, sensitivity, _ = _false_alarm_codes(theta_fa, theta_fa_std)
-    shape = np.broadcast_shapes(np.shape(theta_fa), np.shape(theta_fa_std))
-
-    def decoded(table, scalar):
-        if scalar:
-            return table[0].reshape(())
-        return table.reshape(shape) if codes.dtype == np.int64 else values_of_codes(codes, table)
-
-    return (decoded(log_keep, np.ndim(theta_fa) == 0),
-            decoded(sensitivity, np.ndim(theta_fa) == 0 and np.ndim(theta_fa_std) == 0))
+def _decoded(codes: np.ndarray, table: np.ndarray, scalar: bool, shape: tuple[int, int]) -> np.ndarray:
+    """Every bin's value of a :func:`_false_alarm_codes` table, shape ``shape`` (0-d where
+    ``scalar``: one value for all bins)."""
+    if scalar:
+        return table[0].reshape(())
+    if codes.dtype == np.int64:
+        return table.reshape(shape)
+    return values_of_codes(codes, table)
 
 
 def _value(values: np.ndarray, flat_index: np.ndarray) -> np.ndarray:
