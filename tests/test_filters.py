@@ -20,12 +20,17 @@ from radarmap import BuildContext, CellMeasurements, GridSpec
 from radarmap_plugins.filters.evidential import dempster, sensor_masses
 from radarmap_plugins.filters.moment import truncated_mean, truncated_variance
 from radarmap_plugins.filters.moment_kernels import digamma, trigamma
-from radarmap_plugins.filters.particle_kernels import _stratified
+from radarmap_plugins.filters.particle_kernels import _stratified, encode
 from radarmap_plugins.filters.streams import draws, uniform
 from radarmap_plugins.filters.streams import seed as stream_seed
 
 from reference.moment import moment_update_reference
-from reference.particles import full_update_reference, stratified_reference, systematic_reference
+from reference.particles import (
+    full_update_reference,
+    paired_update_one_draw_at_a_time,
+    stratified_reference,
+    systematic_reference,
+)
 
 N_CELLS = 2000
 
@@ -517,6 +522,47 @@ def test_the_kernels_truncated_gaussian_sampler_is_exact():
         ways.add(span >= _REJECT_ABOVE)
         assert stats.kstest(sample, reference.cdf).pvalue > 1e-3
     assert ways == {True, False}
+
+
+@pytest.mark.parametrize("n_particles, resample_below", [(64, 0.5), (7, 1.0), (100, 0.0)])
+def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_particles, resample_below):
+    """The kernel draws a cell's likelihoods first (theta_d's rejections without a branch where
+    theta_fa is fixed) and then takes every particle's Bayes step as selects; bit for bit the
+    particle-by-particle loop it replaced, in every regime: theta_d by rejection, by inversion
+    (little of its Gaussian in [0, 1]) and fixed; theta_fa fixed and Beta; cells whose gamma is
+    0; particles stored on both sides of 1/2."""
+    from radarmap_plugins.filters.particle_kernels import paired_update
+
+    rng = np.random.default_rng(29)
+    n_rows, n = 3000, 2500
+    p = rng.choice([0.0, 1e-300, 0.3, 0.5, 0.9, 1.0 - 1e-12, 1.0], size=(n_rows, n_particles))
+    p = np.where(rng.random(p.shape) < 0.5, p, rng.random(p.shape))
+    particles = encode(p)
+    particles[0, 0] = -0.0
+    weights = rng.random((n_rows, n_particles)).astype(np.float32)
+    weights /= weights.sum(axis=1, keepdims=True)
+    rows = rng.permutation(n_rows)[:n]
+    detected = rng.random(n) < 0.4
+    theta_d = rng.choice([0.0, 0.05, 0.436, 0.9, 1.0, 1.3, -0.4], size=n)
+    theta_d_std = rng.choice([0.0, 1e-4, 0.05, 0.34, 2.0], size=n)
+    theta_fa = rng.choice([0.0, 1e-6, 0.01, 0.3], size=n)
+    theta_fa_std = np.where(rng.random(n) < 0.5, 0.0, 0.5 * theta_fa)
+    # gamma 0: a detection that theta_d = 0 and theta_fa = 0 both rule out
+    theta_d[:20], theta_d_std[:20], theta_fa[:20], theta_fa_std[:20], detected[:20] = 0.0, 0.0, 0.0, 0.0, True
+    regimes = set()
+    for mean, std in zip(theta_d, theta_d_std):
+        span = stats.norm.cdf((1 - mean) / std) - stats.norm.cdf(-mean / std) if std > 0 else 0.0
+        regimes.add("fixed" if std == 0 else "rejection" if span >= 0.25 else "inversion")
+    assert regimes == {"fixed", "rejection", "inversion"}
+    expected_p, expected_w = particles.copy(), weights.copy()
+    for key in (np.uint64(3), np.uint64(2**63 + 11), np.uint64(77)):
+        paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
+                      resample_below, key)
+        paired_update_one_draw_at_a_time(expected_p, expected_w, rows, detected, theta_d, theta_d_std, theta_fa,
+                                         theta_fa_std, resample_below, key)
+        np.testing.assert_array_equal(particles.view(np.uint64), expected_p.view(np.uint64))
+        np.testing.assert_array_equal(weights.view(np.uint32), expected_w.view(np.uint32))
+    assert not np.array_equal(expected_p, encode(p))
 
 
 def test_the_particle_filters_compiled_mean_at_equals_the_weighted_mean_of_its_particles():

@@ -8,6 +8,7 @@ import numba
 import numpy as np
 
 from radarmap_plugins.filters import streams
+from radarmap_plugins.filters import particle_kernels as pk
 from radarmap_plugins.filters.particle_kernels import draw_likelihoods
 
 
@@ -125,3 +126,42 @@ def beta_draws_without_squeeze(key, index, n, a, b):
                     break
         out[i] = 0.0 if logs[1] - logs[0] > 745.0 else 1.0 / (1.0 + math.exp(logs[1] - logs[0]))
     return out
+
+
+@numba.njit(cache=True)
+def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa,
+                                     theta_fa_std, resample_below, key):
+    """:func:`~radarmap_plugins.filters.particle_kernels.paired_update` as it was before it drew
+    a cell's likelihoods together and took the Bayes step on all its particles at once: one
+    cell after another, each particle drawing its theta_d and theta_fa and passing through the
+    Bayes step in turn (the same streams, so the same result bit for bit). In place."""
+    n = particles.shape[1]
+    p_new, w_new, cumulative = np.empty(n), np.empty(n), np.empty(n)
+    chosen = np.empty(n, dtype=np.int64)
+    for c in range(rows.size):
+        r, hit, state = rows[c], detected[c], streams.seed(key, c)
+        low, span = pk._truncation(theta_d[c], theta_d_std[c])
+        shapes = pk._beta_shapes(theta_fa[c], theta_fa_std[c])
+        total = square = 0.0
+        for i in range(n):
+            td, state = pk._truncated_normal(theta_d[c], theta_d_std[c], low, span, state)
+            tf, state = pk._beta(theta_fa[c], theta_fa_std[c], shapes, state)
+            p_new[i], gamma = pk._bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
+            w_new[i] = weights[r, i] * gamma
+            total += w_new[i]
+            square += w_new[i] * w_new[i]
+        if total <= 0.0 or square <= 0.0:
+            continue
+        if total * total / square < resample_below * n:
+            running = 0.0
+            for i in range(n):
+                running += w_new[i]
+                cumulative[i] = running
+            pk._stratified(cumulative, n, state, chosen)
+            for i in range(n):
+                particles[r, i] = p_new[chosen[i]]
+                weights[r, i] = 1.0 / n
+        else:
+            for i in range(n):
+                particles[r, i] = p_new[i]
+                weights[r, i] = w_new[i] * (1.0 / total)

@@ -87,6 +87,22 @@ def _truncated_normal(mean, std, low_cdf, cdf_span, state):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _rejected_normals(mean, std, state, out):
+    """Fill ``out`` with draws of N(mean, std) truncated to [0, 1] by rejection, std > 0: the
+    draws, and the advanced state, of ``out.size`` calls of :func:`_truncated_normal` where it
+    rejects. Every draw is written and the count of kept ones advanced by the test's outcome,
+    so that no branch waits on a rejection (about one draw in six on real scans, each a
+    mispredicted branch there)."""
+    kept = 0
+    while kept < out.size:
+        z, state = normal(state)
+        x = mean + std * z
+        out[kept] = x
+        kept += (0.0 <= x) & (x <= 1.0)
+    return state
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _truncation(mean, std):
     if std <= 0.0:
         return 0.0, 0.0
@@ -159,20 +175,45 @@ def _stratified(cumulative, n, state, out):
 _CHUNK = 256  # cells per parallel task, each task with its own scratch arrays
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bayes_rows(x, w, td, tf, hit, p_new, w_new):
+    """:func:`_bayes` of every particle ``x[i]`` with its draws ``td[i]`` and ``tf[i]``, and its
+    new weight ``w[i] gamma``, written as selects: no branch and no draw, so that the loop runs
+    on vector instructions (its divisions too, under numpy's error model)."""
+    for i in range(x.size):
+        l1 = td[i] if hit else 1.0 - td[i]
+        l0 = tf[i] if hit else 1.0 - tf[i]
+        stored = x[i]
+        flipped = math.copysign(1.0, stored) < 0.0
+        p = 1.0 + stored if flipped else stored
+        q = -stored if flipped else 1.0 - stored
+        a, b = l1 * p, l0 * q
+        gamma = a + b
+        a, b = a / gamma, b / gamma
+        empty = gamma <= 0.0
+        p_new[i] = stored if empty else (a if a <= b else -b)
+        w_new[i] = w[i] * (0.0 if empty else gamma)
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, resample_below, state,
-                 p_new, w_new, cumulative, chosen):
+                 p_new, w_new, cumulative, chosen, td_draws, tf_draws):
     """One cell's paired update (see :func:`paired_update`), in place, from stream ``state``."""
     n_particles = particles.shape[1]
     low, span = _truncation(td_mean, td_std)
-    shapes = _beta_shapes(tf_mean, tf_std)
+    if tf_std * tf_std <= 0.0 and td_std > 0.0 and span >= _REJECT_ABOVE:
+        # with a fixed theta_fa the stream holds theta_d's draws alone
+        state = _rejected_normals(td_mean, td_std, state, td_draws)
+        tf_draws[:] = tf_mean
+    else:
+        shapes = _beta_shapes(tf_mean, tf_std)
+        for i in range(n_particles):
+            td_draws[i], state = _truncated_normal(td_mean, td_std, low, span, state)
+            tf_draws[i], state = _beta(tf_mean, tf_std, shapes, state)
+    _bayes_rows(particles[r], weights[r], td_draws, tf_draws, hit, p_new, w_new)
     total = 0.0
     square = 0.0
     for i in range(n_particles):
-        td, state = _truncated_normal(td_mean, td_std, low, span, state)
-        tf, state = _beta(tf_mean, tf_std, shapes, state)
-        p_new[i], gamma = _bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
-        w_new[i] = weights[r, i] * gamma
         total += w_new[i]
         square += w_new[i] * w_new[i]
     if total <= 0.0 or square <= 0.0:
@@ -230,9 +271,12 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
         w_new = np.empty(n_particles)
         cumulative = np.empty(n_particles)
         chosen = np.empty(n_particles, dtype=np.int64)
+        td_draws = np.empty(n_particles)
+        tf_draws = np.empty(n_particles)
         for c in range(chunk * _CHUNK, min(rows.size, (chunk + 1) * _CHUNK)):
             _paired_cell(particles, weights, rows[c], detected[c], theta_d[c], theta_d_std[c], theta_fa[c],
-                         theta_fa_std[c], resample_below, seed(key, c), p_new, w_new, cumulative, chosen)
+                         theta_fa_std[c], resample_below, seed(key, c), p_new, w_new, cumulative, chosen,
+                         td_draws, tf_draws)
 
 
 @numba.njit(cache=True, nogil=True)
