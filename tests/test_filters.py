@@ -524,8 +524,9 @@ def test_the_kernels_truncated_gaussian_sampler_is_exact():
     assert ways == {True, False}
 
 
-@pytest.mark.parametrize("n_particles, resample_below", [(64, 0.5), (7, 1.0), (100, 0.0)])
-def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_particles, resample_below):
+@pytest.mark.parametrize("n_particles, resample_below, storage", [(64, 0.5, np.float64), (7, 1.0, np.float64),
+                                                                  (100, 0.0, np.float64), (64, 0.5, np.float32)])
+def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_particles, resample_below, storage):
     """The kernel draws a cell's likelihoods first (theta_d's rejections without a branch where
     theta_fa is fixed) and then takes every particle's Bayes step as selects; bit for bit the
     particle-by-particle loop it replaced, in every regime: theta_d by rejection, by inversion
@@ -537,7 +538,7 @@ def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_
     n_rows, n = 3000, 2500
     p = rng.choice([0.0, 1e-300, 0.3, 0.5, 0.9, 1.0 - 1e-12, 1.0], size=(n_rows, n_particles))
     p = np.where(rng.random(p.shape) < 0.5, p, rng.random(p.shape))
-    particles = encode(p)
+    particles = encode(p).astype(storage)
     particles[0, 0] = -0.0
     weights = rng.random((n_rows, n_particles)).astype(np.float32)
     weights /= weights.sum(axis=1, keepdims=True)
@@ -560,9 +561,10 @@ def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_
                       resample_below, key)
         paired_update_one_draw_at_a_time(expected_p, expected_w, rows, detected, theta_d, theta_d_std, theta_fa,
                                          theta_fa_std, resample_below, key)
-        np.testing.assert_array_equal(particles.view(np.uint64), expected_p.view(np.uint64))
+        bits = f"u{particles.itemsize}"
+        np.testing.assert_array_equal(particles.view(bits), expected_p.view(bits))
         np.testing.assert_array_equal(weights.view(np.uint32), expected_w.view(np.uint32))
-    assert not np.array_equal(expected_p, encode(p))
+    assert not np.array_equal(expected_p, encode(p).astype(storage))
 
 
 def test_the_particle_filters_compiled_mean_at_equals_the_weighted_mean_of_its_particles():
