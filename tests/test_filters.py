@@ -26,6 +26,7 @@ from radarmap_plugins.filters.streams import seed as stream_seed
 
 from reference.moment import moment_update_reference
 from reference.particles import (
+    full_update_one_pair_at_a_time,
     full_update_reference,
     paired_update_one_draw_at_a_time,
     stratified_reference,
@@ -524,17 +525,11 @@ def test_the_kernels_truncated_gaussian_sampler_is_exact():
     assert ways == {True, False}
 
 
-@pytest.mark.parametrize("n_particles, resample_below, storage", [(64, 0.5, np.float64), (7, 1.0, np.float64),
-                                                                  (100, 0.0, np.float64), (64, 0.5, np.float32)])
-def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_particles, resample_below, storage):
-    """The kernel draws a cell's likelihoods first (theta_d's rejections without a branch where
-    theta_fa is fixed) and then takes every particle's Bayes step as selects; bit for bit the
-    particle-by-particle loop it replaced, in every regime: theta_d by rejection, by inversion
-    (little of its Gaussian in [0, 1]) and fixed; theta_fa fixed and Beta; cells whose gamma is
-    0; particles stored on both sides of 1/2."""
-    from radarmap_plugins.filters.particle_kernels import paired_update
-
-    rng = np.random.default_rng(29)
+def _kernel_inputs(n_particles, storage, seed):
+    """Cells for the kernels' bit-for-bit tests, in every sampling regime: theta_d by rejection,
+    by inversion (little of its Gaussian in [0, 1]) and fixed; theta_fa fixed and Beta; cells
+    whose gamma is 0; particles stored on both sides of 1/2 (and a -0)."""
+    rng = np.random.default_rng(seed)
     n_rows, n = 3000, 2500
     p = rng.choice([0.0, 1e-300, 0.3, 0.5, 0.9, 1.0 - 1e-12, 1.0], size=(n_rows, n_particles))
     p = np.where(rng.random(p.shape) < 0.5, p, rng.random(p.shape))
@@ -555,16 +550,50 @@ def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_
         span = stats.norm.cdf((1 - mean) / std) - stats.norm.cdf(-mean / std) if std > 0 else 0.0
         regimes.add("fixed" if std == 0 else "rejection" if span >= 0.25 else "inversion")
     assert regimes == {"fixed", "rejection", "inversion"}
+    return particles, weights, (rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std)
+
+
+def _assert_same_bits(a, b):
+    bits = f"u{a.itemsize}"
+    np.testing.assert_array_equal(a.view(bits), b.view(bits))
+
+
+@pytest.mark.parametrize("n_particles, resample_below, storage", [(64, 0.5, np.float64), (7, 1.0, np.float64),
+                                                                  (100, 0.0, np.float64), (64, 0.5, np.float32)])
+def test_the_paired_kernel_equals_drawing_and_updating_one_particle_at_a_time(n_particles, resample_below, storage):
+    """The kernel draws a cell's likelihoods first (theta_d's rejections without a branch where
+    theta_fa is fixed) and then takes every particle's Bayes step as selects; bit for bit the
+    particle-by-particle loop with the branching Bayes step it replaced, in every regime."""
+    from radarmap_plugins.filters.particle_kernels import paired_update
+
+    particles, weights, cells = _kernel_inputs(n_particles, storage, 29)
+    start = particles.copy()
     expected_p, expected_w = particles.copy(), weights.copy()
     for key in (np.uint64(3), np.uint64(2**63 + 11), np.uint64(77)):
-        paired_update(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa, theta_fa_std,
-                      resample_below, key)
-        paired_update_one_draw_at_a_time(expected_p, expected_w, rows, detected, theta_d, theta_d_std, theta_fa,
-                                         theta_fa_std, resample_below, key)
-        bits = f"u{particles.itemsize}"
-        np.testing.assert_array_equal(particles.view(bits), expected_p.view(bits))
-        np.testing.assert_array_equal(weights.view(np.uint32), expected_w.view(np.uint32))
-    assert not np.array_equal(expected_p, encode(p).astype(storage))
+        paired_update(particles, weights, *cells, resample_below, key)
+        paired_update_one_draw_at_a_time(expected_p, expected_w, *cells, resample_below, key)
+        _assert_same_bits(particles, expected_p)
+        _assert_same_bits(weights, expected_w)
+    assert not np.array_equal(expected_p, start)
+
+
+@pytest.mark.parametrize("n_particles, n_samples, storage", [(20, 5, np.float64), (7, 1, np.float64),
+                                                             (20, 5, np.float32)])
+def test_the_full_mixing_kernel_equals_its_pair_by_pair_loop(n_particles, n_samples, storage):
+    """The kernel takes a cell's pairs through the Bayes step (as selects) before it sums their
+    weights; bit for bit the loop that summed beside each pair, with the branching Bayes step."""
+    from radarmap_plugins.filters.particle_kernels import full_update
+
+    particles, weights, cells = _kernel_inputs(n_particles, storage, 31)
+    weights[:] = np.float32(1.0 / n_particles)
+    start = particles.copy()
+    expected_p, expected_w = particles.copy(), weights.copy()
+    for key in (np.uint64(5), np.uint64(2**64 - 1)):
+        full_update(particles, weights, *cells, n_samples, key)
+        full_update_one_pair_at_a_time(expected_p, expected_w, *cells, n_samples, key)
+        _assert_same_bits(particles, expected_p)
+        _assert_same_bits(weights, expected_w)
+    assert not np.array_equal(expected_p, start)
 
 
 def test_the_particle_filters_compiled_mean_at_equals_the_weighted_mean_of_its_particles():

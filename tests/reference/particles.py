@@ -129,6 +129,56 @@ def beta_draws_without_squeeze(key, index, n, a, b):
 
 
 @numba.njit(cache=True)
+def bayes_with_branches(x, l1, l0):
+    """The kernels' Bayes step of one stored particle as it was written before it became
+    selects: the stored posterior and gamma (the particle and 0 where gamma is 0)."""
+    if math.copysign(1.0, x) < 0.0:
+        p, q = 1.0 + x, -x
+    else:
+        p, q = x, 1.0 - x
+    a, b = l1 * p, l0 * q
+    gamma = a + b
+    if gamma <= 0.0:
+        return x, 0.0
+    p, q = a / gamma, b / gamma
+    return (p if p <= q else -q), gamma
+
+
+@numba.njit(cache=True)
+def full_update_one_pair_at_a_time(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa,
+                                   theta_fa_std, n_samples, key):
+    """:func:`~radarmap_plugins.filters.particle_kernels.full_update` as it was before it took
+    a cell's pairs through the Bayes step first and summed after: one pair after another, the
+    running sum beside each (the same streams, so the same result bit for bit). In place."""
+    n = particles.shape[1]
+    candidates, cumulative = np.empty(n * n_samples), np.empty(n * n_samples)
+    l1s, l0s = np.empty(n_samples), np.empty(n_samples)
+    chosen = np.empty(n, dtype=np.int64)
+    for c in range(rows.size):
+        r, hit, state = rows[c], detected[c], streams.seed(key, c)
+        low, span = pk._truncation(theta_d[c], theta_d_std[c])
+        shapes = pk._beta_shapes(theta_fa[c], theta_fa_std[c])
+        for j in range(n_samples):
+            td, state = pk._truncated_normal(theta_d[c], theta_d_std[c], low, span, state)
+            tf, state = pk._beta(theta_fa[c], theta_fa_std[c], shapes, state)
+            l1s[j] = td if hit else 1.0 - td
+            l0s[j] = tf if hit else 1.0 - tf
+        running = 0.0
+        for i in range(n):
+            for j in range(n_samples):
+                k = i * n_samples + j
+                candidates[k], gamma = bayes_with_branches(particles[r, i], l1s[j], l0s[j])
+                running += weights[r, i] * gamma / n_samples
+                cumulative[k] = running
+        if running <= 0.0:
+            continue
+        pk._stratified(cumulative, n, state, chosen)
+        for i in range(n):
+            particles[r, i] = candidates[chosen[i]]
+            weights[r, i] = 1.0 / n
+
+
+@numba.njit(cache=True)
 def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d, theta_d_std, theta_fa,
                                      theta_fa_std, resample_below, key):
     """:func:`~radarmap_plugins.filters.particle_kernels.paired_update` as it was before it drew
@@ -146,7 +196,7 @@ def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d
         for i in range(n):
             td, state = pk._truncated_normal(theta_d[c], theta_d_std[c], low, span, state)
             tf, state = pk._beta(theta_fa[c], theta_fa_std[c], shapes, state)
-            p_new[i], gamma = pk._bayes(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
+            p_new[i], gamma = bayes_with_branches(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
             w_new[i] = weights[r, i] * gamma
             total += w_new[i]
             square += w_new[i] * w_new[i]

@@ -133,28 +133,19 @@ def _beta(mean, std, shapes, state):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _decode(x):
-    """(p, 1 - p) of a stored particle."""
-    if math.copysign(1.0, x) < 0.0:
-        return 1.0 + x, -x
-    return x, 1.0 - x
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _encode(p, q):
-    """The stored particle of occupancy ``p = 1 - q``."""
-    return p if p <= q else -q
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
 def _bayes(x, l1, l0):
-    """One particle through the Bayes step: the stored posterior and ``gamma``."""
-    p, q = _decode(x)
+    """One particle through the Bayes step: the stored posterior and ``gamma`` (the particle
+    itself and 0 where gamma is 0). Written as selects, without a branch, so that a loop of
+    them runs on vector instructions (their divisions too, under numpy's error model: a
+    quotient by a gamma of 0 is computed and not used)."""
+    flipped = math.copysign(1.0, x) < 0.0
+    p = 1.0 + x if flipped else x
+    q = -x if flipped else 1.0 - x
     a, b = l1 * p, l0 * q
     gamma = a + b
-    if gamma <= 0.0:
-        return x, 0.0
-    return _encode(a / gamma, b / gamma), gamma
+    a, b = a / gamma, b / gamma
+    empty = gamma <= 0.0
+    return (x if empty else (a if a <= b else -b)), (0.0 if empty else gamma)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -178,21 +169,10 @@ _CHUNK = 256  # cells per parallel task, each task with its own scratch arrays
 @numba.njit(cache=True, nogil=True, inline="always")
 def _bayes_rows(x, w, td, tf, hit, p_new, w_new):
     """:func:`_bayes` of every particle ``x[i]`` with its draws ``td[i]`` and ``tf[i]``, and its
-    new weight ``w[i] gamma``, written as selects: no branch and no draw, so that the loop runs
-    on vector instructions (its divisions too, under numpy's error model)."""
+    new weight ``w[i] gamma``: a loop without a branch or a draw, on vector instructions."""
     for i in range(x.size):
-        l1 = td[i] if hit else 1.0 - td[i]
-        l0 = tf[i] if hit else 1.0 - tf[i]
-        stored = x[i]
-        flipped = math.copysign(1.0, stored) < 0.0
-        p = 1.0 + stored if flipped else stored
-        q = -stored if flipped else 1.0 - stored
-        a, b = l1 * p, l0 * q
-        gamma = a + b
-        a, b = a / gamma, b / gamma
-        empty = gamma <= 0.0
-        p_new[i] = stored if empty else (a if a <= b else -b)
-        w_new[i] = w[i] * (0.0 if empty else gamma)
+        p_new[i], gamma = _bayes(x[i], td[i] if hit else 1.0 - td[i], tf[i] if hit else 1.0 - tf[i])
+        w_new[i] = w[i] * gamma
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
@@ -279,7 +259,7 @@ def paired_update(particles, weights, rows, detected, theta_d, theta_d_std, thet
                          td_draws, tf_draws)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, state,
                candidates, cumulative, l1s, l0s, chosen):
     """One cell's full-mixing update (see :func:`full_update`), in place, from stream ``state``."""
@@ -291,13 +271,18 @@ def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, sta
         tf, state = _beta(tf_mean, tf_std, shapes, state)
         l1s[j] = td if hit else 1.0 - td
         l0s[j] = tf if hit else 1.0 - tf
-    running = 0.0
+    # every pair through the Bayes step first (vector instructions), its gamma held in
+    # ``cumulative``, then the running sum in the pairs' order
     for i in range(n_particles):
         x = particles[r, i]
         for j in range(n_samples):
+            candidates[i * n_samples + j], cumulative[i * n_samples + j] = _bayes(x, l1s[j], l0s[j])
+    running = 0.0
+    for i in range(n_particles):
+        w = weights[r, i]
+        for j in range(n_samples):
             k = i * n_samples + j
-            candidates[k], gamma = _bayes(x, l1s[j], l0s[j])
-            running += weights[r, i] * gamma / n_samples
+            running += w * cumulative[k] / n_samples
             cumulative[k] = running
     if running <= 0.0:
         return
