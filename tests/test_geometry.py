@@ -587,3 +587,23 @@ def test_distinct_pairs_numbers_pairs_in_order_of_first_appearance_and_gives_up_
     np.testing.assert_array_equal(first_at, [0, 1, 2, 5, 6])
     assert distinct_pairs(first, second, limit=4) is None
     assert distinct_pairs(first, second, limit=5) is not None
+
+
+def test_cell_likelihoods_are_the_whole_array_expressions_bit_for_bit():
+    """The compiled cell likelihoods against numpy's expressions they replaced (the strongest
+    bin's values as arrays and as scalars; sums from 0 to far below exp's range)."""
+    from radarmap.projection_kernels import cell_likelihoods
+
+    rng = np.random.default_rng(41)
+    n = 200_000
+    log_q = -np.concatenate([rng.exponential(1e-6, n // 4), rng.exponential(0.05, n // 4), rng.exponential(5.0, n // 4),
+                             rng.uniform(0.0, 800.0, n // 4 - 3), [0.0, -0.0, np.inf]])
+    log_keep = np.maximum(log_q, -rng.exponential(1e-3, n))
+    sensitivity = rng.exponential(1e-3, n)
+    theta_d, theta_d_std = rng.random(n), rng.exponential(0.1, n)
+    for strongest in ((theta_d, theta_d_std, log_keep), (0.4, 0.05, -1e-6)):
+        d, d_std, keep = strongest
+        others_keep = np.exp(log_q - keep)
+        expected = (1.0 - (1.0 - d) * others_keep, d_std * others_keep, -np.expm1(log_q), np.exp(log_q) * sensitivity)
+        for got, want in zip(cell_likelihoods(log_q, sensitivity, d, d_std, keep), expected):
+            np.testing.assert_array_equal(got.view(np.uint64), np.broadcast_to(want, (n,)).view(np.uint64))

@@ -30,7 +30,14 @@ import numpy as np
 from .crossing_kernels import cells_crossed
 from .geometry import AzimuthLookup
 from .grid import BlockStore, GridSpec
-from .projection_kernels import cells_of_bins, distinct_pairs, measurement_of_bins, sums_per_cell, values_of_codes
+from .projection_kernels import (
+    cell_likelihoods,
+    cells_of_bins,
+    distinct_pairs,
+    measurement_of_bins,
+    sums_per_cell,
+    values_of_codes,
+)
 from .types import CellMeasurements, Detections, Likelihoods, Scan
 
 FA_MAX = 1.0 - 1e-12
@@ -261,16 +268,10 @@ def _aggregate(cells, detected, n_bins, log_q, fa_sensitivity, theta_d, theta_d_
                                 theta_d_std=np.broadcast_to(theta_d_std, cells.shape),
                                 theta_fa=np.broadcast_to(-np.expm1(log_keep), cells.shape),
                                 theta_fa_std=np.broadcast_to(fa_std, cells.shape), n_bins=n_bins)
-    others_keep = np.exp(log_q - log_keep)
-    return CellMeasurements(
-        cells=cells,
-        detected=detected,
-        theta_d=np.broadcast_to(1.0 - (1.0 - theta_d) * others_keep, cells.shape),
-        theta_d_std=np.broadcast_to(theta_d_std * others_keep, cells.shape),
-        theta_fa=-np.expm1(log_q),
-        theta_fa_std=np.exp(log_q) * fa_sensitivity,
-        n_bins=n_bins,
-    )
+    theta_d, theta_d_std, theta_fa, theta_fa_std = cell_likelihoods(log_q, fa_sensitivity, theta_d, theta_d_std,
+                                                                    log_keep)
+    return CellMeasurements(cells=cells, detected=detected, theta_d=theta_d, theta_d_std=theta_d_std,
+                            theta_fa=theta_fa, theta_fa_std=theta_fa_std, n_bins=n_bins)
 
 
 def _cells_of_bin_centres(scan: Scan, poses: np.ndarray, bins: _BinValues, window: _Window,

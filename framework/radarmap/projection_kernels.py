@@ -8,6 +8,8 @@ highest ``theta_d``.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -286,4 +288,43 @@ def measurement_of_bins(cell, cells, n_cells):
     slot = _slots(cells, n_cells, np.int32)
     out = np.empty(cell.shape, dtype=np.int32)
     _measurement_of_bin(cell, slot, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _cell_likelihoods(log_q, fa_sensitivity, theta_d, theta_d_std, log_keep, out_d, out_d_std, out_fa, out_fa_std):
+    for i in numba.prange(log_q.size):
+        others_keep = math.exp(log_q[i] - log_keep[i])
+        out_d[i] = 1.0 - (1.0 - theta_d[i]) * others_keep
+        out_d_std[i] = theta_d_std[i] * others_keep
+        out_fa[i] = -math.expm1(log_q[i])
+        out_fa_std[i] = math.exp(log_q[i]) * fa_sensitivity[i]
+
+
+def cell_likelihoods(log_q: np.ndarray, fa_sensitivity: np.ndarray, theta_d, theta_d_std, log_keep
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A cell's likelihoods from the sums over its bins and its strongest bin's values (method.md 6).
+
+    ``theta_d = 1 - (1 - theta_d*) exp(log_q - log_keep*)``, its spread ``theta_d_std* exp(log_q -
+    log_keep*)``, ``theta_fa = 1 - exp(log_q)`` and its spread ``exp(log_q) fa_sensitivity``; the
+    starred values the strongest bin's. The operations of numpy's whole-array expressions, element
+    by element, cells in parallel; libm's ``exp`` and ``expm1`` give numpy's float64 values bit for
+    bit where numpy calls them (as on this project's machine: tested), within an ulp elsewhere.
+
+    Parameters
+    ----------
+    log_q, fa_sensitivity : ndarray of float64, shape (n,)
+        Sums over each cell's bins of ``log(1 - theta_fa)`` and of ``theta_fa_std / (1 - theta_fa)``.
+    theta_d, theta_d_std, log_keep : float or ndarray of float64, shape (n,)
+        The strongest bin's ``theta_d``, its spread and its ``log(1 - theta_fa)``.
+
+    Returns
+    -------
+    theta_d, theta_d_std, theta_fa, theta_fa_std : ndarray of float64, shape (n,)
+    """
+    n = log_q.size
+    values = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)))
+              for v in (log_q, fa_sensitivity, theta_d, theta_d_std, log_keep)]
+    out = tuple(np.empty(n) for _ in range(4))
+    _cell_likelihoods(*values, *out)
     return out
