@@ -308,8 +308,9 @@ def cell_likelihoods(log_q: np.ndarray, fa_sensitivity: np.ndarray, theta_d, the
     ``theta_d = 1 - (1 - theta_d*) exp(log_q - log_keep*)``, its spread ``theta_d_std* exp(log_q -
     log_keep*)``, ``theta_fa = 1 - exp(log_q)`` and its spread ``exp(log_q) fa_sensitivity``; the
     starred values the strongest bin's. The operations of numpy's whole-array expressions, element
-    by element, cells in parallel; libm's ``exp`` and ``expm1`` give numpy's float64 values bit for
-    bit where numpy calls them (as on this project's machine: tested), within an ulp elsewhere.
+    by element, cells in parallel, with libm's ``exp`` and ``expm1``: on this project's machine
+    numpy's float64 values bit for bit (tested); where numpy brings vector versions of its own,
+    their last bits may differ.
 
     Parameters
     ----------
