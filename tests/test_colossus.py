@@ -114,9 +114,10 @@ def test_unknown_protobuf_fields_are_skipped_by_wire_type_and_kept():
                b"\x38\xac\x02"                  # 7: varint autotunevalue 300
                b"\x79" + bytes(range(8))        # 15: a 64-bit field
                + b"\x60\x01")                   # 12: varint staringmode
-    payload = FIXED_PART + b"\x48\x02" + unknown[:7] + b"\x55" + struct.pack("<f", 0.25) + unknown[7:]
+    payload = FIXED_PART + b"\x48\x02" + unknown[:7] + b"\x55" + struct.pack("<f", 0.04381) + unknown[7:]
     config = c.decode_configuration(payload)
-    assert (config.data_width_bytes, config.bin_size_m, config.other_protobuf_fields) == (2, 0.25, unknown)
+    assert (config.data_width_bytes, config.bin_size_m, config.other_protobuf_fields) == (2, float32(0.04381),
+                                                                                          unknown)
     assert c.decode_configuration(c.encode_configuration(config)) == config
     # protobuf semantics: the last occurrence of a scalar field wins
     assert c.decode_configuration(FIXED_PART + b"\x48\x02\x48\x01").data_width_bytes == 1

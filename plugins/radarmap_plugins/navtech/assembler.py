@@ -172,6 +172,7 @@ class RevolutionAssembler:
         self._building: _Building | None = None
         self._previous_encoder: int | None = None
         self._at_boundary = False          # the next revolution begins at a boundary
+        self._closed_on_last = False       # the last row closed a revolution on its last azimuth
         self._bins: tuple[int, np.dtype, int | None] | None = None   # n_bins, dtype, first message
 
     def add(self, encoder: int, timestamp_us: int, counts: np.ndarray, *, message: int | None = None,
@@ -209,10 +210,16 @@ class RevolutionAssembler:
         if self._building is not None and self._previous_encoder is not None and encoder < self._previous_encoder:
             finished = self._close(at_boundary=True)
             self._at_boundary = True
+        index = encoder * self.azimuth_samples // self.encoder_size
+        if self._closed_on_last and self._building is None and index == self.azimuth_samples - 1 > 0:
+            # a second row on the last azimuth of the revolution just closed (encoder jitter),
+            # not a revolution of its own
+            self.tally.duplicate_rows += 1
+            return None
+        self._closed_on_last = False
         if self._building is None:
             self._building = self._begin(counts.shape[0], counts.dtype, message)
         building = self._building
-        index = encoder * self.azimuth_samples // self.encoder_size
         if building.filled[index]:
             if self.strict:
                 raise DataError(f"{self.where(message, row)}: {self.fields.encoder}: encoder count {encoder} falls "
@@ -234,7 +241,7 @@ class RevolutionAssembler:
         self._previous_encoder = encoder
         if not self.strict and index == self.azimuth_samples - 1:
             last = self._close(at_boundary=True)
-            self._previous_encoder, self._at_boundary = None, True
+            self._previous_encoder, self._at_boundary, self._closed_on_last = None, True, True
             # one row can end two revolutions (a wrap onto the last index); the first is passed on
             return last if finished is None else finished
         return finished
@@ -288,12 +295,13 @@ class RevolutionAssembler:
             return None
         return self._close(at_boundary=False)
 
-    def abandon(self) -> None:
-        """Drop the revolution in progress (the stream broke); count it if it had rows."""
+    def abandon(self, *, counted: bool = True) -> None:
+        """Drop the revolution in progress (the stream broke); count it if it had rows and
+        ``counted`` (not when the consumer stopped the stream)."""
         building, self._building = self._building, None
-        if building is not None and not building.spoiled:
+        if building is not None and not building.spoiled and counted:
             self.tally.partial_revolutions += 1
-        self._previous_encoder, self._at_boundary = None, False
+        self._previous_encoder, self._at_boundary, self._closed_on_last = None, False, False
 
     def reconfigure(self, azimuth_samples: int, encoder_size: int) -> None:
         """Abandon the revolution in progress and assemble another geometry from now on."""

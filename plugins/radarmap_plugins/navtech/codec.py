@@ -288,8 +288,8 @@ def decode_configuration(payload: bytes) -> RadarConfiguration:
     ProtocolError
         If the payload is shorter than 20 bytes, the protobuf part is malformed (truncated
         varint, length past the end, wire type 3, 4, 6 or 7, field number 0), field 9 is not 1
-        or 2, field 10 is not a positive finite float, or a fixed field is out of range (e.g.
-        zero azimuth samples).
+        or 2, field 10 is not a positive finite float or differs from a nonzero fixed-part bin
+        size by 0.1 mm or more, or a fixed field is out of range (e.g. zero azimuth samples).
     """
     where = "configuration payload"
     payload = _fixed_part(payload, CONFIGURATION_FIXED_SIZE, "§5.1", where)
@@ -311,6 +311,12 @@ def decode_configuration(payload: bytes) -> RadarConfiguration:
             if not 0.0 < bin_size_m < _MAX_BIN_SIZE_M:
                 raise ProtocolError(f"protobuf field 10 (rangeresolutionmetres): expected a bin size in "
                                     f"(0, {_MAX_BIN_SIZE_M:g}) m, found {bin_size_m!r}", offset=offset, where=where)
+            # the fixed part's bin size is the same, quantised to 0.1 mm (§5.1): a float that
+            # disagrees was read from the wrong bytes (a message cut short)
+            if bin_size_tenth_mm and not abs(bin_size_m * 1e4 - bin_size_tenth_mm) < 1.0 + 1e-6:
+                raise ProtocolError(f"protobuf field 10 (rangeresolutionmetres): {bin_size_m!r} m, expected the "
+                                    f"fixed part's bin size {bin_size_tenth_mm / 1e4:g} m to within 0.1 mm "
+                                    "(a corrupt message?)", offset=offset, where=where)
         else:
             others.append(protobuf[start:end])
     try:

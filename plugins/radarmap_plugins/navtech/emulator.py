@@ -106,6 +106,15 @@ class OxfordLog:
             passes += 1
 
 
+#: A client that leaves this much unread gets no more answers and keep-alives (no drain waits
+#: for it there: it must still be heard saying stop), so its buffer stays bounded
+MAX_UNREAD_BYTES = 1 << 22
+
+
+def _has_room(writer: asyncio.StreamWriter) -> bool:
+    return writer.transport.get_write_buffer_size() < MAX_UNREAD_BYTES
+
+
 class _Client:
     def __init__(self, writer: asyncio.StreamWriter) -> None:
         self.writer = writer
@@ -237,6 +246,8 @@ class Emulator:
                 parser.feed(data)
                 # no drain here: a client that has stopped reading must still be heard saying stop
                 for message in parser.messages(on_error=lambda exc: None):
+                    if writer.transport.is_closing():
+                        return
                     self._answer(client, message.message_type)
         except (ConnectionError, OSError):
             pass
@@ -247,7 +258,8 @@ class Emulator:
 
     def _answer(self, client: _Client, message_type: int) -> None:
         if message_type == MessageType.CONFIGURATION_REQUEST:
-            client.writer.write(self._configuration_message())
+            if _has_room(client.writer):
+                client.writer.write(self._configuration_message())
         elif message_type == MessageType.START_FFT_DATA or (
                 message_type == MessageType.START_NON_CONTOUR_FFT_DATA and self.non_contour):
             client.streaming = True
@@ -335,5 +347,5 @@ class Emulator:
             await asyncio.sleep(self.keepalive_s)
             if not self.stalled:
                 for client in list(self.clients):
-                    if not client.writer.transport.is_closing():
+                    if not client.writer.transport.is_closing() and _has_room(client.writer):
                         client.writer.write(message)

@@ -6,7 +6,7 @@ import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import closing
 from dataclasses import dataclass
 from typing import ClassVar, Literal
@@ -33,8 +33,10 @@ _MAX_BACKOFF_S = 8.0
 _STOP_WAIT_S = 0.5
 #: the pipeline's wait for a revolution wakes this often, so that Ctrl-C is taken at once
 _GET_POLL_S = 0.2
-#: the most revolutions ``queue_revolutions`` may hold (each up to 400 x 3768 x 2 bytes, 3 MB)
+#: the most revolutions ``queue_revolutions`` may hold (each at most ``max_revolution_bytes``)
 MAX_QUEUE_REVOLUTIONS = 64
+#: a connection attempt is made in slices this long, so that a halt is taken between them
+_CONNECT_SLICE_S = 0.5
 WHEN_BEHIND = ("drop_oldest", "block")
 
 
@@ -228,6 +230,10 @@ class NavtechSource(ScanSource):
             Range bin size; None takes the radar's configuration.
         max_payload_bytes : int
             Longest message accepted; a longer declared length is rejected, never allocated.
+        max_revolution_bytes : int
+            Largest revolution accepted (azimuths x bins x bytes per bin, as the configuration
+            declares them; a Navtech CIR radar's is 400 x 3768 x 1, 1.5 MB); a configuration
+            declaring more is rejected before anything is allocated for it.
         queue_revolutions : int
             Complete revolutions the reader thread keeps for the pipeline, 1 to 64.
         when_behind : "drop_oldest" or "block"
@@ -247,6 +253,7 @@ class NavtechSource(ScanSource):
         bins_big_endian: bool = True
         resolution_m: float | None = None
         max_payload_bytes: int = codec.MAX_PAYLOAD_BYTES
+        max_revolution_bytes: int = 32 * 2**20
         queue_revolutions: int = 2
         when_behind: Literal["drop_oldest", "block"] = "drop_oldest"
 
@@ -263,6 +270,7 @@ class NavtechSource(ScanSource):
             if self.resolution_m is not None:
                 check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
             check_range("max_payload_bytes", self.max_payload_bytes, low=1024, high=64 * 1024 * 1024)
+            check_range("max_revolution_bytes", self.max_revolution_bytes, low=2**20, high=2**30)
             check_range("queue_revolutions", self.queue_revolutions, low=1, high=MAX_QUEUE_REVOLUTIONS)
             if self.when_behind not in WHEN_BEHIND:
                 raise ParameterError("when_behind", f"expected one of {', '.join(WHEN_BEHIND)}, "
@@ -278,6 +286,8 @@ class NavtechSource(ScanSource):
         self.bytes_skipped = 0
         self.messages_lost = 0
         self.bad_messages = 0
+        #: why the last message that was not taken was refused
+        self.last_refusal: str | None = None
         self.started_with: int | None = None
         self._assembler: RevolutionAssembler | None = None
         self._description: str | None = None
@@ -332,8 +342,12 @@ class NavtechSource(ScanSource):
         return self._dropped_behind + (0 if self._queue is None else self._queue.dropped)
 
     def close(self) -> None:
-        """Stop and join the reader thread, then send stop (22) and close the connection."""
+        """Stop and join the reader thread, then send stop (22) and close the connection.
+
+        The revolution in progress is dropped, uncounted: a later iteration starts afresh."""
         self._stop_reader()
+        if self._assembler is not None:
+            self._assembler.abandon(counted=False)
         if self._session is not None:
             self._session.stop()
             self._session = None
@@ -403,6 +417,12 @@ class NavtechSource(ScanSource):
         if config.azimuth_samples == 0 or config.range_in_bins == 0:
             raise DataError(f"navtech {self.address}: configuration message: {config.azimuth_samples} azimuths x "
                             f"{config.range_in_bins} bins; expected both above 0")
+        size = config.azimuth_samples * config.range_in_bins * config.data_width_bytes
+        if size > self.params.max_revolution_bytes:
+            raise DataError(f"navtech {self.address}: configuration message: azimuth_samples {config.azimuth_samples}"
+                            f" x range_in_bins {config.range_in_bins} x data_width {config.data_width_bytes} bytes "
+                            f"is {size} bytes a revolution; expected at most max_revolution_bytes "
+                            f"({self.params.max_revolution_bytes})")
         previous = self.configuration
         geometry = (config.azimuth_samples, config.encoder_size, config.range_in_bins, config.data_width_bytes)
         if previous is not None and self._assembler is not None and geometry != (
@@ -465,10 +485,26 @@ class NavtechSource(ScanSource):
         session.send(start)
         self.started_with = int(start)
         fallback_at = time.monotonic() + p.start_fallback_s if start != MessageType.START_FFT_DATA else None
-        for message in session.messages(fallback_at=fallback_at):
+        self.last_refusal = refused_configuration = None
+
+        def refusal() -> str | None:
+            if refused_configuration is None or refused_configuration == self.last_refusal:
+                return self.last_refusal
+            return f"{self.last_refusal}; before them, a {refused_configuration}"
+
+        for message in session.messages(fallback_at=fallback_at, refusal=refusal):
             kind = message.message_type
-            if kind == MessageType.CONFIGURATION:
-                self._adopt(session.decode_configuration(message))
+            if codec.SIGNATURE in message.payload:
+                # a message cut short, whose declared length swallowed the start of the next one
+                self._refuse(f"message type {kind}: the next message's signature inside its payload")
+            elif kind == MessageType.CONFIGURATION:
+                try:
+                    self._adopt(session.decode_configuration(message))
+                except DataError as exc:
+                    # the configuration in force stays; rows that do not fit it are refused
+                    self._refuse(str(exc).removeprefix(f"navtech {self.address}: "))
+                    refused_configuration = self.last_refusal
+                    continue
                 session.send(self.started_with)          # as the SDK does after a new configuration
             elif kind in (MessageType.FFT_DATA, MessageType.HIGH_PRECISION_FFT_DATA):
                 revolution = self._row(session, message)
@@ -483,18 +519,28 @@ class NavtechSource(ScanSource):
         high = message.message_type == MessageType.HIGH_PRECISION_FFT_DATA
         try:
             row = codec.decode_fft(message.payload, high_precision=high, bins_big_endian=self.params.bins_big_endian)
-        except ProtocolError:
-            self.bad_messages += 1
+        except ProtocolError as exc:
+            self._refuse(f"FFT message: {exc}")
             return None
-        if (row.bins.size != config.range_in_bins or row.azimuth >= config.encoder_size
-                or codec.SIGNATURE in message.payload):
-            # contoured data (fewer bins), or a message cut short whose declared length swallowed
-            # the start of the next one (its signature inside the payload): not a row
-            self.bad_messages += 1
-            return None
-        session.count_sweep(row.sweep_counter)
-        session.rows_received += 1
-        return self._assembler.add(row.azimuth, row.timestamp_ns // 1000, row.bins)
+        session.count_sweep(row.sweep_counter)         # it arrived, whether it fits or not
+        width = 2 if high else 1
+        if row.bins.size != config.range_in_bins:
+            # contoured data (fewer bins): not a row of this configuration
+            self._refuse(f"FFT rows have {row.bins.size} bins, the configuration says {config.range_in_bins}")
+        elif width != config.data_width_bytes:
+            self._refuse(f"FFT message type {message.message_type} has {8 * width}-bit bins, the configuration "
+                         f"says {8 * config.data_width_bytes}-bit")
+        elif row.azimuth >= config.encoder_size:
+            self._refuse(f"FFT row at encoder count {row.azimuth}, the configuration's encoder size is "
+                         f"{config.encoder_size}")
+        else:
+            session.rows_received += 1
+            return self._assembler.add(row.azimuth, row.timestamp_ns // 1000, row.bins)
+        return None
+
+    def _refuse(self, reason: str) -> None:
+        self.bad_messages += 1
+        self.last_refusal = reason
 
     def _scan(self, arrival: Arrival) -> Scan:
         p, revolution = self.params, arrival.revolution
@@ -530,11 +576,24 @@ class _Session:
         self._pending: list[codec.Message] = []
 
     def connect(self) -> None:
+        """Connect within ``connect_timeout_s``, in attempts of at most half a second, so that
+        a halt (the consumer stopping) is taken between them; raises _Halted then."""
         p = self.params
-        try:
-            self.sock = socket.create_connection((p.host, p.port), timeout=p.connect_timeout_s)
-        except OSError as exc:
-            raise DataError(f"navtech {self.address}: cannot connect ({exc.strerror or exc})") from None
+        deadline = time.monotonic() + p.connect_timeout_s
+        while True:
+            if self.halt is not None and self.halt.is_set():
+                raise _Halted
+            remaining = deadline - time.monotonic()
+            try:
+                self.sock = socket.create_connection((p.host, p.port), timeout=max(min(remaining, _CONNECT_SLICE_S),
+                                                                                   1e-3))
+                break
+            except TimeoutError:
+                if remaining <= _CONNECT_SLICE_S:
+                    raise DataError(f"navtech {self.address}: cannot connect (timed out after "
+                                    f"{p.connect_timeout_s:g} s)") from None
+            except OSError as exc:
+                raise DataError(f"navtech {self.address}: cannot connect ({exc.strerror or exc})") from None
         self.sock.settimeout(min(p.read_timeout_s, 0.5))
 
     def send(self, message_type: int) -> None:
@@ -570,14 +629,21 @@ class _Session:
         except ProtocolError as exc:
             raise DataError(f"navtech {self.address}: configuration message: {exc}") from None
 
-    def messages(self, *, fallback_at: float | None) -> Iterator[codec.Message]:
-        """Every message from now on; raises ConnectionLost or RadarStalled."""
+    def messages(self, *, fallback_at: float | None,
+                 refusal: Callable[[], str | None] = lambda: None) -> Iterator[codec.Message]:
+        """Every message from now on; raises ConnectionLost or RadarStalled.
+
+        The stall's clock is reset only by rows the consumer took (``rows_received`` grew): a
+        radar that sends rows which do not fit its configuration stalls too, and the error
+        says why they were refused (``refusal()``, the last reason).
+        """
         p = self.params
         data_deadline = time.monotonic() + p.read_timeout_s
         while True:
             for message in self._drain():
+                rows = self.rows_received
                 yield message
-                if message.message_type in (MessageType.FFT_DATA, MessageType.HIGH_PRECISION_FFT_DATA):
+                if self.rows_received > rows:
                     # from after the yield: a wait for room in the queue is no stall of the radar
                     data_deadline = time.monotonic() + p.read_timeout_s
                     fallback_at = None
@@ -587,7 +653,10 @@ class _Session:
                 data_deadline = now + p.read_timeout_s
                 yield codec.Message(_FALLBACK, 0, b"")
             if now >= data_deadline:
-                raise RadarStalled(f"no FFT data for {p.read_timeout_s:g} s (the radar stalled or stopped streaming)")
+                reason = refusal()
+                raise RadarStalled(f"no FFT data for {p.read_timeout_s:g} s (the radar stalled or stopped streaming)"
+                                   if reason is None else
+                                   f"no usable FFT data for {p.read_timeout_s:g} s: messages refused ({reason})")
             self._receive()
 
     def count_sweep(self, counter: int) -> None:
