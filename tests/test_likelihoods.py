@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -96,14 +97,20 @@ def test_uncertain_and_adapted_false_alarm_probability():
     estimator = radarmap.create("likelihood", {"type": "swerling1", "pfa_uncertainty": 0.5, "adapt_pfa": True})
     lik = estimator.estimate(power, detections, detector)
     assert float(np.max(lik.theta_fa)) == pytest.approx(1e-4) and float(np.max(lik.theta_fa_std)) == pytest.approx(5e-5)
-    cells = np.arange(3)
-    measured = radarmap.CellMeasurements(cells, np.array([True, False, True]), np.zeros(3), np.zeros(3), np.zeros(3),
-                                         np.zeros(3), np.array([100, 50, 40]))
-    estimator.feedback(measured, np.array([0.1, 0.15, 0.9]))   # the third cell is believed occupied
-    assert estimator.report()["false_alarms_counted"] == 1 and estimator.report()["bins_counted"] == 150
-    # Beta prior of mean 1e-4 and std 5e-5, plus 1 false alarm in 150 bins
+    # three cells of 100, 50 and 40 bins (the rest of the scan in none); the third is believed
+    # occupied; the first holds three detected bins, the second none, the third two
+    of_bin = np.full(power.shape, -1, dtype=np.int32)
+    of_bin.flat[:100], of_bin.flat[100:150], of_bin.flat[150:190] = 0, 1, 2
+    mask = np.zeros(power.shape, dtype=bool)
+    mask.flat[[5, 6, 90, 160, 170]] = True
+    measured = radarmap.CellMeasurements(np.arange(3), np.array([True, False, True]), np.zeros(3), np.zeros(3),
+                                         np.zeros(3), np.zeros(3), np.array([100, 50, 40]), of_bin=of_bin)
+    estimator.estimate(power, dataclasses.replace(detections, mask=mask), detector)
+    estimator.feedback(measured, np.array([0.1, 0.15, 0.9]))
+    assert estimator.report()["false_alarms_counted"] == 3 and estimator.report()["bins_counted"] == 150
+    # Beta prior of mean 1e-4 and std 5e-5, plus 3 false alarms in 150 bins
     common = 1e-4 * (1 - 1e-4) / 5e-5**2 - 1
-    a, b = 1e-4 * common + 1, (1 - 1e-4) * common + 149
+    a, b = 1e-4 * common + 3, (1 - 1e-4) * common + 147
     adapted = estimator.estimate(power, detections, detector)
     assert float(np.max(adapted.theta_fa)) == pytest.approx(a / (a + b), rel=1e-9)
     assert float(np.max(adapted.theta_fa_std)) == pytest.approx(math.sqrt(a * b / ((a + b) ** 2 * (a + b + 1))))

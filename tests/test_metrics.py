@@ -86,6 +86,15 @@ def test_ranks_and_spearman_equal_scipy_with_ties(seed):
     assert uncertainty_correlation(a, b) == pytest.approx(stats.spearmanr(a, b).statistic, abs=1e-12)
 
 
+def test_tie_midpoints_do_not_overflow_the_int32_positions_of_a_large_sample():
+    from radarmap.metrics import tie_midpoints
+
+    n = 2**31 - 1                                        # the largest sample ranked with int32 positions
+    bounds = np.array([0, 2**30 + 5, n - 1, n], dtype=np.int32)
+    expected = [(0 + 2**30 + 5 + 1) / 2, (2**30 + 5 + n - 1 + 1) / 2, (n - 1 + n + 1) / 2]
+    assert tie_midpoints(bounds).tolist() == expected
+
+
 def test_auc_equals_the_rank_sum_on_a_large_tied_sample():
     from scipy import stats
 

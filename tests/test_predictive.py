@@ -96,6 +96,27 @@ def test_the_score_equals_a_brute_force_computation_for_any_thread_count():
     assert restored.summary() == one
 
 
+@pytest.mark.parametrize("where", ["theta_d", "theta_fa", "map mean"])
+def test_a_nan_probability_of_detection_is_an_error_that_leaves_the_score_as_it_was(where):
+    """NaN likelihoods (a third-party estimator's) or NaN map means give no probability to bin:
+    a clear error, not a histogram index far outside the histograms."""
+    rng = np.random.default_rng(2)
+    shape, n_cells = (8, 50), 40
+    of_bin = rng.integers(0, n_cells, shape).astype(np.int32)
+    mean, theta_d, theta_fa = rng.uniform(0.1, 0.9, n_cells), rng.uniform(0.3, 0.9, shape), np.full(shape, 1e-3)
+    detected = rng.random(shape) < 0.3
+    score = PredictiveScore(warm_up_scans=0)
+    score.add(0, of_bin, mean, detected, theta_d, theta_fa)
+    before = score.summary()
+    bad = {"theta_d": theta_d.copy(), "theta_fa": theta_fa.copy(), "map mean": mean.copy()}[where]
+    bad.flat[[3, 17]] = np.nan
+    arguments = {"theta_d": theta_d, "theta_fa": theta_fa, "map mean": mean, where: bad}
+    n_nan = 2 if where != "map mean" else int(np.isin(of_bin, [3, 17]).sum())
+    with pytest.raises(radarmap.DataError, match=f"predictive score, scan 1: {n_nan} bins have no probability"):
+        score.add(1, of_bin, arguments["map mean"], detected, arguments["theta_d"], arguments["theta_fa"])
+    assert score.summary() == before
+
+
 class _FixedBelief:
     """A stand-in filter: its belief comes from a rule, not from the scans."""
 

@@ -138,12 +138,28 @@ def average_ranks(values: np.ndarray, *, out: np.ndarray | None = None) -> np.nd
     del ordered
     bounds = np.append(starts, index(n))
     del starts
-    midpoints = (bounds[:-1] + bounds[1:] + 1) / 2.0
+    midpoints = tie_midpoints(bounds)
     counts = np.diff(bounds)
     del bounds
     ranks = np.empty(n) if out is None else out
     ranks[order] = np.repeat(midpoints, counts)
     return ranks
+
+
+def tie_midpoints(bounds: np.ndarray) -> np.ndarray:
+    """The mean rank (from 1) of each run of ties ``[bounds[i], bounds[i + 1])`` of sorted positions.
+
+    Parameters
+    ----------
+    bounds : ndarray of int32 or int64, shape (m + 1,)
+        Increasing positions, the last the sample's size.
+
+    Returns
+    -------
+    ndarray of float64, shape (m,)
+    """
+    # in float64: two int32 positions past 2**30 would overflow their sum
+    return (bounds[:-1].astype(np.float64) + bounds[1:] + 1.0) / 2.0
 
 
 def _spearman_consuming(a: np.ndarray, b: np.ndarray) -> float:

@@ -29,6 +29,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from .errors import DataError
+
 Q_CLIP = 1e-6
 SUB_BINS = 256                                  # bins per octave of q (or of 1 - q above 1/2)
 _EXPONENT_MIN = math.frexp(Q_CLIP)[1]
@@ -88,12 +90,13 @@ def _clip(q):
 @numba.njit(cache=True, nogil=True)
 def _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, reference_miss, reference_bin, first,
                 last, sums, histograms):
-    # rows first..last-1: the log-likelihood sums (own, reference) and the bins scored into
-    # sums, the (own, reference) x (detected, missed) histograms into histograms. The reference
-    # terms are the measurements' own; consecutive bins of a cell mostly repeat their inputs,
-    # so the last bin's own terms are reused where they do.
+    # rows first..last-1: the log-likelihood sums (own, reference), the bins scored and the
+    # bins whose q is NaN (not scored) into sums, the (own, reference) x (detected, missed)
+    # histograms into histograms. The reference terms are the measurements' own (bin -1 where
+    # q is NaN); consecutive bins of a cell mostly repeat their inputs, so the last bin's own
+    # terms are reused where they do.
     n_bins = of_bin.shape[1]
-    own, ref, count = 0.0, 0.0, 0
+    own, ref, count, not_a_number = 0.0, 0.0, 0, 0
     last_m, last_d, last_fa, last_z = np.nan, np.nan, np.nan, False
     ll, index = 0.0, 0
     for a in range(first, last):
@@ -104,6 +107,10 @@ def _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, refere
             m, d, fa, z = mean[j], theta_d[a, k], theta_fa[a, k], detected[a, k]
             if m != last_m or d != last_d or fa != last_fa or z != last_z:
                 q = _clip(m * d + (1.0 - m) * fa)
+                if q != q or reference_bin[j] < 0:
+                    # _bin_of(NaN) would index far outside the histograms
+                    not_a_number += 1
+                    continue
                 ll, index = (math.log(q) if z else math.log1p(-q)), _bin_of(q)
                 last_m, last_d, last_fa, last_z = m, d, fa, z
             side = 0 if z else 1
@@ -112,7 +119,7 @@ def _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, refere
             histograms[0, side, index] += 1
             histograms[1, side, reference_bin[j]] += 1
             count += 1
-    sums[0], sums[1], sums[2] = own, ref, count
+    sums[0], sums[1], sums[2], sums[3] = own, ref, count, not_a_number
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -130,7 +137,7 @@ def _reference_terms(of_bin, mean, ref_d, ref_fa):
     index = np.empty(used, dtype=np.int64)
     for j in numba.prange(used):
         q = _clip(mean[j] * ref_d + (1.0 - mean[j]) * ref_fa)
-        hit[j], miss[j], index[j] = math.log(q), math.log1p(-q), _bin_of(q)
+        hit[j], miss[j], index[j] = math.log(q), math.log1p(-q), -1 if q != q else _bin_of(q)
     return hit, miss, index
 
 
@@ -140,13 +147,13 @@ def _score_bins(of_bin, mean, detected, theta_d, theta_fa, ref_d, ref_fa, sums, 
     # order: the same numbers for any thread count
     n_az = of_bin.shape[0]
     reference_hit, reference_miss, reference_bin = _reference_terms(of_bin, mean, ref_d, ref_fa)
-    part_sums = np.zeros((CHUNKS, 3))
+    part_sums = np.zeros((CHUNKS, 4))
     part_hist = np.zeros((CHUNKS, 2, 2, AUC_BINS), dtype=np.int64)
     for c in numba.prange(CHUNKS):
         _score_rows(of_bin, mean, detected, theta_d, theta_fa, reference_hit, reference_miss, reference_bin,
                     c * n_az // CHUNKS, (c + 1) * n_az // CHUNKS, part_sums[c], part_hist[c])
     for c in range(CHUNKS):
-        for i in range(3):
+        for i in range(4):
             sums[i] += part_sums[c, i]
         histograms += part_hist[c]
 
@@ -182,18 +189,30 @@ class PredictiveScore:
         detected : ndarray of bool, shape (n_azimuths, n_bins)
         theta_d, theta_fa : ndarray
             The bins' mean likelihoods, broadcastable to (n_azimuths, n_bins).
+
+        Raises
+        ------
+        DataError
+            If a bin's probability of detection is NaN (NaN likelihoods or map means): the
+            score is left as it was.
         """
         self.scans_seen += 1
         if self.scans_seen <= self.warm_up_scans:
             return
         shape = of_bin.shape
-        before, hist_before = self.sums.copy(), self.histograms.copy()
+        # added to copies of the totals, kept only if every bin was scored
+        sums, histograms = np.append(self.sums, 0.0), self.histograms.copy()
         _score_bins(of_bin, np.ascontiguousarray(prior_mean, dtype=np.float64), detected,
                     np.broadcast_to(np.asarray(theta_d, dtype=np.float64), shape),
                     np.broadcast_to(np.asarray(theta_fa, dtype=np.float64), shape),
-                    REFERENCE_THETA_D, REFERENCE_THETA_FA, self.sums, self.histograms)
+                    REFERENCE_THETA_D, REFERENCE_THETA_FA, sums, histograms)
+        if sums[3]:
+            raise DataError(f"predictive score, scan {scan_index}: {int(sums[3])} bins have no probability of "
+                            "detection (NaN in their theta_d or theta_fa, or in the map's mean before the update); "
+                            "expected numbers")
+        before, scan_hist = self.sums, histograms - self.histograms
+        self.sums, self.histograms = sums[:3], histograms
         n = self.sums[2] - before[2]
-        scan_hist = self.histograms - hist_before
         self.per_scan.append([
             int(scan_index), int(n),
             None if n == 0 else float((self.sums[0] - before[0]) / n),

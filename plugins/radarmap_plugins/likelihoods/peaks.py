@@ -4,6 +4,8 @@ A strong return covers several range bins and azimuths, and so marks several cel
 ``spread: peaks`` a detected bin counts only where it is the strongest detected bin of its
 neighbourhood (``range_bins`` either side along range, ``azimuths`` either side across, the
 azimuths wrapping round); the others are left out of the map, as neither a detection nor a miss.
+The scan is taken as a whole revolution in order of azimuth (the estimator is not given the
+azimuths): in a sector scan the first and last azimuths count as neighbours too.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ from radarmap import (
 )
 
 from .context_kernels import rates_of_bins
+from .context_kernels import empty_bin_counts
 from .contexts import CONTEXTS, context_of_bins, context_rates, count_false_alarms
 from .peaks import non_peaks
 from .swerling1_kernels import estimate_rows
@@ -227,6 +228,7 @@ class Swerling1Likelihood:
         self.context_false_alarms = np.zeros(len(CONTEXTS))
         self.context_trials = np.zeros(len(CONTEXTS))
         self._last_scan: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_mask: np.ndarray | None = None          # adapt_pfa: the last scan's detections
         # the pipeline feeds back the map's belief only to an estimator that learns from it
         self.feedback = (self._count_by_context if params.pfa_contexts
                          else self._count_false_alarms if params.adapt_pfa else None)
@@ -276,6 +278,7 @@ class Swerling1Likelihood:
             theta_fa, theta_fa_std = self._theta_fa_by_context(power, detections)
         else:
             theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
+            self._last_mask = detections.mask if p.adapt_pfa else None
         if (p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd)
                 and np.shape(detections.noise_estimate) == power.shape):
             theta_d, theta_d_std, informative = estimate_rows(
@@ -344,18 +347,26 @@ class Swerling1Likelihood:
                            mask, codes, self.params.empty_below)
 
     def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
-        """Count false alarms in the cells the map believed empty before this scan (adapt_pfa).
+        """Count the last scan's bins, and its detected bins, in the cells the map believed
+        empty before this scan (adapt_pfa): each bin once, in the cell of its centre.
 
         Parameters
         ----------
         measurements : CellMeasurements
-            The scan's cell measurements, shape (n,) each.
+            The scan's cell measurements, shape (n,) each, with ``of_bin``.
         prior_mean : ndarray, shape (n,)
             Occupancy of ``measurements.cells`` before this scan.
         """
-        empty = prior_mean < self.params.empty_below
-        self.false_alarms += float(np.count_nonzero(measurements.detected[empty]))
-        self.trials += float(measurements.n_bins[empty].sum())
+        if measurements.of_bin is None:
+            raise ValueError("adapt_pfa counts bins: the measurements must say each bin's cell "
+                             "(project_to_grid(..., index_bins=True))")
+        if self._last_mask is None:
+            raise ValueError("adapt_pfa: feedback before any scan was estimated")
+        trials, false_alarms = empty_bin_counts(measurements.of_bin, np.asarray(prior_mean, dtype=float),
+                                                self._last_mask, np.zeros(self._last_mask.shape, dtype=np.int8),
+                                                float(self.params.empty_below), 1)
+        self.false_alarms += float(false_alarms[0])
+        self.trials += float(trials[0])
 
     def report(self) -> dict[str, object]:
         """What the run's ``run.json`` says about this estimator.
