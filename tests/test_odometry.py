@@ -187,6 +187,46 @@ def test_cfear_falls_back_on_degenerate_scans_without_nan_or_jumps():
     assert steps.max() < 2.5, steps            # nothing jumps: the car moves 1 m a scan
 
 
+def _restamped(scan: Scan, shift_us: int) -> Scan:
+    return Scan(scan.power, scan.azimuths_rad, RESOLUTION_M, scan.timestamp_us + shift_us, Pose2D(),
+                scan.azimuth_timestamps_us + shift_us, index=scan.index)
+
+
+@pytest.mark.parametrize("order", ["swapped", "stamped twice"])
+def test_a_scan_out_of_order_is_placed_and_leaves_the_trajectory_as_it_was(order):
+    """8 m/s straight. Two scans swapped (the later one arrives first), or every second scan
+    stamped again with the time of the one before (a coarse clock, no azimuth times): each such
+    scan is registered where it is and the scans after it are as good as in order. Measured: at
+    most 1.4 cm off in order and 1.6 cm swapped; stamped twice 4.4 cm, against 4.0 cm for the same
+    scans (no azimuth times) with their own stamps. Before, the swapped scans left every later
+    one 2.09 m off (a scan's motion), and the stamps twice halved the distance (12 m off at the
+    end)."""
+    scans, truths = _drive(12, [np.array([8.0, 0.0, 0.0])] * 12)
+    true_mid = np.array([truth[N_AZIMUTHS // 2] for truth in truths])
+    true_mid = compose(inverse(true_mid[0]), true_mid)
+    if order == "swapped":
+        delivered = [*scans[:4], scans[5], scans[4], *scans[6:]]
+    else:
+        # no azimuth times: the same stamp on every azimuth, so no motion compensation either
+        delivered = [Scan(s.power, s.azimuths_rad, RESOLUTION_M, scans[i - i % 2].timestamp_us, Pose2D(), index=i)
+                     for i, s in enumerate(scans)]
+        plain = [Scan(s.power, s.azimuths_rad, RESOLUTION_M, s.timestamp_us, Pose2D(), index=i)
+                 for i, s in enumerate(scans)]
+    odometry = _cfear()
+    placed = {scan.index: _mid(odometry.estimate(scan))[1] for scan in delivered}
+    estimated = np.array([placed[i] for i in range(12)])
+    error = np.hypot(*(estimated[:, :2] - true_mid[:, :2]).T)
+    report = odometry.report()
+    assert report["out_of_order"] == (1 if order == "swapped" else 6) == report["timestamp_jumps"]
+    if order == "swapped":
+        assert error.max() < 0.05, error
+    else:
+        # against the same scans with their own times
+        reference = _cfear()
+        in_order = np.array([_mid(reference.estimate(scan))[1] for scan in plain])
+        assert error.max() < 0.15 and np.abs(estimated[-1, 0] - in_order[-1, 0]) < 0.05, (error, estimated[-1])
+
+
 @pytest.mark.parametrize("before", [1, 4])   # 1: the first scan is still waiting for the cold start
 def test_cfear_state_survives_a_checkpoint(before):
     scans, _ = _drive(6, [np.array([6.0, 0.0, 0.1])] * 6)

@@ -164,6 +164,9 @@ def test_evaluate_trajectory_command(tmp_path, capsys):
     assert main(["evaluate-trajectory", str(est_path), str(ref_path), "--json", "--lengths", "10,50"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["drift"]["lengths_m"] == [10.0, 50.0] and result["matched_poses"] == 200
+    # a length given twice counts once
+    assert main(["evaluate-trajectory", str(est_path), str(ref_path), "--json", "--lengths", "10,10,50"]) == 0
+    assert json.loads(capsys.readouterr().out)["drift"] == result["drift"]
     assert main(["evaluate-trajectory", str(est_path), str(ref_path)]) == 0
     table = capsys.readouterr().out
     assert "RPE per frame" in table and "drift" in table

@@ -147,6 +147,7 @@ def evaluate_trajectory(estimate: Trajectory, reference: Trajectory, *, lengths_
     aligned = compose(alignment, est)
     ate = np.hypot(*(aligned[:, :2] - ref[:, :2]).T)
 
+    lengths_m = tuple(dict.fromkeys(float(v) for v in lengths_m))       # each length once, in order
     per_length, all_t, all_r = {}, [], []
     for length_m in lengths_m:
         pairs = drift_pairs(ref[:, :2], length_m)

@@ -35,8 +35,11 @@ class Cfear:
 
     Degenerate scans (too few associations, an ill-conditioned registration, a velocity the
     motion model rejects) keep the motion model's prediction and are counted; a jump in the
-    timestamps (backwards, or more than ``max_gap_s``) restarts the velocity with the cold
-    start's search. ``report()`` counts both for run.json.
+    timestamps of more than ``max_gap_s`` restarts the velocity with the cold start's search. A
+    scan whose time is not after the last one's (out of order, or stamped again with the same
+    time) is placed by a registration from the pose the velocity gives at its time, and leaves
+    the state as it was (pose, time, velocity, keyframes). ``report()`` counts them all for
+    run.json (``timestamp_jumps`` both kinds, ``out_of_order`` the second).
     """
 
     name: ClassVar[str] = "cfear"
@@ -76,11 +79,12 @@ class Cfear:
             A registration whose information matrix has a larger condition number (rotation
             scaled by 10 m) is degenerate.
         max_speed_mps : float
-            The cold start searches forward motions up to this speed.
+            The cold start searches forward motions up to this speed (over at most
+            ``max_gap_s``).
         cold_start_step_m : float
             The spacing of the cold start's initial guesses.
         max_gap_s : float
-            Scans further apart than this (or out of order) restart the velocity.
+            Scans further apart than this restart the velocity.
         motion_compensation : bool
             Move returns to mid-revolution with the velocity (where the azimuths' times are known).
         doppler_s : float
@@ -156,7 +160,8 @@ class Cfear:
         self.pose: np.ndarray | None = None           # the last scan's, at its reference time
         self.keyframe_pose: np.ndarray | None = None
         self.reference_us: int | None = None
-        self.counts = {"scans": 0, "degenerate": 0, "cold_starts": 0, "timestamp_jumps": 0, "keyframes": 0}
+        self.counts = {"scans": 0, "degenerate": 0, "cold_starts": 0, "timestamp_jumps": 0, "out_of_order": 0,
+                       "keyframes": 0}
         self._surface_total = 0
         self._association_total = 0
         # the first scan's geometry and returns, until the cold start has found the velocity that
@@ -189,8 +194,11 @@ class Cfear:
         jump = not (0.0 < gap_s <= p.max_gap_s)
         if jump:
             self.counts["timestamp_jumps"] += 1
+        if gap_s <= 0.0:
+            return self._out_of_order(scan, gap_s, reference_us, dt_s)
+        if jump:
             self.velocity.started = False
-        step_s = gap_s if 0.0 < gap_s else 0.0
+        step_s = gap_s
         if self.velocity.started:
             self.velocity.predict(step_s)
         velocity = self.velocity.velocity if self.velocity.started else np.zeros(3)
@@ -253,6 +261,28 @@ class Cfear:
             self._pending = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s, along)
         return self._with_poses(scan, pose, reference_us, dt_s, along)
 
+    def _out_of_order(self, scan: Scan, gap_s: float, reference_us: int, dt_s: np.ndarray | None) -> Scan:
+        """A scan at or before the last one's time (``gap_s <= 0``): registered from where the
+        velocity puts it, against the keyframes; the state is not changed."""
+        p = self.params
+        self.counts["out_of_order"] += 1
+        velocity = self.velocity.velocity if self.velocity.started else np.zeros(3)
+        pose = compose(self.pose, se2_exp(velocity * gap_s))
+        used = velocity if p.motion_compensation and dt_s is not None else np.zeros(3)
+        surfaces = self._surfaces(scan.azimuths_rad, scan.ranges_m, self._returns(scan), dt_s, used)
+        self._surface_total += len(surfaces)
+        target = self._target_surfaces()
+        result = None
+        if len(surfaces) >= 3 and len(target) >= 3:
+            result = self._register(surfaces, target, pose, (2.0 * p.surface_grid_m, p.surface_grid_m))
+        if result is not None and self._usable(result):
+            pose = result.pose
+            self._association_total += result.associations
+        else:
+            self.counts["degenerate"] += 1
+        pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2]))])
+        return self._with_poses(scan, pose, reference_us, dt_s, velocity)
+
     def _recompensate_keyframe(self, pose: np.ndarray, step_s: float) -> None:
         """Move the last keyframe's returns again now that the scan after it (at ``pose``,
         ``step_s`` seconds on) is registered: the second half of its revolution with the velocity
@@ -309,7 +339,8 @@ class Cfear:
         p = self.params
         if len(target) < 3 or len(surfaces) < 3:
             return None
-        reach_m = p.max_speed_mps * (step_s if step_s > 0 else 0.25)
+        # after a jump the car may be anywhere: the search stays within max_gap_s of driving
+        reach_m = p.max_speed_mps * min(step_s, p.max_gap_s)
         best = None
         wide = (2.0 * radii[0],)
         for forward_m in np.arange(0.0, reach_m + 1e-9, p.cold_start_step_m):
@@ -423,7 +454,7 @@ class Cfear:
                              np.asarray(state["pending_ranges_m"], dtype=float), returns,
                              np.asarray(state["pending_dt_s"], dtype=float),
                              np.asarray(state["pending_velocity"], dtype=float))
-        self.counts = {k: int(state[f"count_{k}"]) for k in self.counts}
+        self.counts = {k: int(state.get(f"count_{k}", 0)) for k in self.counts}    # out_of_order: since 2026-12
         self._surface_total, self._association_total = int(state["surface_total"]), int(state["association_total"])
 
 
