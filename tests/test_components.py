@@ -125,8 +125,18 @@ def test_clamping_reproduces_octomap():
 @pytest.mark.parametrize("low, high", [(-2.0, 3.5), (-np.inf, np.inf)])
 def test_the_compiled_binary_bayes_update_is_numpys_bit_for_bit(low, high):
     """Repeated and unique likelihoods, hits and misses, a broadcast row, clamped cells and NaN,
-    cells in shuffled order; the memo changes no bit."""
+    cells in shuffled order; the memo changes no bit. numpy's arithmetic with libm's logarithms
+    bit for bit, and within a few units in the last place of numpy's own (where numpy uses its
+    vector logarithms, AVX-512, their last bits differ)."""
+    from reference import libm
+
     from radarmap_plugins.filters.binary_bayes_kernels import add_log_likelihood_ratios
+
+    def libm_log_likelihood_ratio(detected, theta_d, theta_fa):
+        # binary_bayes.log_likelihood_ratio's expressions, with libm's logarithms
+        hit = libm.log(theta_d) - libm.log(theta_fa)
+        miss = libm.log1p(-theta_d) - libm.log1p(-theta_fa)
+        return np.where(detected, hit, miss)
 
     n, n_pool = 30_000, 50_000
     rng = np.random.default_rng(21)
@@ -137,7 +147,7 @@ def test_the_compiled_binary_bayes_update_is_numpys_bit_for_bit(low, high):
     cells = rng.permutation(n_pool)[:n]
     start = rng.normal(0.0, 3.0, n_pool)
     expected = start.copy()
-    expected[cells] = np.clip(expected[cells] + log_likelihood_ratio(detected, theta_d, theta_fa), low, high)
+    expected[cells] = np.clip(expected[cells] + libm_log_likelihood_ratio(detected, theta_d, theta_fa), low, high)
     counts = np.zeros(n_pool, np.int32)
     counts[cells] = 1
     for memo in (True, False):
@@ -145,12 +155,16 @@ def test_the_compiled_binary_bayes_update_is_numpys_bit_for_bit(low, high):
         add_log_likelihood_ratios(log_odds, observations, cells, detected, theta_d, theta_fa, low, high, memo)
         np.testing.assert_array_equal(log_odds, expected)
         np.testing.assert_array_equal(observations, counts)
+    by_numpy = start.copy()
+    by_numpy[cells] = np.clip(by_numpy[cells] + log_likelihood_ratio(detected, theta_d, theta_fa), low, high)
+    np.testing.assert_allclose(log_odds, by_numpy, rtol=1e-14, atol=1e-14)
     assert np.isnan(log_odds[cells[:3]]).all() and np.isfinite(log_odds[cells[3:]]).all()
     one = np.broadcast_to(0.3, (n,))                   # a likelihood the same for every cell
     log_odds = start.copy()
     add_log_likelihood_ratios(log_odds, observations, cells, detected, one, theta_fa, low, high)
     expected = start.copy()
-    expected[cells] = np.clip(expected[cells] + log_likelihood_ratio(detected, np.full(n, 0.3), theta_fa), low, high)
+    expected[cells] = np.clip(expected[cells] + libm_log_likelihood_ratio(detected, np.full(n, 0.3), theta_fa), low,
+                              high)
     np.testing.assert_array_equal(log_odds, expected)
 
 

@@ -591,7 +591,11 @@ def test_distinct_pairs_numbers_pairs_in_order_of_first_appearance_and_gives_up_
 
 def test_cell_likelihoods_are_the_whole_array_expressions_bit_for_bit():
     """The compiled cell likelihoods against numpy's expressions they replaced (the strongest
-    bin's values as arrays and as scalars; sums from 0 to far below exp's range)."""
+    bin's values as arrays and as scalars; sums from 0 to far below exp's range): the same
+    operations with libm's exponentials bit for bit, and within a few units in the last place
+    of numpy's own (where numpy uses its vector exponentials, AVX-512, their last bits differ)."""
+    from reference import libm
+
     from radarmap.projection_kernels import cell_likelihoods
 
     rng = np.random.default_rng(41)
@@ -603,7 +607,13 @@ def test_cell_likelihoods_are_the_whole_array_expressions_bit_for_bit():
     theta_d, theta_d_std = rng.random(n), rng.exponential(0.1, n)
     for strongest in ((theta_d, theta_d_std, log_keep), (0.4, 0.05, -1e-6)):
         d, d_std, keep = strongest
-        others_keep = np.exp(log_q - keep)
-        expected = (1.0 - (1.0 - d) * others_keep, d_std * others_keep, -np.expm1(log_q), np.exp(log_q) * sensitivity)
-        for got, want in zip(cell_likelihoods(log_q, sensitivity, d, d_std, keep), expected):
-            np.testing.assert_array_equal(got.view(np.uint64), np.broadcast_to(want, (n,)).view(np.uint64))
+        got = cell_likelihoods(log_q, sensitivity, d, d_std, keep)
+        for exp, expm1, bitwise in ((libm.exp, libm.expm1, True), (np.exp, np.expm1, False)):
+            others_keep = exp(log_q - keep)
+            expected = (1.0 - (1.0 - d) * others_keep, d_std * others_keep, -expm1(log_q), exp(log_q) * sensitivity)
+            for value, want in zip(got, expected):
+                want = np.broadcast_to(want, (n,))
+                if bitwise:
+                    np.testing.assert_array_equal(value.view(np.uint64), want.view(np.uint64))
+                else:
+                    np.testing.assert_allclose(value, want, rtol=1e-14, atol=4.5e-16)  # 2 ulp of 1
