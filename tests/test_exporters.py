@@ -100,3 +100,29 @@ def test_png_images(occupancy_map, tmp_path):
         with Image.open(path) as image:
             assert image.format == "PNG" and image.width >= 300 and image.height >= 200
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_png_geometry_ignores_a_users_savefig_settings(occupancy_map, tmp_path):
+    """A matplotlibrc's savefig.dpi or savefig.bbox would resize the image under its recorded
+    data box: the exporter fixes both, so the files are the same with and without them."""
+    import matplotlib
+
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "styled").mkdir()
+    plain = export("png", occupancy_map, tmp_path / "plain")
+    with matplotlib.rc_context({"savefig.dpi": 150, "savefig.bbox": "tight", "savefig.facecolor": "black"}):
+        styled = export("png", occupancy_map, tmp_path / "styled")
+    for a, b in zip(plain, styled, strict=True):
+        assert a.read_bytes() == b.read_bytes()
+
+
+def test_png_variance_scale_ignores_nan_in_never_observed_cells(tmp_path):
+    from radarmap.mapio import read_map_png
+
+    grid = GridSpec(resolution_m=0.5, size_m=(20.0, 10.0), origin_m=(0.0, 0.0))
+    mean, variance = np.full(grid.shape, np.nan), np.full(grid.shape, np.nan)
+    observations = np.zeros(grid.shape, int)
+    mean[:, :20], variance[:, :20], observations[:, :20] = 0.2, np.linspace(0.0, 0.01, 20), 1
+    image = read_map_png(export("png", OccupancyMap(grid, mean, variance, observations, "x", {}), tmp_path)[1])
+    row = image.data[image.data.shape[0] // 2, ::image.upsample_factor][:20, :3].astype(int)
+    assert np.all(np.diff(row.sum(axis=1)[::4]) > 0), row[::4]      # the ramp, brighter along it

@@ -223,7 +223,9 @@ class PngExporter:
         spec = occupancy_map.spec
         k = downsample_factor(spec.shape, p.max_pixels)
         observed = occupancy_map.observations > 0
-        variance_max = float(np.max(occupancy_map.variance, initial=0.0)) or 1.0
+        # over the observed cells (a never-observed cell's variance may be NaN, the filter's prior)
+        variance_max = float(np.nanmax(occupancy_map.variance[observed], initial=0.0))
+        variance_max = variance_max if math.isfinite(variance_max) and variance_max > 0.0 else 1.0
         layers = [
             ("mean", occupancy_map.mean, p.mean_reduction, "mean occupancy", "P(occupied)", "gray_r", 0.0, 1.0),
             ("variance", occupancy_map.variance, "mean", f"variance: {occupancy_map.variance_meaning}",
@@ -239,9 +241,19 @@ class PngExporter:
                                      cmap=cmap, vmin=vmin, vmax=vmax)
             metadata = _png_metadata(occupancy_map, suffix, k, upsample, statistic, box, extent)
             path = directory / f"{p.prefix}_{suffix}.png"
-            written.append(atomic_write(path, lambda tmp, f=figure, m=metadata: f.savefig(tmp, format="png",
-                                                                                          metadata=m)))
+            written.append(atomic_write(path, lambda tmp, f=figure, m=metadata: _save(f, tmp, m)))
         return written
+
+
+def _save(figure: Figure, path: Path, metadata: dict[str, str]) -> None:
+    # savefig's settings fixed: a matplotlibrc's dpi or bbox would resize the image under its
+    # recorded data box
+    import matplotlib
+
+    with matplotlib.rc_context({"savefig.dpi": DPI, "savefig.bbox": "standard", "savefig.pad_inches": 0.1,
+                                "savefig.facecolor": "white", "savefig.edgecolor": "white",
+                                "savefig.transparent": False, "savefig.orientation": "portrait"}):
+        figure.savefig(path, format="png", metadata=metadata)
 
 
 def _overview_extent_m(occupancy_map: OccupancyMap, k: int, reduced_shape: tuple[int, int]) -> tuple[float, ...]:
