@@ -59,8 +59,10 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
 
     If the block raises, the staged files are deleted, nothing in ``final_dir`` changes, and a
     ``final_dir`` created for the purpose is removed again. Before anything moves, every
-    destination is checked, so a conflict (a folder where a file goes) leaves all as it was. A
-    staged folder replaces a folder of its name whole (an earlier run's tiles).
+    destination is checked, so a conflict (a folder where a file goes, or a folder of other
+    files where a map-tiles folder goes) leaves all as it was. A staged folder replaces a folder
+    of its name whole (an earlier run's tiles). What the files replace is set aside in the stage
+    until all have moved: if a move fails, the ones done are undone.
     """
     final_dir = Path(final_dir)
     created = not final_dir.exists()
@@ -70,19 +72,49 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
         yield stage
         items = sorted(stage.iterdir())
         for item in items:
-            target = final_dir / item.name
-            if target.exists() and target.is_dir() != item.is_dir():
-                raise DataError(f"{target}: exists and is a {'folder' if target.is_dir() else 'file'}; "
-                                f"cannot write the {'folder' if item.is_dir() else 'file'} {item.name} there")
-        for item in items:
-            target = final_dir / item.name
-            if item.is_dir() and target.is_dir() and any(target.iterdir()):
-                # an earlier run's folder (a tiles store): set aside in the stage, removed with it
-                os.replace(target, stage / f".replaced-{item.name}")
-            os.replace(item, target)
+            _check_replaceable(item, final_dir / item.name)
+        _move_all(items, final_dir, stage)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         if created and final_dir.is_dir() and not any(final_dir.iterdir()):
             final_dir.rmdir()
         raise
     shutil.rmtree(stage, ignore_errors=True)
+
+
+#: The file that marks a staged folder as one a later run may replace whole (a map-tiles store)
+REPLACEABLE_FOLDER_MARK = "index.json"
+
+
+def _check_replaceable(item: Path, target: Path) -> None:
+    if not target.exists():
+        return
+    if target.is_dir() != item.is_dir():
+        raise DataError(f"{target}: exists and is a {'folder' if target.is_dir() else 'file'}; "
+                        f"cannot write the {'folder' if item.is_dir() else 'file'} {item.name} there")
+    if target.is_dir() and any(target.iterdir()) and not (
+            (item / REPLACEABLE_FOLDER_MARK).is_file() and (target / REPLACEABLE_FOLDER_MARK).is_file()):
+        raise DataError(f"{target}: is a folder that is not empty and holds no {REPLACEABLE_FOLDER_MARK} "
+                        f"(not an earlier run's output); not replacing it with {item.name}")
+
+
+def _move_all(items: list[Path], final_dir: Path, stage: Path) -> None:
+    """Move ``items`` (in ``stage``) into ``final_dir``, what they replace set aside in
+    ``stage``; on an error, put everything back as it was before raising."""
+    done: list[tuple[Path, Path, Path | None]] = []         # (staged item, target, set aside)
+    try:
+        for item in items:
+            target = final_dir / item.name
+            aside = None
+            if target.exists():
+                aside = stage / f".replaced-{item.name}"
+                os.replace(target, aside)
+            done.append((item, target, aside))
+            os.replace(item, target)
+    except BaseException:
+        for item, target, aside in reversed(done):
+            if target.exists() and not item.exists():
+                os.replace(target, item)
+            if aside is not None:
+                os.replace(aside, target)
+        raise
