@@ -171,3 +171,69 @@ def test_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
     assert main(["run", "--resume", str(tmp_path)]) == 1
     assert f"{tmp_path / CHECKPOINT_FILE}: not a readable checkpoint" in capsys.readouterr().err
 
+
+
+def test_a_checkpoint_keeps_the_wall_time_so_far_and_a_resume_does_not_time_the_fast_forward_again(
+        tmp_path, monkeypatch):
+    config = config_of([])
+    pipeline = build_pipeline(config, output_dir=tmp_path / "cut").pipeline
+    at_checkpoint = {}
+
+    def step_done(step):
+        if pipeline.summary.scans_processed == 4:
+            write_checkpoint(tmp_path / CHECKPOINT_FILE, pipeline, config, None)
+            at_checkpoint.update(wall=pipeline.summary.wall_time_s, source=pipeline.summary.timings_s["source"])
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        pipeline.run(after_step=step_done)
+    checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
+    assert checkpoint.summary.wall_time_s == at_checkpoint["wall"] > 0.0
+    resumed = build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed").pipeline
+    restore(resumed, checkpoint)
+    # a clock that advances a second at every reading: each timed stage takes one second
+    ticks = iter(range(10**6))
+    monkeypatch.setattr(radarmap.pipeline.time, "perf_counter", lambda: float(next(ticks)))
+    summary = resumed.run(resume=checkpoint.summary, skip_scans=checkpoint.scans_yielded)
+    assert summary.wall_time_s > at_checkpoint["wall"]
+    # the four scans read again are not timed again: three new scans and the end of the log are
+    assert summary.timings_s["source"] == pytest.approx(at_checkpoint["source"] + 4.0, abs=1e-9)
+
+
+def test_the_score_warm_up_is_in_the_effective_config_and_a_resume_must_keep_it(tmp_path):
+    config = config_of(["output.predictive_warm_up_scans=2"])
+    assembly = build_pipeline(config, output_dir=tmp_path / "a")
+    assert assembly.effective_config["output"]["predictive_warm_up_scans"] == 2
+    write_checkpoint(tmp_path / CHECKPOINT_FILE, assembly.pipeline, config, None)
+    checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
+    other = build_pipeline(config_of(["output.predictive_warm_up_scans=3"]), output_dir=tmp_path / "b").pipeline
+    with pytest.raises(radarmap.ConfigError, match="output.predictive_warm_up_scans"):
+        restore(other, checkpoint)
+
+
+class _Counts:
+    """A third-party component's plain state: numpy scalars inside a list, a tuple."""
+
+    def __init__(self):
+        self.per_scan = [np.int64(12), np.float32(0.25), np.False_]
+        self.window = (3, 4)
+        self.ragged = None
+
+
+def test_numpy_scalars_in_a_list_come_back_as_numbers_and_object_arrays_are_refused(tmp_path):
+    from radarmap.checkpoint import component_state, restore_component
+
+    config = config_of([])
+    pipeline = build_pipeline(config, output_dir=tmp_path / "a").pipeline
+    counts = _Counts()
+    pipeline.noise_model = counts
+    write_checkpoint(tmp_path / CHECKPOINT_FILE, pipeline, config, None)
+    state = read_checkpoint(tmp_path / CHECKPOINT_FILE).states["noise_model"]
+    back = _Counts.__new__(_Counts)
+    back.window = ()
+    restore_component(back, state)
+    assert back.per_scan == [12, 0.25, False] and back.per_scan[2] is False and back.window == (3, 4)
+    assert set(component_state(counts)) == {"per_scan", "window", "ragged"}
+    counts.ragged = np.array([np.zeros(2), np.zeros(3)], dtype=object)
+    with pytest.raises(radarmap.PluginError, match="noise_model: state 'ragged' is an array of Python objects"):
+        write_checkpoint(tmp_path / "other.npz", pipeline, config, None)

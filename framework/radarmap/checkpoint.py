@@ -27,7 +27,7 @@ import numpy as np
 
 from .components import Checkpointable
 from .config import RawConfig
-from .errors import ConfigError, DataError
+from .errors import ConfigError, DataError, PluginError
 from .files import atomic_write
 from .kinds import SINGLE
 from .pipeline import Pipeline
@@ -97,6 +97,8 @@ def restore_component(component: Any, state: dict[str, Any]) -> None:
     for name, value in state.items():
         if isinstance(value, dict) and "__generator__" in value:
             getattr(component, name).bit_generator.state = value["__generator__"]
+        elif isinstance(value, list) and isinstance(getattr(component, name, None), tuple):
+            setattr(component, name, tuple(value))            # JSON kept it as a list
         else:
             setattr(component, name, value)
 
@@ -128,9 +130,13 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         state = states[slot] if states is not None and slot in states else component_state(getattr(pipeline, slot))
         for name, value in state.items():
             if isinstance(value, np.ndarray):
+                if value.dtype.hasobject:
+                    raise PluginError(f"{slot}: state {name!r} is an array of Python objects, which a checkpoint "
+                                      "cannot hold (it would need pickle); keep numbers, or implement "
+                                      "Checkpointable")
                 arrays[f"{slot}/{name}"] = value
             else:
-                plain[name] = value.item() if isinstance(value, np.generic) else value
+                plain[name] = _json_value(value, f"{slot}: state {name!r}")
         meta["states"][slot] = plain
     for name, value in pipeline.store.checkpoint_state().items():
         arrays[f"{STORE}/{name}"] = value
@@ -172,11 +178,18 @@ def read_checkpoint(path: Path) -> Checkpoint:
     states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE)}
     for key, value in arrays.items():
         slot, _, name = key.partition("/")
+        if slot not in states:
+            raise DataError(f"{path}: holds state for {slot!r}, which this version of radarmap does not know "
+                            f"(expected {', '.join(states)}); written by another version?")
         states[slot][name] = value
+    try:
+        summary = RunSummary(**meta["summary"])
+    except TypeError as exc:
+        raise DataError(f"{path}: its run summary does not fit this version of radarmap ({exc})") from None
     base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
     path = None if meta["config_file"] is None else Path(meta["config_file"])
     return Checkpoint(config=RawConfig(meta["config"], base_dir, meta["origin"], path), config_file=meta["config_file"],
-                      effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=RunSummary(**meta["summary"]),
+                      effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=summary,
                       states=states)
 
 
@@ -200,6 +213,10 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
         if kind.default is not None and kind.key not in saved and effective.get(kind.key) == {"type": kind.default}:
             saved[kind.key] = effective[kind.key]
     differ = sorted(k for k in set(effective) | set(saved) if k != "output" and effective.get(k) != saved.get(k))
+    # of the outputs, the score's warm-up changes what the run records (older checkpoints lack it)
+    warm_up = "predictive_warm_up_scans"
+    if warm_up in saved.get("output", {}) and saved["output"][warm_up] != effective["output"].get(warm_up):
+        differ.append(f"output.{warm_up}")
     if differ:
         raise ConfigError(f"the checkpoint's configuration differs from the one rebuilt from it in "
                           f"{', '.join(differ)} (were plugins upgraded?); cannot resume")
@@ -213,6 +230,21 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     # a checkpoint from before the predictive score: scored from the resumed scans on
     if checkpoint.states[SCORE]:
         pipeline.score.restore(checkpoint.states[SCORE])
+
+
+def _json_value(value: Any, what: str) -> Any:
+    """``value`` with numpy scalars as Python's, at any depth (tuples as lists); a value JSON
+    cannot hold is a PluginError naming ``what``."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_json_value(v, what) for v in value]
+    if isinstance(value, dict):
+        return {k: _json_value(v, what) for k, v in value.items()}
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise PluginError(f"{what} is a {type(value).__name__}, which a checkpoint cannot hold; keep numbers, "
+                      "strings, lists and arrays, or implement Checkpointable")
 
 
 def _is_plain(value: Any) -> bool:

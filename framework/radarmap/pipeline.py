@@ -186,7 +186,8 @@ class Pipeline:
         numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
         scans = iter(self.source)
         for done in range(skip_scans):
-            if self._stage("source", {}, None, next, scans, None) is None:
+            # read again, not timed again: the run they were timed in counted them
+            if self._stage("source", {}, None, next, scans, None, record=False) is None:
                 raise DataError(f"source {getattr(self.source, 'name', '')!r} yielded {done} scans, but the "
                                 f"checkpoint was taken after {skip_scans}; is it the same log?")
         feedback = self.likelihood.feedback if isinstance(self.likelihood, LearnsFromMap) else None
@@ -265,6 +266,8 @@ class Pipeline:
         try:
             for step in self.steps(skip_scans=skip_scans):
                 if after_step is not None:
+                    # the wall time so far, for a checkpoint taken now
+                    self.summary.wall_time_s = earlier_s + time.perf_counter() - start
                     after_step(step)
         except BaseException as exc:
             self.summary.error = str(exc) or type(exc).__name__
@@ -278,7 +281,7 @@ class Pipeline:
         return self.summary
 
     def _stage(self, stage: str, timings: dict[str, float], scan: Scan | None,
-               function: Callable[..., Any], *args: Any) -> Any:
+               function: Callable[..., Any], *args: Any, record: bool = True) -> Any:
         start = time.perf_counter()
         try:
             result = function(*args)
@@ -291,7 +294,8 @@ class Pipeline:
             raise PluginError(f"{what} failed{where}: {type(exc).__name__}: {exc}") from exc
         elapsed = time.perf_counter() - start
         timings[stage] = timings.get(stage, 0.0) + elapsed
-        self.summary.timings_s[stage] = self.summary.timings_s.get(stage, 0.0) + elapsed
+        if record:
+            self.summary.timings_s[stage] = self.summary.timings_s.get(stage, 0.0) + elapsed
         return result
 
     def _latency(self, scan: Scan) -> float | None:
@@ -451,7 +455,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
 
     out = Path(output_dir if output_dir is not None else output.dir)
     effective["grid"] = to_plain(grid)
-    effective["output"] = {"dir": str(out)}
+    effective["output"] = {"dir": str(out), "predictive_warm_up_scans": output.predictive_warm_up_scans}
     if threads is not None:
         effective["threads"] = threads
     for kind in LISTS:
