@@ -615,3 +615,35 @@ def test_the_particle_filters_compiled_mean_at_equals_the_weighted_mean_of_its_p
     expected[seen] = np.sum(w[rows[seen]] * p[rows[seen]], axis=1) / np.sum(w[rows[seen]], axis=1)
     assert seen.sum() == 300
     np.testing.assert_allclose(particle.mean_at(query), expected, rtol=1e-13, atol=1e-15)
+
+
+def test_float32_particles_decode_in_float64_in_the_map_as_in_mean_at():
+    """Near-certain cells: 1 - p is held to float32's relative precision, which the map keeps
+    (1 + stored in float32 rounded them all to 1)."""
+    n = 4
+    particle = make("particle", n_cells=n, n_particles=20, storage="float32")
+    hits = CellMeasurements(np.arange(n), np.ones(n, bool), np.full(n, 0.9), np.zeros(n), np.full(n, 1e-3),
+                            np.zeros(n), np.ones(n, int))
+    for k in range(n):
+        particle.update(CellMeasurements(*(np.asarray(v)[k:] for v in (hits.cells, hits.detected, hits.theta_d,
+                                                                         hits.theta_d_std, hits.theta_fa,
+                                                                         hits.theta_fa_std, hits.n_bins))))
+    from_map = 1.0 - particle.map().mean.ravel()
+    from_mean_at = 1.0 - particle.mean_at(np.arange(n))
+    np.testing.assert_allclose(from_map, from_mean_at, rtol=1e-6, atol=1e-15)
+    assert np.all(from_map > 0.0) and from_map[-1] < 1e-9       # four hits: 1 - p about 1.9e-12
+
+
+@pytest.mark.parametrize("theta_fa, theta_fa_std", [(0.0, 1e-3), (1e-3, 1e-170)])
+def test_edge_false_alarm_likelihoods_are_taken_as_fixed_by_both_filters(theta_fa, theta_fa_std):
+    """A theta_fa of 0 with a spread (no Beta has that mean), and a spread whose square
+    underflows: a fixed theta_fa, as the exact posterior has it (the moment kernel divided by
+    zero; the particle filter drew from Beta(1e-9, 1e-9), 0 or 1)."""
+    n = 200
+    step = (True, 0.5, 0.1, theta_fa, theta_fa_std)
+    exact = 1.0 if theta_fa == 0.0 else exact_posterior([step])       # a detection empty cells never give
+    moment, _ = run(make("moment", n_cells=n), [step])
+    particle, _ = run(make("particle", n_cells=n, n_particles=50), [step])
+    # (the moment filter's logarithms floor theta_fa at 1e-12)
+    np.testing.assert_allclose(moment, exact, rtol=1e-12, atol=1e-11 if theta_fa == 0.0 else 0.0)
+    assert abs(particle.mean() - exact) < 4 * particle.std() / math.sqrt(n) + 1e-12

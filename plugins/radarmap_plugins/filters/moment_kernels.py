@@ -85,8 +85,9 @@ def _log_gaussian(m, s2, log_m, tilted):
 @numba.njit(cache=True, nogil=True, inline="always")
 def _log_beta(mean, std, log_mean, tilted):
     """Mean and variance of log Y, Y ~ Beta of that mean and std (or tilted: Beta(a + 1, b));
-    a fixed Y, of logarithm ``log_mean``, where ``std`` is 0."""
-    if std <= 0.0:
+    a fixed Y, of logarithm ``log_mean``, where ``std`` is 0, its square underflows, or the mean
+    is 0 or 1 (no Beta has it with a spread), as the particle filter takes them."""
+    if std <= 0.0 or std * std <= 0.0 or mean * (1.0 - mean) <= 0.0:
         return log_mean, 0.0
     common = max(mean * (1.0 - mean) / (std * std) - 1.0, TINY)
     a, b = mean * common + (1.0 if tilted else 0.0), (1.0 - mean) * common

@@ -125,8 +125,8 @@ def _beta_shapes(mean, std):
 def _beta(mean, std, shapes, state):
     """A Beta draw of the given mean and std (``shapes`` from :func:`_beta_shapes`); the mean
     itself where the std is 0 or the shapes are not usable (a NaN mean, a std whose square
-    underflows)."""
-    if std * std <= 0.0:
+    underflows, a mean of 0 or 1: no Beta has it with a spread)."""
+    if std * std <= 0.0 or mean * (1.0 - mean) <= 0.0:
         return mean, state
     draw, state = beta_prepared(shapes[0], shapes[1], state)
     return (mean if math.isnan(draw) else draw), state
@@ -338,8 +338,10 @@ def decode(stored: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape of ``stored``
-        Occupancy probabilities ``p``, in [0, 1].
+        Occupancy probabilities ``p``, in [0, 1], float64 (``1 + stored`` in float32 would round
+        a near-certain float32 particle to 1).
     """
+    stored = np.asarray(stored, dtype=np.float64)
     return np.where(np.signbit(stored), 1.0 + stored, stored)
 
 
@@ -392,7 +394,8 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
     spread = np.where(theta_fa_std > 0, theta_fa_std, 1.0)
     common = theta_fa * (1.0 - theta_fa) / spread**2 - 1.0
     a, b = np.maximum(theta_fa * common, 1e-9), np.maximum((1.0 - theta_fa) * common, 1e-9)
-    tf = np.where(theta_fa_std > 0, stats.beta.rvs(a, b, size=shape, random_state=rng), theta_fa)
+    tf = np.where((theta_fa_std > 0) & (theta_fa * (1.0 - theta_fa) > 0), stats.beta.rvs(a, b, size=shape,
+                                                                                         random_state=rng), theta_fa)
     return td, tf
 
 
