@@ -60,6 +60,21 @@ def test_repeated_key_is_an_error_with_its_line():
         parse_yaml("seed: 1\ngrid: {}\nseed: 2\n", "t")
 
 
+def test_a_list_or_mapping_as_a_key_is_an_error_with_its_line():
+    with pytest.raises(ConfigError, match=r"t:2:3: invalid YAML: a key that is a list \(line 2\); expected a name"):
+        parse_yaml("seed: 1\n? [a, b]\n: 1\n", "t")
+    with pytest.raises(ConfigError, match=r"a key that is a dict"):
+        parse_yaml("x: {{a: 1}: 2}\n", "t")
+
+
+def test_the_effective_config_of_every_default_builds_again():
+    """Every value `radarmap check` prints can be written back (the weibull model's open upper
+    fit range was an infinity, which a config refuses)."""
+    weibull = build(with_("noise_model", type="weibull")).effective_config
+    assert weibull["noise_model"]["fit_max_range_m"] is None
+    assert build(weibull).effective_config["noise_model"] == weibull["noise_model"]
+
+
 def test_yaml_syntax_error_names_file_line_and_column(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("source: {type: simulator\ndetector: [\n")

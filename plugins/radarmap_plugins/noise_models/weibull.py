@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar, TYPE_CHECKING
 
@@ -63,19 +64,21 @@ class WeibullNoise:
         ----------
         shape : float or None
             Weibull shape ``c``; None fits it per scan.
-        fit_min_range_m, fit_max_range_m : float
-            Range window of the per-scan fit (bin centres inside it are used).
+        fit_min_range_m : float
+        fit_max_range_m : float or None
+            Range window of the per-scan fit (bin centres inside it are used); None: no upper
+            limit (a config cannot write infinity).
         """
 
         shape: float | None = 2.0
         fit_min_range_m: float = 0.0
-        fit_max_range_m: float = float("inf")
+        fit_max_range_m: float | None = None
 
         def __post_init__(self) -> None:
             if self.shape is not None:
                 check_range("shape", self.shape, low=0.05, high=20.0)
             check_range("fit_min_range_m", self.fit_min_range_m, low=0.0)
-            if not self.fit_max_range_m > self.fit_min_range_m:
+            if self.fit_max_range_m is not None and not self.fit_max_range_m > self.fit_min_range_m:
                 raise ParameterError("fit_max_range_m", f"must be above fit_min_range_m ({self.fit_min_range_m})")
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
@@ -121,7 +124,8 @@ class WeibullNoise:
         """
         shape = self.params.shape
         if shape is None:
-            keep = (ranges_m >= self.params.fit_min_range_m) & (ranges_m <= self.params.fit_max_range_m)
+            highest = math.inf if self.params.fit_max_range_m is None else self.params.fit_max_range_m
+            keep = (ranges_m >= self.params.fit_min_range_m) & (ranges_m <= highest)
             if not keep.any():
                 raise DataError(f"noise_model: no bin lies between fit_min_range_m {self.params.fit_min_range_m} "
                                 f"and fit_max_range_m {self.params.fit_max_range_m}; the scan reaches "
