@@ -237,3 +237,36 @@ def test_numpy_scalars_in_a_list_come_back_as_numbers_and_object_arrays_are_refu
     counts.ragged = np.array([np.zeros(2), np.zeros(3)], dtype=object)
     with pytest.raises(radarmap.PluginError, match="noise_model: state 'ragged' is an array of Python objects"):
         write_checkpoint(tmp_path / "other.npz", pipeline, config, None)
+
+
+def test_a_set_path_is_resumed_relative_to_the_folder_the_run_started_in(tmp_path, monkeypatch):
+    """``--set source.path=REL`` is relative to the working directory; the resume, from another
+    folder, finds the same log (it looked in the config file's folder)."""
+    work = tmp_path / "work"
+    assert main(["simulate", "--out", str(work / "carpark"), "--set", "n_scans=4", "--set", "n_azimuths=40",
+                 "--set", "n_bins=200"]) == 0
+    config_dir = tmp_path / "configs"
+    config_dir.mkdir()
+    (config_dir / "run.yaml").write_text((work / "carpark" / "log.yaml").read_text())
+    monkeypatch.chdir(work)
+    out = tmp_path / "out"
+
+    class Stop:
+        def run_started(self, info):
+            pass
+
+        def scan_done(self, step):
+            if step.scan.index == 1:
+                raise KeyboardInterrupt                   # as Ctrl-C
+
+        def run_finished(self, summary):
+            pass
+
+    with pytest.raises(KeyboardInterrupt):
+        radarmap.run(str(config_dir / "run.yaml"), overrides=["source.path=carpark", "source.truth=carpark/truth.npz"],
+                     out=out, checkpoint_every=1, observers=[Stop()])
+    monkeypatch.chdir(tmp_path)
+    checkpoint = read_checkpoint(out / CHECKPOINT_FILE)
+    resumed = build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed")
+    assert resumed.effective_config["source"]["path"] == str(work / "carpark")
+    assert resumed.effective_config["source"]["truth"] == str(work / "carpark" / "truth.npz")

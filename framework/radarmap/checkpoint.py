@@ -31,6 +31,7 @@ from .errors import ConfigError, DataError, PluginError
 from .files import atomic_write
 from .kinds import SINGLE
 from .pipeline import Pipeline
+from .typecheck import CommandLineValue
 from .types import RunSummary
 
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -115,6 +116,9 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
     meta: dict[str, Any] = {
         "format": FORMAT,
         "config": config.data,
+        # --set strings are relative to the folder the command ran in: kept with their places
+        "command_line_values": _command_line_values(config.data),
+        "working_dir": os.getcwd(),
         "base_dir": None if config.base_dir is None else str(config.base_dir),
         "origin": config.origin,
         "config_file": config_file,
@@ -188,7 +192,10 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: its run summary does not fit this version of radarmap ({exc})") from None
     base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
     path = None if meta["config_file"] is None else Path(meta["config_file"])
-    return Checkpoint(config=RawConfig(meta["config"], base_dir, meta["origin"], path), config_file=meta["config_file"],
+    data = meta["config"]
+    for where in meta.get("command_line_values", []):
+        data = _marked(data, where, meta["working_dir"])
+    return Checkpoint(config=RawConfig(data, base_dir, meta["origin"], path), config_file=meta["config_file"],
                       effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=summary,
                       states=states)
 
@@ -230,6 +237,29 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     # a checkpoint from before the predictive score: scored from the resumed scans on
     if checkpoint.states[SCORE]:
         pipeline.score.restore(checkpoint.states[SCORE])
+
+
+def _command_line_values(data: Any, where: tuple = ()) -> list[list]:
+    """The places (keys and indices) of the ``--set`` strings in a raw config."""
+    if isinstance(data, CommandLineValue):
+        return [list(where)]
+    if isinstance(data, dict):
+        return [p for k, v in data.items() for p in _command_line_values(v, (*where, k))]
+    if isinstance(data, list):
+        return [p for i, v in enumerate(data) for p in _command_line_values(v, (*where, i))]
+    return []
+
+
+def _marked(data: Any, where: list, working_dir: str) -> Any:
+    """``data`` with the string at ``where`` marked as given with ``--set`` in ``working_dir``."""
+    if not where:
+        return CommandLineValue(data, base=working_dir) if isinstance(data, str) else data
+    head, rest = where[0], where[1:]
+    if isinstance(data, dict) and head in data:
+        return {**data, head: _marked(data[head], rest, working_dir)}
+    if isinstance(data, list) and isinstance(head, int) and 0 <= head < len(data):
+        return [*data[:head], _marked(data[head], rest, working_dir), *data[head + 1:]]
+    return data
 
 
 def _json_value(value: Any, what: str) -> Any:

@@ -15,7 +15,15 @@ from .errors import ConfigError, ParameterError
 
 
 class CommandLineValue(str):
-    """A string given with ``--set``: a relative path in it is relative to the working directory."""
+    """A string given with ``--set``: a relative path in it is relative to the working directory
+    (``base``, where the command ran, for a value read back from a checkpoint)."""
+
+    base: str | None
+
+    def __new__(cls, value: str, base: str | None = None) -> CommandLineValue:
+        out = super().__new__(cls, value)
+        out.base = base
+        return out
 
 
 def suggest(name: object, choices: Collection[str]) -> str:
@@ -101,7 +109,10 @@ def convert(value: Any, tp: Any, where: str, base_dir: Path | None) -> Any:
             raise ConfigError(f"{where}: expected a path, got {value!r}")
         path = Path(value).expanduser()
         if not path.is_absolute():
-            path = (Path.cwd() if isinstance(value, CommandLineValue) or base_dir is None else base_dir) / path
+            if isinstance(value, CommandLineValue):
+                path = (Path(value.base) if value.base is not None else Path.cwd()) / path
+            else:
+                path = (Path.cwd() if base_dir is None else base_dir) / path
         return path.resolve()
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
