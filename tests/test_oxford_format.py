@@ -214,3 +214,15 @@ def test_poses_round_trip_on_a_turn(tmp_path):
         if 69 <= a.index <= 72:
             error = a.poses_per_azimuth() - b.poses_per_azimuth()
             assert np.abs(error[:, :2]).max() < 1e-4 and np.abs(error[:, 2]).max() < 1e-5
+
+
+def test_simulate_refuses_more_azimuths_than_encoder_counts(tmp_path, capsys):
+    """5600 azimuths on Oxford's 5600 counts a turn round onto shared counts: the log could not
+    be read back, so none is written."""
+    from radarmap.cli import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "--out", str(out), "--set", "n_azimuths=5600", "--set", "n_bins=10",
+                 "--set", "n_scans=1"]) == 1
+    assert "its 5600 azimuths fall on 3533 distinct encoder counts of 5600" in capsys.readouterr().err
+    assert not out.exists()

@@ -385,8 +385,13 @@ def write_log(scans: Iterable[Scan], directory: Path, *, db_per_count: float = 0
             raise DataError(f"{scan.label or f'scan {scan.index}'}: has no azimuth timestamps, which the "
                             "Oxford format stores per row")
         times = np.asarray(scan.azimuth_timestamps_us, dtype=np.int64)
-        encode_polar_png(directory / "radar" / f"{scan.timestamp_us}.png", times,
-                         azimuth_to_encoder(scan.azimuths_rad, encoder_size),
+        encoders = azimuth_to_encoder(scan.azimuths_rad, encoder_size)
+        if np.unique(encoders).size < encoders.size:
+            raise DataError(f"{scan.label or f'scan {scan.index}'}: its {encoders.size} azimuths fall on "
+                            f"{np.unique(encoders).size} distinct encoder counts of {encoder_size} a turn; the "
+                            "Oxford format places rows by their count (expected fewer azimuths than counts, "
+                            "each on a count of its own)")
+        encode_polar_png(directory / "radar" / f"{scan.timestamp_us}.png", times, encoders,
                          power_to_counts(scan.power, db_per_count))
         mid = int(np.rint(times.mean()))
         poses = scan.poses_per_azimuth()
