@@ -423,6 +423,50 @@ def test_files_that_are_not_bags(tmp_path, context):
         source(tmp_path / "absent.bag", context)
 
 
+def test_damaged_bags_are_data_errors_naming_the_bag(tmp_path, context):
+    """Random bytes changed in a ROS 1 bag: rosbags' parsers assert, index and unpack what the
+    file says (AssertionError, KeyError, UnicodeDecodeError, struct.error, OverflowError, ...);
+    every one is a DataError naming the bag, or the scans still read."""
+    radar = synthetic_radar(full=3)
+    store = message_typestore(ros2=False)
+    good = write_bag(tmp_path / "good.bag", {"/Navtech/FFTData": ROS1_FFT},
+                     stream("/Navtech/FFTData", fft_messages(store, radar, ROS1_FFT, ros2=False), radar), ros2=False)
+    data, rng = good.read_bytes(), np.random.default_rng(1)
+    outcomes = {"read": 0, "data error": 0}
+    for trial in range(150):
+        damaged = bytearray(data)
+        for at in rng.integers(0, len(data), 3):
+            damaged[at] = rng.integers(0, 256)
+        path = tmp_path / f"damaged{trial}.bag"
+        path.write_bytes(bytes(damaged))
+        try:
+            list(source(path, context, resolution_m=0.1, encoder_size=ENCODER_SIZE, azimuth_samples=AZIMUTHS))
+            outcomes["read"] += 1
+        except DataError as exc:
+            assert str(exc).startswith(str(path)), exc
+            outcomes["data error"] += 1
+        path.unlink()
+    assert outcomes["data error"] > 50, outcomes
+
+
+def test_a_message_that_cannot_be_deserialised_is_skipped_with_on_bad_scan_skip(tmp_path, context):
+    radar = synthetic_radar(full=3)
+    store = message_typestore(ros2=False)
+    messages = stream("/Navtech/FFTData", fft_messages(store, radar, ROS1_FFT, ros2=False), radar)
+    good = write_bag(tmp_path / "good.bag", {"/Navtech/FFTData": ROS1_FFT}, messages, ros2=False)
+    data = good.read_bytes()
+    # cut one message's bins field short: the 4-byte length of its uint8[] says more than follows
+    marker = bytes(fft_messages(store, radar, ROS1_FFT, ros2=False)[9].data[:6])
+    at = data.index(marker)
+    damaged = data[:at - 4] + (10**6).to_bytes(4, "little") + data[at:]
+    (tmp_path / "bad.bag").write_bytes(damaged)
+    kw = dict(resolution_m=0.1, encoder_size=ENCODER_SIZE, azimuth_samples=AZIMUTHS)
+    with pytest.raises(DataError, match="cannot decode a nav_ross/msg/FFTData"):
+        list(source(tmp_path / "bad.bag", context, **kw))
+    skipping = source(tmp_path / "bad.bag", context, on_bad_scan="skip", **kw)
+    assert len(list(skipping)) == 2 and len(skipping.skipped_scans) == 1
+
+
 def test_without_rosbags_the_source_is_unavailable_and_says_what_to_install():
     """In a fresh interpreter where ``import rosbags`` fails, the plugin registers
     ``radarmap.Unavailable`` in place of the source and imports nothing else of rosbags."""

@@ -35,6 +35,7 @@ map origin, since bags carry no odometry trusted here.
 from __future__ import annotations
 
 import sqlite3
+import struct
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -42,7 +43,17 @@ from pathlib import Path
 from functools import cache
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from radarmap import BuildContext, ConfigError, DataError, Pose2D, Scan, ScanSource, SourceParams, check_range
+from radarmap import (
+    BuildContext,
+    ConfigError,
+    DataError,
+    Pose2D,
+    RadarmapError,
+    Scan,
+    ScanSource,
+    SourceParams,
+    check_range,
+)
 from radarmap.formats import oxford
 from radarmap_plugins.navtech.assembler import Revolution, RevolutionAssembler, RevolutionTally, RowFields
 from radarmap_plugins.navtech.counts import EncoderCounts, HighPrecisionCounts, counts_to_power
@@ -70,13 +81,22 @@ def _listing(topics: dict[str, str | None]) -> str:
     return ", ".join(f"{name} ({msgtype})" for name, msgtype in topics.items()) or "none"
 
 
+#: What rosbags' readers raise on a damaged bag besides their own errors (its parsers assert,
+#: index and unpack what the file says)
+_DAMAGED_BAG_ERRORS = (AssertionError, KeyError, IndexError, ValueError, UnicodeDecodeError, struct.error,
+                       OverflowError, MemoryError, EOFError)
+
+
 @contextmanager
 def _bag_errors(path: Path) -> Iterator[None]:
     try:
         yield
-    except _reading_errors() as exc:
-        raise DataError(f"{path}: cannot read the bag: {exc} (expected a ROS 1 .bag file, or a ROS 2 bag: a folder "
-                        "with metadata.yaml, or its .db3 or .mcap file)") from exc
+    except RadarmapError:
+        raise
+    except (*_reading_errors(), *_DAMAGED_BAG_ERRORS) as exc:
+        what = str(exc) if isinstance(exc, _reading_errors()) else f"{type(exc).__name__}: {exc}"
+        raise DataError(f"{path}: cannot read the bag: {what} (expected a ROS 1 .bag file, or a ROS 2 bag: a "
+                        "folder with metadata.yaml, or its .db3 or .mcap file)") from exc
 
 
 class RosbagSource(ScanSource):
@@ -219,8 +239,13 @@ class RosbagSource(ScanSource):
             counts[topic] += 1
             try:
                 msg = deserializers[msgtype](raw, msgtype)
-            except (*_reading_errors(), ValueError, IndexError, KeyError) as exc:
-                raise DataError(f"{self._where(topic, index)}: cannot decode a {msgtype}: {exc}") from exc
+            except (*_reading_errors(), *_DAMAGED_BAG_ERRORS) as exc:
+                error = DataError(f"{self._where(topic, index)}: cannot decode a {msgtype}: {type(exc).__name__}: "
+                                  f"{exc}")
+                if topic == self.topic and self.params.on_bad_scan == "skip":
+                    self.skipped_scans.append(str(error))   # its revolution then lacks an azimuth
+                    continue
+                raise error from exc
             yield topic, index, msg
 
     def _decode(self, decode: Callable[[Any], Any], msg: Any, topic: str, index: int) -> Any:
