@@ -226,3 +226,44 @@ def test_simulate_refuses_more_azimuths_than_encoder_counts(tmp_path, capsys):
                  "--set", "n_scans=1"]) == 1
     assert "its 5600 azimuths fall on 3533 distinct encoder counts of 5600" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _poses(path, **params):
+    source = radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4, **params})
+    return {scan.timestamp_us: scan.pose.as_array() for scan in source}, source
+
+
+def test_a_bad_first_scan_skipped_leaves_the_map_frame_scan_zeros(simulated_log):
+    _, path = simulated_log
+    intact, _ = _poses(path)
+    first = sorted((path / "radar").glob("*.png"))[0]
+    first.write_bytes(first.read_bytes()[:100])
+    skipped, source = _poses(path, on_bad_scan="skip")
+    assert len(source.skipped_scans) == 1 and len(skipped) == 7
+    for stamp, pose in skipped.items():
+        np.testing.assert_array_equal(pose, intact[stamp])
+
+
+def test_a_missing_scan_file_is_bridged_by_the_odometry_through_it(simulated_log):
+    _, path = simulated_log
+    intact, _ = _poses(path)
+    missing = sorted((path / "radar").glob("*.png"))[3]
+    missing.unlink()
+    read, _ = _poses(path)
+    assert len(read) == 7 and int(missing.stem) not in read
+    for stamp, pose in read.items():
+        np.testing.assert_allclose(pose, intact[stamp], atol=1e-9)
+
+
+def test_scans_the_odometry_does_not_reach_are_bad_scans_when_skipping(simulated_log):
+    _, path = simulated_log
+    odometry = path / "gt" / "radar_odometry.csv"
+    rows = odometry.read_text().splitlines()
+    last = sorted((path / "radar").glob("*.png"))[-1]
+    # without the row that takes the second last scan to the last (source_radar_timestamp, column 9)
+    odometry.write_text("\n".join(r for r in rows if r.split(",")[8:9] != [last.stem]) + "\n")
+    with pytest.raises(DataError, match=rf"no row links scan \d+ to scan {last.stem}"):
+        _poses(path)
+    read, source = _poses(path, on_bad_scan="skip")
+    assert len(read) == 7 and len(source.skipped_scans) == 1
+    assert "the odometry does not cover this scan" in source.skipped_scans[0]

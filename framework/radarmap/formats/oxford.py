@@ -291,14 +291,39 @@ def _check_duplicates(odometry: Odometry, where: str) -> None:
                             "with different values")
 
 
+#: Scans a log may lack between two of its scans that the odometry still links (files missing)
+MAX_MISSING_SCANS = 8
+
+
+def _linking_rows(odometry: Odometry, by_source: dict[int, int], by_destination: dict[int, int], previous: int,
+                  stamp: int) -> list[int] | None:
+    """The rows that take scan ``previous`` to scan ``stamp``: the one linking them, or a chain
+    through at most :data:`MAX_MISSING_SCANS` scans between them; None if there is none."""
+    i = by_source.get(stamp)
+    if i is not None and odometry.destination_radar_us[i] == previous:
+        return [i]
+    rows, at = [], previous
+    for _ in range(MAX_MISSING_SCANS + 1):
+        i = by_destination.get(at)
+        if i is None:
+            return None
+        rows.append(i)
+        at = int(odometry.source_radar_us[i])
+        if at >= stamp:
+            return rows if at == stamp else None
+    return None
+
+
 def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
-                   where: str) -> tuple[np.ndarray, np.ndarray, int]:
+                   where: str, *, partial: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
     """Chain odometry rows into the poses of consecutive scans, in radarmap's frame.
 
     The pose of a row refers to its ``source_timestamp`` (mid-scan). Scan 0 is placed at the
     identity; where the odometry also links scan 0 to the scan before it, or the last scan to
     the one after it, those poses are added as keys too, so that per-azimuth interpolation at
-    the ends of the log is interpolation rather than extrapolation.
+    the ends of the log is interpolation rather than extrapolation. Two consecutive scans may be
+    linked through scans the log lacks (a file missing: rows to it and from it), up to
+    :data:`MAX_MISSING_SCANS` of them; one key per scan of the log either way.
 
     Parameters
     ----------
@@ -307,6 +332,9 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
         The scans' file timestamps, in order.
     where : str
         The odometry file, for messages.
+    partial : bool
+        Where two scans are not linked, return the keys of the scans before them (the later
+        scans then lie outside the keys) instead of raising.
 
     Returns
     -------
@@ -319,7 +347,7 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     Raises
     ------
     DataError
-        If two consecutive scans are not linked by a row.
+        If two consecutive scans are not linked by rows (and not ``partial``).
     """
     _check_duplicates(odometry, where)
     by_source = {int(s): i for i, s in enumerate(odometry.source_radar_us)}
@@ -327,16 +355,25 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     relative = oxford_to_radarmap(odometry.xyyaw)
 
     times, poses = [], [np.zeros(3)]
+    last_linked = scan_stamps_us[0]
     for previous, stamp in zip(scan_stamps_us, scan_stamps_us[1:]):
-        i = by_source.get(stamp)
-        if i is None or odometry.destination_radar_us[i] != previous:
+        rows = _linking_rows(odometry, by_source, by_destination, previous, stamp)
+        if rows is None:
+            if partial:
+                break
             raise DataError(f"{where}: no row links scan {previous} to scan {stamp} (expected a row with "
-                            f"source_radar_timestamp {stamp} and destination_radar_timestamp {previous}); "
-                            "the odometry does not cover this log")
+                            f"source_radar_timestamp {stamp} and destination_radar_timestamp {previous}, or a "
+                            f"chain of rows through at most {MAX_MISSING_SCANS} scans between them); the odometry "
+                            "does not cover this log")
         if not times:
-            times.append(int(odometry.destination_us[i]))
-        times.append(int(odometry.source_us[i]))
-        poses.append(compose(poses[-1], relative[i]))
+            times.append(int(odometry.destination_us[rows[0]]))
+        step = relative[rows[0]]
+        for i in rows[1:]:
+            step = compose(step, relative[i])
+        # one key per scan (a missing scan's pose is not a key: the scans' keys stay in step)
+        times.append(int(odometry.source_us[rows[-1]]))
+        poses.append(compose(poses[-1], step))
+        last_linked = stamp
     first = by_source.get(scan_stamps_us[0])
     if not times:
         # a single scan: it defines the map frame, whatever the odometry holds
@@ -346,7 +383,7 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
         times.insert(0, int(odometry.destination_us[first]))
         poses.insert(0, compose(poses[0], inverse(relative[first])))
         first_scan_key = 1
-    after = by_destination.get(scan_stamps_us[-1])
+    after = by_destination.get(last_linked)
     if after is not None:
         times.append(int(odometry.source_us[after]))
         poses.append(compose(poses[-1], relative[after]))

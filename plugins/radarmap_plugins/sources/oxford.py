@@ -124,20 +124,28 @@ class OxfordSource(ScanSource):
         Raises
         ------
         DataError
-            If the odometry cannot be read or does not link the scans.
+            If the odometry cannot be read or does not link the scans (with ``on_bad_scan:
+            skip``, the scans after a gap in it are bad scans instead, each skipped).
         """
         p = self.params
         # skipping bad scans may need scans beyond max_scans to reach it
         files = self._files if p.on_bad_scan == "skip" else self._files[: self.expected_scans]
         stamps = [int(f.stem) for f in files]
         if p.poses == "odometry":
+            # skipping: scans the odometry does not reach are each a bad scan of their own
             key_times, key_poses, first_key = oxford.scan_keyframes(
-                oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path))
+                oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path),
+                partial=p.on_bad_scan == "skip")
         else:
             key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
         # poses may be extrapolated by up to one scan interval beyond the odometry's ends
         margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
-        keys = _Keyframes(key_times, key_poses, first_key, margin)
+        # the map frame is scan 0's, whether or not scan 0 reads
+        if p.motion_compensation:
+            anchor = inverse(interpolate_poses(np.array([stamps[0]]), key_times, key_poses)[0])
+        else:
+            anchor = inverse(key_poses[min(first_key, len(key_poses) - 1)])
+        keys = _Keyframes(key_times, key_poses, first_key, margin, anchor)
         for index, (path, stamp) in enumerate(zip(files, stamps)):
             yield functools.partial(self._read_scan, index, path, stamp, keys)
 
@@ -167,7 +175,7 @@ class OxfordSource(ScanSource):
         else:
             azimuth_poses = None
             scan_pose = key_poses[min(keys.first + index, len(key_poses) - 1)]
-        anchor = inverse(scan_pose) if keys.anchor is None else keys.anchor
+        anchor = keys.anchor
         scan = Scan(
             power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
             azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
@@ -179,17 +187,18 @@ class OxfordSource(ScanSource):
             index=index,
             label=label,
         )
-        keys.anchor, keys.n_bins = anchor, image.counts.shape[1]     # the first good scan sets them
+        keys.n_bins = image.counts.shape[1]             # the first good scan sets it
         return scan
 
 
 @dataclass
 class _Keyframes:
-    """The poses of a log's scans, and what its first good scan fixed (the map frame, the bins)."""
+    """The poses of a log's scans, the map frame (scan 0's) and what its first good scan fixed
+    (the bins)."""
 
     times_us: np.ndarray
     poses: np.ndarray
     first: int
     margin_us: int
-    anchor: np.ndarray | None = None
+    anchor: np.ndarray
     n_bins: int | None = None
