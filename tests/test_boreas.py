@@ -164,6 +164,20 @@ def test_skipping_bad_scans(log):
     assert len(source.skipped_scans) == 1 and source.skipped_scans[0].startswith(f"{second}: its first azimuth")
 
 
+def test_a_late_last_azimuth_is_its_own_scans_fault_not_the_next_ones(log):
+    """One scan's last row stamped an hour late: that scan is the bad one (the scans after it
+    were refused instead, each as beginning before it ended)."""
+    first, second, third = sorted((log / "radar").glob("*.png"))
+    stamp = int(second.stem)
+    times = stamp + STEP_US * np.arange(ROWS)
+    times[-1] += 3_600_000_000
+    write_scan(log / "radar", stamp, times=times)
+    with pytest.raises(DataError, match=rf"{second.name}: its azimuths span 3600\.\d+ s \(row {ROWS - 1} is stamped"):
+        list(boreas(log))
+    source = boreas(log, on_bad_scan="skip")
+    assert [s.index for s in source] == [0, 2] and len(source.skipped_scans) == 1
+
+
 def test_a_pipeline_run_puts_a_return_where_the_convention_says(tmp_path):
     """A strong return at encoder 1400 (a quarter turn clockwise: radarmap's -y) at bin 40."""
     rng = np.random.default_rng(0)

@@ -30,6 +30,10 @@ from radarmap_plugins.navtech.counts import EncoderCounts
 
 #: How far the first azimuth's timestamp may lie from the file name's.
 MAX_STAMP_OFFSET_US = 1_000_000
+#: The longest a scan's azimuths may span: a revolution of a radar turning at 1 Hz (Navtech's
+#: turn at 4 Hz); a longer span is a bad stamp, which would otherwise pass its error on to the
+#: scans after it (each checked to begin after the one before ends)
+MAX_SCAN_SPAN_US = 1_000_000
 
 
 class OxfordSource(ScanSource):
@@ -165,6 +169,12 @@ class OxfordSource(ScanSource):
                             "expected the file name to be the first azimuth's UNIX time in microseconds")
         keep = image.valid
         times = image.timestamps_us[keep]
+        span = int(times[-1]) - int(times[0])
+        if span > MAX_SCAN_SPAN_US:
+            late = int(np.argmax(image.timestamps_us - image.timestamps_us[0] > MAX_SCAN_SPAN_US))
+            raise DataError(f"{label}: its azimuths span {span / 1e6:.3f} s (row {late} is stamped "
+                            f"{(int(image.timestamps_us[late]) - int(times[0])) / 1e6:+.3f} s from the first); "
+                            f"expected one revolution, at most {MAX_SCAN_SPAN_US / 1e6:g} s")
         if p.poses == "odometry" and (times[0] < key_times[0] - margin or times[-1] > key_times[-1] + margin):
             raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
                             f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
