@@ -219,6 +219,18 @@ def test_entry_point_that_fails_to_import(tmp_path, monkeypatch):
     assert "ModuleNotFoundError" in message and "not_a_module_anywhere" in message
 
 
+@pytest.mark.parametrize("argv", [["run"], ["simulate", "--out", "x"], ["emulate", "log"]])
+def test_a_broken_entry_point_is_reported_by_every_command(tmp_path, monkeypatch, capsys, argv):
+    """Also by the commands plugins add (simulate, emulate), which the fallback parser lacks."""
+    from radarmap.cli import main
+
+    _install_fake_distribution(tmp_path, monkeypatch, "import not_a_module_anywhere\n", name="broken-dist",
+                               version="0.0.1")
+    monkeypatch.delenv("RADARMAP_DISABLE_PLUGIN_AUTOLOAD")
+    assert main(argv) == 1
+    assert "plugin error: plugin 'fake' (broken-dist 0.0.1) failed to import" in capsys.readouterr().err
+
+
 # -- optional libraries, plugin commands, configured observers --------------------------------
 
 

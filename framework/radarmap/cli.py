@@ -380,8 +380,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         host = PluginHost()         # plugins add commands, so they are loaded before parsing
         parser = _parser(host)
     except RadarmapError as exc:
-        # --help and --version still answer; any command reports the broken plugin
-        _parser(None).parse_args(argv)
+        # --help and --version still answer; any command reports the broken plugin, those the
+        # plugins add (simulate, emulate) too, which this parser does not know
+        if {"-h", "--help", "--version"} & set(argv):
+            _parser(None).parse_args(argv)
         if "--debug" in argv:
             traceback.print_exc()
         print(f"{PROG}: plugin error: {exc}", file=sys.stderr)
