@@ -647,3 +647,12 @@ def test_edge_false_alarm_likelihoods_are_taken_as_fixed_by_both_filters(theta_f
     # (the moment filter's logarithms floor theta_fa at 1e-12)
     np.testing.assert_allclose(moment, exact, rtol=1e-12, atol=1e-11 if theta_fa == 0.0 else 0.0)
     assert abs(particle.mean() - exact) < 4 * particle.std() / math.sqrt(n) + 1e-12
+
+
+def test_the_moment_variance_never_exceeds_what_a_probability_of_its_mean_can_have():
+    """theta_fa's Beta twice as wide as its mean (shape below 1): the Gaussian log-odds claimed a
+    variance of 5.7e-4 after two detections where Monte Carlo gives 2e-10 and p(1 - p) is 2.8e-6."""
+    steps = [(True, 0.5, 0.1, 1e-3, 2e-3)] * 2
+    mean, variance = run(make("moment", n_cells=1), steps)
+    assert mean[0] == pytest.approx(exact_posterior(steps), rel=1e-12)
+    assert 0.0 <= variance[0] <= mean[0] * (1.0 - mean[0])

@@ -252,7 +252,7 @@ class MomentFilter:
         mean : ndarray, shape (n,)
             Occupancy probability, in [0, 1].
         variance : ndarray, shape (n,)
-            Variance of P(occupied) over the likelihood draws, >= 0.
+            Variance of P(occupied) over the likelihood draws, in [0, mean (1 - mean)].
         """
         s = self.cells
         mean = special.expit(s.log_odds[cells])
@@ -261,7 +261,9 @@ class MomentFilter:
         e_emp, e2_emp = sigmoid_moments_compiled(s.mean_empty[cells], s.var_empty[cells], nodes, weights)
         mixture_mean = mean * e_occ + (1.0 - mean) * e_emp
         variance = mean * e2_occ + (1.0 - mean) * e2_emp - mixture_mean**2
-        return mean, np.maximum(variance, 0.0)
+        # no variable in [0, 1] of this mean varies more; the Gaussian log-odds can claim more
+        # where theta_fa's Beta is very skewed (relative spread above about 1)
+        return mean, np.minimum(np.maximum(variance, 0.0), mean * (1.0 - mean))
 
     def map(self) -> OccupancyMap:
         """The map as it stands.
