@@ -381,7 +381,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = _parser(host)
     except RadarmapError as exc:
         # --help and --version still answer; any command reports the broken plugin, those the
-        # plugins add (simulate, emulate) too, which this parser does not know
+        # plugins add too, which this parser does not know
         if {"-h", "--help", "--version"} & set(argv):
             _parser(None).parse_args(argv)
         if "--debug" in argv:
