@@ -401,3 +401,75 @@ def test_quantize_gives_up_on_floating_point_data_and_keeps_signed_zero_apart():
     codes, levels = quantize(zeros)
     np.testing.assert_array_equal(levels[codes], zeros)
     assert np.array_equal(np.signbit(levels[codes]), np.signbit(zeros))
+
+
+# -- scans of zeros, overflowed whitening, extreme thresholds ----------------------------------
+
+@pytest.mark.parametrize("kind", ["ca", "os", "go", "so"])
+@pytest.mark.parametrize("layout", ["zeros", "a few values between the floor's samples"])
+def test_a_scan_of_zeros_gives_no_zero_noise_estimate_and_no_nan_likelihoods(kind, layout):
+    """The auto floor's sample of every 97th value all zeros: a noise estimate of 0 made every
+    non-zero bin a detection and theta_d 0/0 = NaN (which then made every map cell NaN)."""
+    power = np.zeros((4, 200))
+    if layout != "zeros":
+        power.flat[np.arange(40) * 19 + 1] = 0.5                   # none on the sample's stride of 97
+    detector = radarmap.create("detector", {"type": kind, "pfa": 1e-3, "n_train": 8, "n_guard": 2})
+    detections = detector.detect(power)
+    assert np.all(detections.noise_estimate > 0.0)
+    assert detections.mask.sum() < 40
+    for curve in ("tabulated", "direct"):
+        estimator = radarmap.create("likelihood", {"type": "swerling1", "pd_curve": curve})
+        likelihoods = estimator.estimate(power, detections, detector)
+        assert np.isfinite(likelihoods.theta_d).all() and np.isfinite(likelihoods.theta_d_std).all()
+
+
+def test_without_a_floor_a_zero_noise_estimate_gives_an_snr_of_zero_not_nan():
+    from radarmap_plugins.likelihoods.swerling1 import snr_estimate
+
+    assert snr_estimate(np.array([0.0, 2.0, 3.0]), np.array([0.0, 0.0, 1.0])).tolist() == [0.0, 0.0, 2.0]
+
+
+def test_nan_likelihoods_are_refused():
+    with pytest.raises(ValueError, match="theta_d must lie in \\[0, 1\\] \\(no NaN\\)"):
+        radarmap.Likelihoods(np.array([0.5, np.nan]), np.zeros(2), np.full(2, 1e-3), np.zeros(2), np.ones(2, bool))
+
+
+def test_the_fixed_detector_estimates_its_noise_over_the_non_zero_bins():
+    """Two thirds of a scan clipped to 0: the median of all bins was 0, the estimate the least
+    float, and every non-zero bin detected."""
+    rng = np.random.default_rng(4)
+    power = rng.exponential(1.0, (40, 600))
+    power[:, :400] = 0.0
+    detections = radarmap.create("detector", {"type": "fixed", "pfa": 1e-6}).detect(power)
+    assert float(detections.noise_estimate.flat[0]) == pytest.approx(1.0, rel=0.1)
+    assert detections.mask.sum() == 0
+
+
+def test_a_weibull_fit_without_positive_values_is_a_data_error():
+    from radarmap_plugins.noise_models.weibull import fit_shape
+
+    with pytest.raises(radarmap.DataError, match="0 positive values in the fit's range"):
+        fit_shape(np.zeros(1000))
+
+
+def test_a_threshold_factor_just_below_the_limit_is_found():
+    """OS, rank 1 of 40, Pfa 1e-10 needs a factor of about 4e11: the bracket stopped at 2.7e11."""
+    detector = radarmap.create("detector", {"type": "os", "pfa": 1e-10, "rank": 1, "n_train": 20})
+    factor = float(np.max(detector.geometry(200).factor[detector.geometry(200).tested]))
+    assert theory.os_log_pfa(factor, 40, 1) == pytest.approx(math.log(1e-10), rel=1e-9)
+
+
+def test_a_whitening_that_overflows_is_a_clear_error():
+    """A Rayleigh envelope of 1e160 squared is inf: the detectors' running sums would turn it to
+    NaN over 32 bins; the pipeline names the scan and the bin instead."""
+    from radarmap.pipeline import _check_finite
+
+    power = np.ones((3, 50))
+    scan = radarmap.Scan(power * 1e160, np.linspace(0, 2 * np.pi, 3, endpoint=False), 0.5, 0, radarmap.Pose2D(),
+                         index=7)
+    with np.errstate(over="ignore"):
+        whitened = radarmap.create("noise_model", {"type": "rayleigh"}).whiten(scan.power, scan.ranges_m)
+    with pytest.raises(radarmap.DataError, match=r"scan 7: noise model 'rayleigh' made 150 bins non-finite \(the "
+                                                 r"first at azimuth 0, bin 0\)"):
+        _check_finite(whitened, scan, radarmap.create("noise_model", {"type": "rayleigh"}))
+    _check_finite(np.full((3, 50), 1e300), scan, None)            # large, finite: a sum overflows, the values do not

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import math
 import time
 from array import array
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -206,6 +207,7 @@ class Pipeline:
                     self.frame_in_source = compose(_reference(given), inverse(_reference(scan)))
             # whiten: measured power to unit-scale exponential power
             power = self._stage("noise_model", timings, scan, self.noise_model.whiten, scan.power, scan.ranges_m)
+            _check_finite(power, scan, self.noise_model)
             # detect: the decision per bin, with its threshold and noise estimate
             detections = self._stage("detector", timings, scan, self.detector.detect, power)
             # estimate the measurement likelihoods theta_d and theta_fa of every bin
@@ -353,6 +355,17 @@ class Pipeline:
 def project_with_bins(scan: Scan, detections: Any, likelihoods: Any, store: BlockStore) -> Any:
     """:func:`radarmap.projection.project_to_grid`, each bin told its measurement (the score's)."""
     return project_to_grid(scan, detections, likelihoods, store, index_bins=True)
+
+
+def _check_finite(power: np.ndarray, scan: Scan, noise_model: Any) -> None:
+    """A whitening that overflowed (a Rayleigh envelope's square, a Weibull power of a finite
+    scan) would spread NaN through the detectors' running sums: a clear error instead."""
+    if math.isfinite(float(np.sum(power))) or np.isfinite(power).all():     # one pass, and a sum can overflow
+        return
+    bad = np.argwhere(~np.isfinite(power))
+    raise DataError(f"{scan.label or f'scan {scan.index}'}: noise model {getattr(noise_model, 'name', '')!r} made "
+                    f"{len(bad)} bins non-finite (the first at azimuth {bad[0][0]}, bin {bad[0][1]}); expected "
+                    "finite whitened power")
 
 
 def _reference(scan: Scan) -> np.ndarray:

@@ -265,8 +265,9 @@ class Likelihoods:
     def __post_init__(self) -> None:
         for name in ("theta_d", "theta_fa"):
             value = np.asarray(getattr(self, name))
-            if value.size and (np.nanmin(value) < 0.0 or np.nanmax(value) > 1.0):
-                raise ValueError(f"Likelihoods.{name} must lie in [0, 1]")
+            # min and max carry a NaN through: a NaN fails too
+            if value.size and not (np.min(value) >= 0.0 and np.max(value) <= 1.0):
+                raise ValueError(f"Likelihoods.{name} must lie in [0, 1] (no NaN)")
         try:
             np.broadcast_shapes(*(np.shape(getattr(self, n)) for n in
                                   ("theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "informative")))

@@ -272,7 +272,12 @@ class CFARDetector:
             return floor
         sample = power.ravel()[::AUTO_FLOOR_STRIDE]
         positive = sample[sample > 0]
-        return float(np.percentile(positive, AUTO_FLOOR_PERCENTILE)) if positive.size else None
+        if not positive.size:
+            # the sample all zeros (a scan of zeros, or a few non-zero bins between its stride):
+            # the scan's own positive values, else the least positive number (no zero estimate,
+            # whose threshold of 0 would detect every non-zero bin)
+            positive = power[power > 0]
+        return float(np.percentile(positive, AUTO_FLOOR_PERCENTILE)) if positive.size else float(np.finfo(float).tiny)
 
     def _window_of(self, detections: Detections | None) -> WindowGeometry:
         return self._full_window if detections is None else self.geometry(detections.mask.shape[-1])

@@ -271,9 +271,9 @@ def solve_factor(log_pfa_of_factor, pfa: float) -> float:
     target = math.log(pfa)
     low, high = 1e-12, 1.0
     while log_pfa_of_factor(high) > target:
-        high *= 4.0
-        if high > FACTOR_MAX:
+        if high >= FACTOR_MAX:
             raise ValueError(f"no threshold factor below {FACTOR_MAX:g} reaches pfa {pfa:g}")
+        high = min(4.0 * high, FACTOR_MAX)
     from scipy import optimize          # imported where a threshold is solved: it takes ~0.5 s to import
 
     return optimize.brentq(lambda factor: log_pfa_of_factor(factor) - target, low, high, xtol=1e-14, rtol=1e-13,

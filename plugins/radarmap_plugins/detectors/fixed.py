@@ -73,6 +73,12 @@ def median_noise_power(power: np.ndarray, stride: int = MEDIAN_STRIDE) -> tuple[
         The number of values the median was taken over.
     """
     sample = power.ravel()[::stride]
+    if not np.all(sample > 0):
+        # clipped zeros are no noise sample: with more than half of them the median would be 0
+        # and every non-zero bin a detection
+        sample = sample[sample > 0]
+        if not sample.size:
+            return 0.0, 0
     return float(np.median(sample)) / math.log(2.0), sample.size
 
 

@@ -38,14 +38,17 @@ def snr_estimate(power: np.ndarray, noise: np.ndarray) -> np.ndarray:
     power : ndarray, shape (n_azimuths, n_bins)
         Whitened power ``s``, linear (not dB).
     noise : ndarray, broadcastable to the shape of ``power``
-        The detector's noise estimate ``mu_hat``, in the units of ``power``, > 0.
+        The detector's noise estimate ``mu_hat``, in the units of ``power``, > 0 (0 gives an
+        SNR of 0: a scan of zeros without a noise floor has no SNR to estimate).
 
     Returns
     -------
     ndarray, shape (n_azimuths, n_bins)
         Mean SNR estimate, linear (not dB), >= 0.
     """
-    return np.maximum(power / noise - 1.0, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = np.maximum(power / noise - 1.0, 0.0)
+    return np.where(np.broadcast_to(noise, snr.shape) > 0.0, snr, 0.0)
 
 
 def snr_std(snr: np.ndarray, noise_relative_variance: np.ndarray) -> np.ndarray:

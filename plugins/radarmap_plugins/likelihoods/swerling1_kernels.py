@@ -25,8 +25,10 @@ def _estimate_rows(power, noise, mask, tested, window_of_bin, pd, pd_du, pd_du2,
         for k in range(n_bins):
             detected = mask[a, k]
             usable = tested[k]
-            # the SNR only where it is used: most bins are misses, which take the prior's values
-            snr = max(power[a, k] / noise[a, k] - 1.0, 0.0) if detected or not use_prior else 0.0
+            # the SNR only where it is used: most bins are misses, which take the prior's values;
+            # none where the noise estimate is 0 (a scan of zeros, no floor): 0/0 would be NaN
+            mu = noise[a, k]
+            snr = max(power[a, k] / mu - 1.0, 0.0) if (detected or not use_prior) and mu > 0.0 else 0.0
             if usable and use_prior and not detected:
                 value, std = prior_pd[k], prior_std[k]
                 if behind_strong:

@@ -17,6 +17,8 @@ if TYPE_CHECKING:
 
 #: The shape is fitted on at most this many values of a scan, taken evenly.
 FIT_SAMPLE = 20_000
+#: Fewer positive values than this in the fit's range fit no shape
+MIN_FIT_VALUES = 10
 
 
 def fit_shape(values: np.ndarray) -> tuple[float, float]:
@@ -40,6 +42,9 @@ def fit_shape(values: np.ndarray) -> tuple[float, float]:
     from scipy import stats
     values = np.asarray(values, dtype=float).ravel()
     values = values[values > 0]
+    if values.size < MIN_FIT_VALUES:
+        raise DataError(f"noise_model: {values.size} positive values in the fit's range; the Weibull shape needs "
+                        f"at least {MIN_FIT_VALUES} (a scan of zeros there?)")
     if values.size > FIT_SAMPLE:
         values = values[:: values.size // FIT_SAMPLE]
     shape, _, scale = stats.weibull_min.fit(values, floc=0.0)
