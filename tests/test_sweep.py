@@ -6,11 +6,12 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from radarmap import ConfigError, MissingExtra
+from radarmap import ConfigError, MissingExtra, read_config
 from radarmap.cli import main
 from radarmap.config import apply_overrides, load_config, locate_config
 from radarmap.mapio import read_map_npz
@@ -88,6 +89,27 @@ def test_an_interrupted_sweep_skips_the_runs_done_and_a_failing_run_is_recorded(
     assert sorted(r["status"] for r in rows_of(out)) == ["ok"] * 4
 
 
+def test_a_restart_reruns_what_the_base_config_changed_and_keeps_rows_the_plan_no_longer_holds(tmp_path, monkeypatch):
+    """A base config changed between two starts: its runs are not taken as done (they were, by
+    their ids alone). A restart with fewer seeds keeps the other seeds' rows (it deleted them).
+    A relative --out is the sweep's own folder, not the workers'."""
+    monkeypatch.chdir(tmp_path)
+    small = ["source.n_scans=2", "source.n_azimuths=40", "output.exporters=[]"]
+    grid = [("detector.pfa", ["1e-3"])]
+    out = Path("sweep")                                  # relative
+    quiet = lambda text: None  # noqa: E731
+    report = run_sweep(read_config("default", small), grid, seeds=[0, 1], out=out, workers=1, say=quiet)
+    assert report.ok == 2 and (tmp_path / "sweep" / "runs").is_dir()
+    said = []
+    changed = read_config("default", [*small, "source.n_scans=3"])
+    report = run_sweep(changed, grid, seeds=[0], out=out, workers=1, say=said.append)
+    assert (report.skipped, report.ok) == (0, 1) and "another configuration" in said[0]
+    rows = rows_of(tmp_path / "sweep")
+    assert sorted(r["run"] for r in rows) == ["detector.pfa=1e-3,seed=0", "detector.pfa=1e-3,seed=1"]
+    record = json.loads((tmp_path / "sweep" / "runs" / "detector.pfa=1e-3,seed=0" / "run.json").read_text())
+    assert record["config"]["source"]["n_scans"] == 3
+
+
 def test_the_plan_is_the_cartesian_product_with_every_seed():
     runs = plan_runs(parse_grid(["detector.pfa=1e-3,1e-4", "filter.type=moment,particle,evidential"]), seeds=[0, 1])
     assert len(runs) == 12 and len({r.run_id for r in runs}) == 12
@@ -96,15 +118,24 @@ def test_the_plan_is_the_cartesian_product_with_every_seed():
 
 
 @pytest.mark.parametrize("grid, message", [
-    (["detector.pfa"], "expected KEY=VALUE"),
+    (["detector.pfa"], "expected KEY=V1,V2,..."),
     (["detector.pfa=1e-3,"], "--grid 'detector.pfa=1e-3,': an empty value"),
     (["detector.pfa=1e-3,1e-3"], "a value is given twice"),
+    (["detector.pfa=1e-3,0.001"], "a value is given twice"),               # one number, two spellings
     (["detector.pfa=1e-3", "detector.pfa=1e-4"], "--grid detector.pfa: given twice"),
     (["seed=1,2"], "the seed is swept with --seeds N"),
 ])
 def test_bad_grids(grid, message):
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         parse_grid(grid)
+
+
+def test_values_that_are_lists_and_values_that_a_folder_name_would_merge():
+    grid = parse_grid(["grid.size_m=[100, 80],[145, 85]", "source.path=sim log,sim_log"])
+    assert grid[0] == ("grid.size_m", ["[100, 80]", "[145, 85]"])
+    runs = plan_runs(grid, [0])
+    assert len({r.run_id for r in runs}) == 4                          # sim log and sim_log: two folders
+    assert runs[0].overrides[0] == "grid.size_m=[100, 80]"
 
 
 def test_a_bad_value_fails_before_any_cluster_starts(tmp_path, capsys):

@@ -13,16 +13,19 @@ Dask is optional (``pip install 'radarmap[dask]'``): this module imports without
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 import os
 import re
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import RawConfig, split_override
+from ..config import RawConfig, override_value
 from ..errors import ConfigError, DataError, MissingExtra, RadarmapError
 from ..metrics import curves
 from ..plugin_manager import PluginHost
@@ -82,13 +85,18 @@ def parse_grid(items: Sequence[str]) -> list[tuple[str, list[str]]]:
     """
     grid: list[tuple[str, list[str]]] = []
     for item in items:
-        key, _ = split_override(item, example="detector.pfa=1e-3,1e-4")
-        values = [v.strip() for v in item.split("=", 1)[1].split(",")]
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"--grid {item!r}: expected KEY=V1,V2,..., e.g. detector.pfa=1e-3,1e-4")
+        values = [v.strip() for v in _split_values(text)]
         if key == "seed":
             raise ConfigError(f"--grid {item!r}: the seed is swept with --seeds N")
         if any(not v for v in values):
             raise ConfigError(f"--grid {item!r}: an empty value; expected KEY=V1,V2,...")
-        if len(set(values)) != len(values):
+        # as YAML reads them: 1e-3 and 0.001 are one value
+        parsed = [json.dumps(override_value(v, key), sort_keys=True, default=str) for v in values]
+        if len(set(parsed)) != len(parsed):
             raise ConfigError(f"--grid {item!r}: a value is given twice")
         if key in dict(grid):
             raise ConfigError(f"--grid {key}: given twice; give all its values in one --grid")
@@ -111,12 +119,16 @@ def plan_runs(grid: Sequence[tuple[str, Sequence[str]]], seeds: Sequence[int]) -
         In the order of the product, the seeds innermost.
     """
     keys = [key for key, _ in grid]
-    runs = []
+    runs, seen = [], {}
     for combination in itertools.product(*(values for _, values in grid)):
         for seed in seeds:
             pairs = tuple(zip(keys, combination))
             run_id = ",".join([*(f"{k}={v}" for k, v in pairs), f"seed={seed}"])
-            runs.append(RunSpec(_safe_name(run_id), pairs, seed))
+            safe = _safe_name(run_id)
+            if safe in seen:
+                raise ConfigError(f"--grid: runs {seen[safe]} and {run_id} would share the folder {safe}")
+            seen[safe] = run_id
+            runs.append(RunSpec(safe, pairs, seed))
     return runs
 
 
@@ -205,20 +217,32 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
         If the scheduler cannot be reached.
     """
     Client, LocalCluster, as_completed = _dask()
+    out = Path(out).resolve()          # the workers' own working directories are not ours
     runs = plan_runs(grid, seeds)
     host = PluginHost()
+    planned = {}
     for spec in runs:
         try:
-            check(config, overrides=spec.overrides, out=out / RUNS_FOLDER / spec.run_id, host=host)
+            planned[spec.run_id] = check(config, overrides=spec.overrides, out=out / RUNS_FOLDER / spec.run_id,
+                                         host=host)
         except ConfigError as exc:
             raise ConfigError(f"run {spec.run_id}: {exc}") from None
     header = columns([key for key, _ in grid])
     results = out / RESULTS_FILE
     done = read_completed(results, header)
-    todo = [spec for spec in runs if spec.run_id not in done]
+    stale = [spec.run_id for spec in runs if spec.run_id in done
+             and not _same_config(out / done[spec.run_id]["folder"] / "run.json", planned[spec.run_id])]
+    if stale:
+        say(f"sweep     {len(stale)} runs done before with another configuration (the base config changed?): "
+            "running them again")
+    todo = [spec for spec in runs if spec.run_id not in done or spec.run_id in stale]
     out.mkdir(parents=True, exist_ok=True)
-    write_results(results, header, [done[spec.run_id] for spec in runs if spec.run_id in done])
+    # rows of runs this plan does not hold (fewer seeds or values than before) are kept
+    kept = [done[spec.run_id] for spec in runs if spec.run_id in done and spec.run_id not in stale]
+    kept += [row for run_id, row in done.items() if run_id not in planned]
+    write_results(results, header, kept)
     report = SweepReport(planned=len(runs), skipped=len(runs) - len(todo), ok=0, failed=0, results=results)
+    token = uuid.uuid4().hex[:12]      # this sweep's tasks, not another's on a shared scheduler
     if report.skipped:
         say(f"sweep     {report.skipped} of {len(runs)} runs already done in {results}; running the other {len(todo)}")
     if not todo:
@@ -237,7 +261,7 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
     started = time.monotonic()
     try:
         futures = {client.submit(execute_run, config, spec, str(out / RUNS_FOLDER / spec.run_id),
-                                 key=f"radarmap-run-{spec.run_id}", pure=False): spec for spec in todo}
+                                 key=f"radarmap-run-{token}-{spec.run_id}", pure=False): spec for spec in todo}
         for finished, future in enumerate(as_completed(futures), start=1):
             spec = futures[future]
             try:
@@ -276,9 +300,45 @@ def _row(spec: RunSpec, error: str = "") -> dict[str, Any]:
             "folder": f"{RUNS_FOLDER}/{spec.run_id}"}
 
 
+def _split_values(text: str) -> list[str]:
+    """``V1,V2,...`` at the commas outside brackets, braces and quotes (a value may be a list)."""
+    values, depth, quote, start = [], 0, None, 0
+    for i, char in enumerate(text):
+        if quote is not None:
+            quote = None if char == quote else quote
+        elif char in "\"'":
+            quote = char
+        elif char in "[{":
+            depth += 1
+        elif char in "]}":
+            depth -= 1
+        elif char == "," and depth == 0:
+            values.append(text[start:i])
+            start = i + 1
+    values.append(text[start:])
+    return values
+
+
 def _safe_name(run_id: str) -> str:
-    """A run id usable as a folder name everywhere: other characters become ``_``."""
-    return re.sub(r"[^A-Za-z0-9._=,+-]", "_", run_id)
+    """A run id usable as a folder name everywhere: other characters become ``_``, and then a
+    short hash of the id is added, so that two ids never give one name."""
+    safe = re.sub(r"[^A-Za-z0-9._=,+-]", "_", run_id)
+    if safe == run_id:
+        return safe
+    return f"{safe},{hashlib.sha256(run_id.encode()).hexdigest()[:8]}"
+
+
+def _same_config(record: Path, effective: dict[str, Any]) -> bool:
+    """Whether the run recorded in ``record`` (its run.json) had the ``effective`` configuration
+    (where its outputs went aside)."""
+    try:
+        recorded = json.loads(record.read_text(encoding="utf-8"))["config"]
+    except (OSError, ValueError, KeyError):
+        return False
+    planned = json.loads(json.dumps(effective, default=str))
+    for config in (recorded, planned):
+        config.get("output", {}).pop("dir", None)
+    return recorded == planned
 
 
 def _duration(seconds: float) -> str:
