@@ -66,6 +66,47 @@ def test_an_observer_that_raises_is_named():
     assert pipeline.summary.error is not None
 
 
+def test_an_observer_failing_at_the_end_neither_hides_the_runs_error_nor_keeps_the_others_untold():
+    """A plugin hook raising in run_finished: every observer component is still told the run
+    ended (a recording closed), and a run that failed reports its own error, the hook's as a note."""
+    flaky = types.ModuleType("flaky_observer")
+
+    def fail(summary):
+        raise RuntimeError("flaky")
+
+    flaky.radarmap_run_finished = hookimpl(fail)
+    host = PluginHost(load_entrypoints=False, plugins=[flaky])
+
+    class Recorder:
+        name = "recorder"
+        finished = False
+
+        def run_started(self, info):
+            pass
+
+        def scan_done(self, step):
+            if step.scan.index == 1:
+                raise KeyboardInterrupt                   # the run's own failure
+
+        def run_finished(self, summary):
+            Recorder.finished = True
+
+    pipeline = build_pipeline(RawConfig(CONFIG, None, "t"), host=host).pipeline
+    pipeline.observers = [Recorder()]
+    with pytest.raises(KeyboardInterrupt) as info:
+        pipeline.run()
+    assert Recorder.finished
+    assert any("observer radarmap_run_finished raised RuntimeError: flaky" in note for note in info.value.__notes__)
+    # a run that did not fail: the hook's error is the one raised, after every observer was told
+    Recorder.finished = False
+    pipeline = build_pipeline(RawConfig(dict(CONFIG, source={**CONFIG["source"], "n_scans": 1}), None, "t"),
+                              host=host).pipeline
+    pipeline.observers = [Recorder()]
+    with pytest.raises(PluginError, match="flaky"):
+        pipeline.run()
+    assert Recorder.finished
+
+
 class NaNSource(ScanSource):
     name = "nan_source"
 

@@ -265,6 +265,7 @@ class Pipeline:
                     observer.run_finished(self.summary)
             raise
         start = time.perf_counter()
+        failure = None
         try:
             for step in self.steps(skip_scans=skip_scans):
                 if after_step is not None:
@@ -273,13 +274,20 @@ class Pipeline:
                     after_step(step)
         except BaseException as exc:
             self.summary.error = str(exc) or type(exc).__name__
+            failure = exc
             raise
         finally:
             self.summary.wall_time_s = earlier_s + time.perf_counter() - start
             self.summary.scans_yielded = int(self.source.n_scans_yielded)
             if isinstance(self.source, Closes):
                 self.source.close()
-            self.notify("run_finished", self.summary)
+            try:
+                self.notify("run_finished", self.summary)
+            except PluginError as exc:
+                if failure is None:
+                    raise
+                # the run's own error is the one to report; an observer's failing after it, a note
+                failure.add_note(f"then {exc}")
         return self.summary
 
     def _stage(self, stage: str, timings: dict[str, float], scan: Scan | None,
@@ -325,11 +333,21 @@ class Pipeline:
             ``run_finished`` (``value`` is the :class:`RunSummary`).
         value : StepResult, RunSummary or None
 
-        An observer that raises stops the run with its plugin (or its name) in the message.
+        An observer that raises stops the run with its plugin (or its name) in the message; of
+        ``run_finished`` every observer is told first (a recording is closed), and the first
+        error raised after, the others as its notes.
         """
         if self._info is None:
             self._info = self.info()
         info = self._info
+        errors: list[PluginError] = []
+
+        def failed(error: PluginError, cause: Exception) -> None:
+            error.__cause__ = cause
+            if event != "run_finished":
+                raise error
+            errors.append(error)
+
         if self.host is not None:
             arguments = {OBSERVER_ARGUMENTS[event]: value, "info": info}
             hook = f"radarmap_{event}"
@@ -337,8 +355,8 @@ class Pipeline:
                 try:
                     impl.function(**{name: arguments[name] for name in impl.argnames})
                 except Exception as exc:
-                    raise PluginError(f"{self.host.plugin_of(impl.plugin_name)}: observer {hook} raised "
-                                      f"{type(exc).__name__}: {exc}") from exc
+                    failed(PluginError(f"{self.host.plugin_of(impl.plugin_name)}: observer {hook} raised "
+                                       f"{type(exc).__name__}: {exc}"), exc)
         if event == "run_started":
             self._started = []
         for observer in self.observers:
@@ -349,7 +367,11 @@ class Pipeline:
             except Exception as exc:
                 name = getattr(observer, "name", type(observer).__name__)
                 origin = f"{self._origins[id(observer)]}: " if id(observer) in self._origins else ""
-                raise PluginError(f"{origin}observer {name!r}: {event} raised {type(exc).__name__}: {exc}") from exc
+                failed(PluginError(f"{origin}observer {name!r}: {event} raised {type(exc).__name__}: {exc}"), exc)
+        if errors:
+            for other in errors[1:]:
+                errors[0].add_note(str(other))
+            raise errors[0]
 
 
 def project_with_bins(scan: Scan, detections: Any, likelihoods: Any, store: BlockStore) -> Any:
