@@ -333,4 +333,17 @@ def test_a_later_observer_failing_to_start_still_ends_the_recording(tmp_path):
                      observers=[FailsToStart()])
     from rerun.chunk import RrdReader
 
-    assert len(RrdReader(tmp_path / "run.rrd").recordings()) == 1       # flushed and closed by its process
+    # flushed and closed by its process; a run that failed keeps it beside, as run.partial.rrd
+    assert len(RrdReader(tmp_path / "run.partial.rrd").recordings()) == 1
+    assert not (tmp_path / "run.rrd").exists()
+
+
+def test_a_failed_run_does_not_replace_an_earlier_runs_recording(tmp_path):
+    radarmap.run("default", overrides=[*SMALL, "source.n_scans=2", "observers=[{type: rerun}]"], out=tmp_path)
+    good = (tmp_path / "run.rrd").read_bytes()
+    with pytest.raises(radarmap.PluginError, match="fails_to_start"):
+        radarmap.run("default", overrides=[*SMALL, "source.n_scans=2", "observers=[{type: rerun}]"], out=tmp_path,
+                     observers=[FailsToStart()])
+    assert (tmp_path / "run.rrd").read_bytes() == good
+    assert (tmp_path / "run.partial.rrd").is_file()
+    assert not list(tmp_path.glob(".*recording"))

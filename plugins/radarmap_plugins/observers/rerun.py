@@ -284,6 +284,7 @@ class RerunView:
         self.maps_failed = False
         self.started_s = 0.0
         self.map_time_s = self.last_map_s = 0.0
+        self.recording: tuple[Path, Path] | None = None      # (being written, where it goes)
 
     def validate(self, pipeline: Any) -> None:
         """Keep the pipeline's filter, whose map the view shows."""
@@ -296,9 +297,13 @@ class RerunView:
         params = self.params
         save = None
         if params.save is not None:
+            # written beside under another name, and named at the end: a failed run does not
+            # replace an earlier run's recording
             path = Path(info.output_dir or ".") / params.save
             path.parent.mkdir(parents=True, exist_ok=True)
-            save = str(path)
+            writing = path.with_name(f".{path.name}.{os.getpid()}.recording")
+            self.recording = (writing, path)
+            save = str(writing)
         self.process = RecordingProcess()
         self.process.send(encode("start", save=save, connect=None if params.connect is None else viewer_url(params.connect),
                                  spawn=params.spawn, extent_m=[float(v) for v in info.grid.extent_m()] if info.grid.bounded else None))
@@ -360,6 +365,18 @@ class RerunView:
             process, self.process = self.process, None
             for message in process.finish():
                 warnings.warn(f"rerun view: {message}", stacklevel=2)
+            self._name_recording(summary)
+
+    def _name_recording(self, summary: RunSummary) -> None:
+        """The recording under its name, or, for a run that did not finish (an error, Ctrl-C),
+        beside it as ``NAME.partial.rrd`` (what it recorded; a resumed run records the rest)."""
+        if self.recording is None:
+            return
+        (writing, path), self.recording = self.recording, None
+        if not writing.exists():
+            return
+        target = path if summary.error is None else path.with_name(f"{path.stem}.partial{path.suffix}")
+        os.replace(writing, target)
 
 
 class RecordingProcess:
