@@ -449,7 +449,9 @@ class NavtechSource(ScanSource):
                 except RadarStalled as exc:
                     self.stalls += 1
                     reason = str(exc)
-                self._assembler.abandon()
+                # the revolution begun is dropped, and the next session's first row says the
+                # bins' width again (a stray row of the other width may have said it wrong)
+                self._assembler.reconfigure(self.configuration.azimuth_samples, self.configuration.encoder_size)
                 self._account(session)
                 session.close()
                 self._session = None
@@ -523,19 +525,22 @@ class NavtechSource(ScanSource):
             self._refuse(f"FFT message: {exc}")
             return None
         session.count_sweep(row.sweep_counter)         # it arrived, whether it fits or not
-        width = 2 if high else 1
         if row.bins.size != config.range_in_bins:
             # contoured data (fewer bins): not a row of this configuration
             self._refuse(f"FFT rows have {row.bins.size} bins, the configuration says {config.range_in_bins}")
-        elif width != config.data_width_bytes:
-            self._refuse(f"FFT message type {message.message_type} has {8 * width}-bit bins, the configuration "
-                         f"says {8 * config.data_width_bytes}-bit")
         elif row.azimuth >= config.encoder_size:
             self._refuse(f"FFT row at encoder count {row.azimuth}, the configuration's encoder size is "
                          f"{config.encoder_size}")
         else:
+            # 8 or 16 bits: the first row says which (navtech-protocol.md 6: a client handles both,
+            # whatever the configuration's data width); a row of the other width is refused
+            try:
+                revolution = self._assembler.add(row.azimuth, row.timestamp_ns // 1000, row.bins)
+            except DataError as exc:
+                self._refuse(f"FFT message type {message.message_type}: {exc}")
+                return None
             session.rows_received += 1
-            return self._assembler.add(row.azimuth, row.timestamp_ns // 1000, row.bins)
+            return revolution
         return None
 
     def _refuse(self, reason: str) -> None:
