@@ -106,8 +106,14 @@ def test_a_restart_reruns_what_the_base_config_changed_and_keeps_rows_the_plan_n
     assert (report.skipped, report.ok) == (0, 1) and "another configuration" in said[0]
     rows = rows_of(tmp_path / "sweep")
     assert sorted(r["run"] for r in rows) == ["detector.pfa=1e-3,seed=0", "detector.pfa=1e-3,seed=1"]
-    record = json.loads((tmp_path / "sweep" / "runs" / "detector.pfa=1e-3,seed=0" / "run.json").read_text())
+    record_path = tmp_path / "sweep" / "runs" / "detector.pfa=1e-3,seed=0" / "run.json"
+    record = json.loads(record_path.read_text())
     assert record["config"]["source"]["n_scans"] == 3
+    # a run recorded before run.json held the score's warm-up is not taken as another configuration
+    del record["config"]["output"]["predictive_warm_up_scans"]
+    record_path.write_text(json.dumps(record))
+    report = run_sweep(changed, grid, seeds=[0], out=out, workers=1, say=quiet)
+    assert (report.skipped, report.ok) == (1, 0)
 
 
 def test_the_plan_is_the_cartesian_product_with_every_seed():

@@ -338,6 +338,9 @@ def _same_config(record: Path, effective: dict[str, Any]) -> bool:
     planned = json.loads(json.dumps(effective, default=str))
     for config in (recorded, planned):
         config.get("output", {}).pop("dir", None)
+    if "predictive_warm_up_scans" not in recorded.get("output", {}):
+        # recorded before run.json held it: not compared
+        planned.get("output", {}).pop("predictive_warm_up_scans", None)
     return recorded == planned
 
 
