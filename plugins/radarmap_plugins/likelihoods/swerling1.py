@@ -46,6 +46,8 @@ def snr_estimate(power: np.ndarray, noise: np.ndarray) -> np.ndarray:
     ndarray, shape (n_azimuths, n_bins)
         Mean SNR estimate, linear (not dB), >= 0.
     """
+    if np.min(noise) > 0.0:
+        return np.maximum(power / noise - 1.0, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         snr = np.maximum(power / noise - 1.0, 0.0)
     return np.where(np.broadcast_to(noise, snr.shape) > 0.0, snr, 0.0)
@@ -230,11 +232,10 @@ class Swerling1Likelihood:
         # contexts and detections (a tuple: not part of a checkpoint's state)
         self.context_false_alarms = np.zeros(len(CONTEXTS))
         self.context_trials = np.zeros(len(CONTEXTS))
-        self._last_scan: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_mask: np.ndarray | None = None          # adapt_pfa: the last scan's detections
+        # (codes None: one rate for every bin, adapt_pfa alone)
+        self._last_scan: tuple[np.ndarray | None, np.ndarray] | None = None
         # the pipeline feeds back the map's belief only to an estimator that learns from it
-        self.feedback = (self._count_by_context if params.pfa_contexts
-                         else self._count_false_alarms if params.adapt_pfa else None)
+        self.feedback = self._count_false_alarms if params.adapt_pfa else None
 
     def _theta_fa(self, pfa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
@@ -281,7 +282,8 @@ class Swerling1Likelihood:
             theta_fa, theta_fa_std = self._theta_fa_by_context(power, detections)
         else:
             theta_fa, theta_fa_std = self._theta_fa(np.asarray(detections.pfa, dtype=float))
-            self._last_mask = detections.mask if p.adapt_pfa else None
+            if p.adapt_pfa:
+                self._last_scan = (None, detections.mask)
         if (p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd)
                 and np.shape(detections.noise_estimate) == power.shape):
             theta_d, theta_d_std, informative = estimate_rows(
@@ -338,20 +340,10 @@ class Swerling1Likelihood:
                                   beta_std(pfa, p.pfa_uncertainty))
         return rates_of_bins(codes, mean, std)                 # each (n_contexts, n_bins)
 
-    def _count_by_context(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
-        """pfa_contexts: count the last scan's bins in cells the map believed empty, per context."""
-        if measurements.of_bin is None:
-            raise ValueError("pfa_contexts counts bins: the measurements must say each bin's cell "
-                             "(project_to_grid(..., index_bins=True))")
-        if self._last_scan is None:
-            raise ValueError("pfa_contexts: feedback before any scan was estimated")
-        codes, mask = self._last_scan
-        count_false_alarms(self.context_false_alarms, self.context_trials, measurements.of_bin, prior_mean,
-                           mask, codes, self.params.empty_below)
-
     def _count_false_alarms(self, measurements: CellMeasurements, prior_mean: np.ndarray) -> None:
         """Count the last scan's bins, and its detected bins, in the cells the map believed
-        empty before this scan (adapt_pfa): each bin once, in the cell of its centre.
+        empty before this scan (adapt_pfa): each bin once, in the cell of its centre; per
+        context with pfa_contexts.
 
         Parameters
         ----------
@@ -360,14 +352,19 @@ class Swerling1Likelihood:
         prior_mean : ndarray, shape (n,)
             Occupancy of ``measurements.cells`` before this scan.
         """
+        what = "pfa_contexts" if self.params.pfa_contexts else "adapt_pfa"
         if measurements.of_bin is None:
-            raise ValueError("adapt_pfa counts bins: the measurements must say each bin's cell "
+            raise ValueError(f"{what} counts bins: the measurements must say each bin's cell "
                              "(project_to_grid(..., index_bins=True))")
-        if self._last_mask is None:
-            raise ValueError("adapt_pfa: feedback before any scan was estimated")
-        trials, false_alarms = empty_bin_counts(measurements.of_bin, np.asarray(prior_mean, dtype=float),
-                                                self._last_mask, np.zeros(self._last_mask.shape, dtype=np.int8),
-                                                float(self.params.empty_below), 1)
+        if self._last_scan is None:
+            raise ValueError(f"{what}: feedback before any scan was estimated")
+        codes, mask = self._last_scan
+        if codes is not None:
+            count_false_alarms(self.context_false_alarms, self.context_trials, measurements.of_bin, prior_mean,
+                               mask, codes, self.params.empty_below)
+            return
+        trials, false_alarms = empty_bin_counts(measurements.of_bin, np.asarray(prior_mean, dtype=float), mask,
+                                                np.zeros(mask.shape, dtype=np.int8), float(self.params.empty_below), 1)
         self.false_alarms += float(false_alarms[0])
         self.trials += float(trials[0])
 

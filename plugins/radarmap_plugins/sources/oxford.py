@@ -171,9 +171,9 @@ class OxfordSource(ScanSource):
         times = image.timestamps_us[keep]
         span = int(times[-1]) - int(times[0])
         if span > MAX_SCAN_SPAN_US:
-            late = int(np.argmax(image.timestamps_us - image.timestamps_us[0] > MAX_SCAN_SPAN_US))
-            raise DataError(f"{label}: its azimuths span {span / 1e6:.3f} s (row {late} is stamped "
-                            f"{(int(image.timestamps_us[late]) - int(times[0])) / 1e6:+.3f} s from the first); "
+            late = int(np.argmax(times - times[0] > MAX_SCAN_SPAN_US))         # of the valid rows
+            raise DataError(f"{label}: its azimuths span {span / 1e6:.3f} s (row {np.flatnonzero(keep)[late]} is "
+                            f"stamped {(int(times[late]) - int(times[0])) / 1e6:+.3f} s from the first); "
                             f"expected one revolution, at most {MAX_SCAN_SPAN_US / 1e6:g} s")
         if p.poses == "odometry" and (times[0] < key_times[0] - margin or times[-1] > key_times[-1] + margin):
             raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
