@@ -46,7 +46,7 @@ def snr_estimate(power: np.ndarray, noise: np.ndarray) -> np.ndarray:
     ndarray, shape (n_azimuths, n_bins)
         Mean SNR estimate, linear (not dB), >= 0.
     """
-    if np.min(noise) > 0.0:
+    if np.min(noise, initial=np.inf) > 0.0:
         return np.maximum(power / noise - 1.0, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         snr = np.maximum(power / noise - 1.0, 0.0)
