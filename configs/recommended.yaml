@@ -1,6 +1,7 @@
 # The pipeline the README recommends for real Navtech data, chosen by the measurements of
-# issue 14 (the README's "A recommended configuration"): OS-CFAR, Swerling I likelihoods with
-# the misses weighed at a 12.5 dB target prior, false alarms learned per context (near the
+# issue 14 (the README's "A recommended configuration"): SO-CFAR at a design Pfa of 1e-3 (a low
+# threshold: the false alarms it lets through are learned, not assumed), Swerling I likelihoods
+# with the misses weighed at a 10 dB target prior, false alarms learned per context (near the
 # sensor, in the shadow of a strong return, in the clear), one detection per return (its
 # peak), and the moment filter (the particle filter's exact limit, at a fortieth of its cost).
 #
@@ -12,11 +13,11 @@
 seed: 0
 source:      {type: oxford, path: ../../shared/data/real/oxford-radar-robotcar-tiny}
 noise_model: {type: exponential}
-detector:    {type: os, pfa: 1.0e-6, n_train: 20, n_guard: 2}
+detector:    {type: so, pfa: 1.0e-3, n_train: 20, n_guard: 2}
 likelihood:
   type: swerling1
   non_detection: snr_prior
-  prior_snr_db: 12.5
+  prior_snr_db: 10
   shadow_snr_db: null
   adapt_pfa: true
   pfa_uncertainty: 0.5

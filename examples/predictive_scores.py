@@ -3,9 +3,10 @@
     python examples/predictive_scores.py [--out out/predictive]
 
 Maps the 11 Oxford scans (the dataset's poses) and the 18 RADIATE scans (cfear's poses: the
-sample has none) with OS-CFAR (Pfa 1e-6) and Swerling I likelihoods in each mode, with each
-filter, and prints the README's table: per log, the predictive score under the run's own
-likelihoods and under the common reference model (method.md 12, :mod:`radarmap.predictive`).
+sample has none) with OS-CFAR (Pfa 1e-6; the recommended mode with its own detector) and
+Swerling I likelihoods in each mode, with each filter, and prints the README's table: per log,
+the predictive score under the run's own likelihoods and under the common reference model
+(method.md 12, :mod:`radarmap.predictive`).
 The scans are read from ../shared/data/real (their licences keep them out of the repository);
 a log that is absent is left out.
 """
@@ -32,9 +33,9 @@ MODES = {
     "paper, false alarms by context, peaks": ["likelihood.non_detection=paper", "likelihood.pfa_uncertainty=0.5",
                                               "likelihood.adapt_pfa=true", "likelihood.pfa_contexts=true",
                                               "likelihood.spread=peaks"],
-    # the likelihoods of configs/recommended.yaml, as they are written there
+    # the detector and likelihoods of configs/recommended.yaml, as they are written there
     "recommended (configs/recommended.yaml)": [
-        "likelihood=" + json.dumps(radarmap.read_config("recommended").data["likelihood"])],
+        f"{key}=" + json.dumps(radarmap.read_config("recommended").data[key]) for key in ("detector", "likelihood")],
 }
 FILTERS = {"moment": ["filter={type: moment}"], "particle (100)": ["filter={type: particle, n_particles: 100}"],
            "binary_bayes": ["filter={type: binary_bayes}"], "evidential": ["filter={type: evidential}"]}

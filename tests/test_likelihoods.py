@@ -90,6 +90,37 @@ def test_snr_prior_mode_and_its_shadow():
     assert learned.report()["prior_snr_db_mean"] == pytest.approx(10 * math.log10(np.median(detected_snr)))
 
 
+def test_a_fixed_prior_is_the_formulas_on_every_scan_and_computed_once_per_scan_length(monkeypatch):
+    import radarmap_plugins.likelihoods.swerling1 as swerling1
+    calls = []
+    formula = swerling1.pd_and_slope
+    monkeypatch.setattr(swerling1, "pd_and_slope", lambda *args: calls.append(1) or formula(*args))
+    rng = np.random.default_rng(4)
+    detector = radarmap.create("detector", {"type": "so", "pfa": 1e-3, "n_train": 8, "n_guard": 1})
+    keys = {"type": "swerling1", "non_detection": "snr_prior", "prior_snr_db": 10.0, "shadow_snr_db": None}
+    kept = radarmap.create("likelihood", keys)
+    for n_bins, expected_calls in ((60, 1), (60, 1), (60, 1), (75, 2), (60, 2)):
+        power = rng.exponential(1.0, (4, n_bins))
+        power[:, 30] *= 200.0
+        detections = detector.detect(power)
+        lik = kept.estimate(power, detections, detector)
+        assert len(calls) == expected_calls
+        # a fresh estimator evaluates the formula on this scan: the same likelihoods, bit for bit
+        fresh = radarmap.create("likelihood", keys).estimate(power, detections, detector)
+        calls.pop()
+        for field in dataclasses.fields(lik):
+            np.testing.assert_array_equal(getattr(lik, field.name), getattr(fresh, field.name))
+        missed = ~detections.mask & np.broadcast_to(detections.tested, power.shape)
+        np.testing.assert_array_equal(lik.theta_d[missed],
+                                      np.clip(detector.pd(np.full(power.shape, 10.0), detections), 0, 1)[missed])
+    # another detector (other curves) is not served the first one's prior
+    other = radarmap.create("detector", {"type": "so", "pfa": 1e-5, "n_train": 8, "n_guard": 1})
+    detections = other.detect(power)
+    lik = kept.estimate(power, detections, other)
+    missed = ~detections.mask & np.broadcast_to(detections.tested, power.shape)
+    np.testing.assert_array_equal(lik.theta_d[missed], other.pd(np.full(power.shape, 10.0), detections)[missed])
+
+
 def test_uncertain_and_adapted_false_alarm_probability():
     detector = os_detector()
     power = np.random.default_rng(3).exponential(1.0, (4, 60))

@@ -2,10 +2,10 @@
 the real scans as it comes.
 
 The car-park runs (the recommended pipeline with the car park as its source, on experiment 2's
-grid) take minutes, the particle filter's about 15 (it draws every cell's uncertain theta_fa
+grid) take minutes, the particle filter's about 7 (it draws every cell's uncertain theta_fa
 from its Beta, per particle): they are `heavy`. The margins asserted are the measured figures', stated
-beside each assertion; issue 14's targets that the configuration misses (recall at 0.65 >= 0.5
-at a false-positive rate <= 0.005, Brier score <= the constant map's) are not asserted.
+beside each assertion; the issue 14 target that the configuration misses (recall at 0.65 >= 0.5
+at a false-positive rate <= 0.005) is not asserted.
 """
 
 from __future__ import annotations
@@ -44,18 +44,17 @@ def car_park(tmp_path_factory):
 @pytest.mark.parametrize("filter_name", list(FILTERS))
 def test_the_recommended_pipeline_on_the_car_park(car_park, filter_name):
     ours, constant, learned = car_park[filter_name], car_park["constant"], car_park["learned"]
-    # measured (moment / particle): ROC AUC 0.794 / 0.784 against the constant map's 0.757
+    # measured (moment / particle): ROC AUC 0.914 / 0.905 against the constant map's 0.757
     assert ours["roc_auc"] > constant["roc_auc"]
-    # average precision 0.202 / 0.197: 1.32 / 1.29 times the constant map's 0.153; issue 14
-    # asks 1.3, which the particle filter misses
-    assert ours["average_precision"] >= (1.3 if filter_name == "moment" else 1.25) * constant["average_precision"]
-    # the standard deviation tracks the error: rank correlation 0.944 / 0.963
+    # average precision 0.350 / 0.346: 2.29 / 2.26 times the constant map's 0.153 (issue 14: 1.3)
+    assert ours["average_precision"] >= 1.3 * constant["average_precision"]
+    # Brier score 0.0312 / 0.0308 against the constant map's 0.0320 (issue 14: at most it)
+    assert ours["brier"] <= constant["brier"]
+    # the standard deviation tracks the error: rank correlation 0.961 / 0.978
     assert ours["std_error_spearman"] > 0.5
     # false alarms by context and peaks more than halve the false-positive rate at 0.65 of the
-    # misses at the learned prior alone (0.011 / 0.011 against 0.025)
+    # misses at the learned prior alone (0.0089 / 0.0088 against 0.025)
     assert ours["false_positive_rate_at_065"] < 0.6 * learned["false_positive_rate_at_065"]
-    # missed: the Brier score is 0.034 / 0.034, 6 % above the constant map's 0.032
-    assert ours["brier"] < 1.1 * constant["brier"]
 
 
 def test_the_recommended_pipeline_maps_the_real_oxford_scans(oxford_path, tmp_path):

@@ -236,6 +236,9 @@ class Swerling1Likelihood:
         self._last_scan: tuple[np.ndarray | None, np.ndarray] | None = None
         # the pipeline feeds back the map's belief only to an estimator that learns from it
         self.feedback = self._count_false_alarms if params.adapt_pfa else None
+        # snr_prior at a fixed prior SNR: the rows' prior per scan length, kept while the detector
+        # gives the same curves (the same PdTable object; a dict: no checkpoint state)
+        self._fixed_priors: dict[int, tuple[object, np.ndarray, np.ndarray]] = {}
 
     def _theta_fa(self, pfa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.params
@@ -324,10 +327,20 @@ class Swerling1Likelihood:
             prior_db = (10.0 * math.log10(max(float(np.median(detected_snr)), 1e-3)) if detected_snr.size
                         else FALLBACK_PRIOR_SNR_DB)
         self.prior_snr_used.append(prior_db)
+        table = None
+        if p.prior_snr_db is not None and p.pd_curve == "tabulated" and isinstance(detector, TabulatesPd):
+            table = detector.pd_table(detections)
+            cached = self._fixed_priors.get(power.shape[-1])
+            if cached is not None and cached[0] is table:
+                return cached[1], cached[2]
         prior = np.full(power.shape[-1], 10.0 ** (prior_db / 10.0))
         prior_pd, prior_slope = pd_and_slope(detector, prior, detections)
         # the prior SNR is uncertain by its own size (first order)
-        return np.broadcast_to(prior_pd, prior.shape), np.abs(prior_slope) * prior
+        result = np.broadcast_to(prior_pd, prior.shape), np.abs(prior_slope) * prior
+        if table is not None:
+            result[1].setflags(write=False)
+            self._fixed_priors[power.shape[-1]] = (table, *result)
+        return result
 
     def _theta_fa_by_context(self, power: np.ndarray, detections: Detections) -> tuple[np.ndarray, np.ndarray]:
         """pfa_contexts: every bin's theta_fa and its spread, from its context's counts."""
