@@ -3,7 +3,8 @@
 # threshold: the false alarms it lets through are learned, not assumed), Swerling I likelihoods
 # with the misses weighed at a 10 dB target prior, false alarms learned per context (near the
 # sensor, in the shadow of a strong return, in the clear), one detection per return (its
-# peak), and the moment filter (the particle filter's exact limit, at a fortieth of its cost).
+# peak), and the moment filter (the particle filter's exact limit; its update about a hundred
+# times cheaper with these likelihoods).
 #
 # As written it maps the 11 real Oxford scans in ../shared/data/real (not part of this
 # repository: CC BY-NC-SA 4.0), with the dataset's poses. For another source set `source`;

@@ -24,6 +24,7 @@ LOGS = {
     "Oxford (11 scans)": ("oxford", REAL / "oxford-radar-robotcar-tiny", []),
     "RADIATE (18 scans)": ("radiate", REAL / "radiate-tiny-foggy", ["odometry.type=cfear"]),
 }
+RECOMMENDED = radarmap.read_config("recommended").data
 DETECTOR = ["detector.type=os", "detector.pfa=1e-6", "detector.n_train=20", "detector.n_guard=2",
             "likelihood.type=swerling1"]
 MODES = {
@@ -35,7 +36,7 @@ MODES = {
                                               "likelihood.spread=peaks"],
     # the detector and likelihoods of configs/recommended.yaml, as they are written there
     "recommended (configs/recommended.yaml)": [
-        f"{key}=" + json.dumps(radarmap.read_config("recommended").data[key]) for key in ("detector", "likelihood")],
+        f"{key}=" + json.dumps(RECOMMENDED[key]) for key in ("detector", "likelihood")],
 }
 FILTERS = {"moment": ["filter={type: moment}"], "particle (100)": ["filter={type: particle, n_particles: 100}"],
            "binary_bayes": ["filter={type: binary_bayes}"], "evidential": ["filter={type: evidential}"]}

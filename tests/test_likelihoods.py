@@ -119,6 +119,13 @@ def test_a_fixed_prior_is_the_formulas_on_every_scan_and_computed_once_per_scan_
     lik = kept.estimate(power, detections, other)
     missed = ~detections.mask & np.broadcast_to(detections.tested, power.shape)
     np.testing.assert_array_equal(lik.theta_d[missed], other.pd(np.full(power.shape, 10.0), detections)[missed])
+    # a learned prior (it changes from scan to scan) and the direct formula compute it on every scan
+    for changed in ({"prior_snr_db": None}, {"pd_curve": "direct"}):
+        estimator = radarmap.create("likelihood", {**keys, **changed})
+        calls.clear()
+        for _ in range(3):
+            estimator.estimate(power, detections, other)
+        assert len(calls) == (3 if "prior_snr_db" in changed else 6)    # direct: the prior and the bins
 
 
 def test_uncertain_and_adapted_false_alarm_probability():

@@ -52,8 +52,8 @@ def test_the_recommended_pipeline_on_the_car_park(car_park, filter_name):
     assert ours["brier"] <= constant["brier"]
     # the standard deviation tracks the error: rank correlation 0.961 / 0.978
     assert ours["std_error_spearman"] > 0.5
-    # false alarms by context and peaks more than halve the false-positive rate at 0.65 of the
-    # misses at the learned prior alone (0.0089 / 0.0088 against 0.025)
+    # the false-positive rate at 0.65 is below 0.6 times that of experiment 2's learned-prior map
+    # (OS at 1e-6, no contexts, no peaks): 0.0089 / 0.0088 against 0.025
     assert ours["false_positive_rate_at_065"] < 0.6 * learned["false_positive_rate_at_065"]
 
 

@@ -293,7 +293,9 @@ class TabulatesPd(Protocol):
     def pd_table(self, detections: Detections | None = None) -> Any:
         """The tables for the bins of the scan of ``detections``: an object with
         ``window_of_bin`` (n_bins,), ``pd``, ``pd_du``, ``pd_du2`` (n_windows, n_knots) on knots
-        ``u_step`` apart in ``u = log(1 + snr)`` (``radarmap_plugins.detectors.curves.PdTable``)."""
+        ``u_step`` apart in ``u = log(1 + snr)`` (``radarmap_plugins.detectors.curves.PdTable``).
+        Returning the same object again promises that ``pd`` and ``pd_slope`` are unchanged for
+        such a scan too (the swerling1 estimator keeps values of them on that promise)."""
         ...
 
 

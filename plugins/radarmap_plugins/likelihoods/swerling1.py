@@ -316,7 +316,8 @@ class Swerling1Likelihood:
 
     def _prior(self, power: np.ndarray, detections: Detections, detector: object,
                tested: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """snr_prior: the Pd of missed bins and its spread, per bin of the row (n_bins,)."""
+        """snr_prior: the Pd of missed bins and its spread, per bin of the row (n_bins,); read-only
+        arrays, shared between scans when the prior SNR is fixed."""
         p = self.params
         if p.prior_snr_db is not None:
             prior_db = p.prior_snr_db
