@@ -101,6 +101,9 @@ def test_unknown_component_lists_available_and_suggests(host):
     data = with_("detector")
     del data["detector"]["type"]
     assert message(data, host).startswith("detector.type: unknown detector (missing); available: ca, fixed,")
+    data["detector"]["tpye"] = "os"
+    assert message(data, host) == ("detector.type: missing; detector has 'tpye': a misspelt 'type'? "
+                                   "(one of ca, fixed, go, os, so)")
 
 
 def test_unknown_parameter_suggests_and_lists(host):

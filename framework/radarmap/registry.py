@@ -8,6 +8,7 @@ constructed (attributes set in ``__init__``, such as a detector's ``pfa``, exist
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import inspect
 import re
 from collections.abc import Mapping
@@ -193,6 +194,11 @@ class Registry:
             raise ConfigError(f"{where}: expected a mapping with a 'type' key (one of "
                               f"{', '.join(self.names())}), got {section!r}")
         raw = dict(section)
+        if "type" not in raw:
+            typo = difflib.get_close_matches("type", [str(key) for key in raw], n=1, cutoff=0.6)
+            if typo:
+                raise ConfigError(f"{where}.type: missing; {where} has {typo[0]!r}: a misspelt 'type'? "
+                                  f"(one of {', '.join(self.names())})")
         entry = self.get(raw.pop("type", None), f"{where}.type")
         return entry, params_from_mapping(entry.cls.Params, raw, where, base_dir=base_dir)
 
