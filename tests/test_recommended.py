@@ -3,9 +3,9 @@ the real scans as it comes.
 
 The car-park runs (the recommended pipeline with the car park as its source, on experiment 2's
 grid) take minutes, 325 s for the four here, most of it the particle filter's (it draws every
-cell's uncertain theta_fa from its Beta, per particle): they are `heavy`. The margins asserted are the measured figures', stated
-beside each assertion; the issue 14 target that the configuration misses (recall at 0.65 >= 0.5
-at a false-positive rate <= 0.005) is not asserted.
+cell's uncertain theta_fa from its Beta, per particle): they are `heavy`. The margins asserted
+are the measured figures', stated beside each assertion; the issue 14 target that the
+configuration misses (recall at 0.65 >= 0.5 at a false-positive rate <= 0.005) is not asserted.
 """
 
 from __future__ import annotations

@@ -8,7 +8,6 @@ constructed (attributes set in ``__init__``, such as a detector's ``pfa``, exist
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
 import re
 from collections.abc import Mapping
@@ -19,7 +18,7 @@ from typing import Any
 from .errors import ConfigError, MissingExtra, PluginError, RadarmapError
 from .kinds import BY_NAME, Kind
 from .plugin_manager import PluginHost, PluginInfo
-from .typecheck import params_from_mapping, suggest
+from .typecheck import closest, params_from_mapping, suggest
 from .types import BuildContext
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
@@ -194,11 +193,10 @@ class Registry:
             raise ConfigError(f"{where}: expected a mapping with a 'type' key (one of "
                               f"{', '.join(self.names())}), got {section!r}")
         raw = dict(section)
-        if "type" not in raw:
-            typo = difflib.get_close_matches("type", [str(key) for key in raw], n=1, cutoff=0.6)
-            if typo:
-                raise ConfigError(f"{where}.type: missing; {where} has {typo[0]!r}: a misspelt 'type'? "
-                                  f"(one of {', '.join(self.names())})")
+        typo = closest("type", raw) if "type" not in raw else None
+        if typo is not None:
+            raise ConfigError(f"{where}.type: missing; {where} has {typo!r}: a misspelt 'type'? "
+                              f"(one of {', '.join(self.names())})")
         entry = self.get(raw.pop("type", None), f"{where}.type")
         return entry, params_from_mapping(entry.cls.Params, raw, where, base_dir=base_dir)
 

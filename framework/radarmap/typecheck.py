@@ -26,10 +26,16 @@ class CommandLineValue(str):
         return out
 
 
+def closest(name: object, choices: Collection[str]) -> str | None:
+    """The choice closest to ``name`` (difflib's ratio at least 0.6), or None."""
+    close = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
 def suggest(name: object, choices: Collection[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for the choice closest to ``name``, or ``""``."""
-    close = difflib.get_close_matches(str(name), list(choices), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    close = closest(name, choices)
+    return f" (did you mean {close!r}?)" if close is not None else ""
 
 
 def _type_name(tp: Any) -> str:

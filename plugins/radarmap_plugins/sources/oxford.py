@@ -145,10 +145,7 @@ class OxfordSource(ScanSource):
         # poses may be extrapolated by up to one scan interval beyond the odometry's ends
         margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
         # the map frame is scan 0's, whether or not scan 0 reads
-        if p.motion_compensation:
-            anchor = inverse(interpolate_poses(np.array([stamps[0]]), key_times, key_poses)[0])
-        else:
-            anchor = inverse(key_poses[min(first_key, len(key_poses) - 1)])
+        anchor = inverse(_scan_pose(key_times, key_poses, first_key, 0, stamps[0], p.motion_compensation))
         keys = _Keyframes(key_times, key_poses, first_key, margin, anchor)
         for index, (path, stamp) in enumerate(zip(files, stamps)):
             yield functools.partial(self._read_scan, index, path, stamp, keys)
@@ -179,21 +176,16 @@ class OxfordSource(ScanSource):
             raise DataError(f"{label}: its azimuths ({times[0]} to {times[-1]} µs) lie outside the "
                             f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
                             "the odometry does not cover this scan")
-        if p.motion_compensation:
-            azimuth_poses = interpolate_poses(times, key_times, key_poses)
-            scan_pose = interpolate_poses(np.array([stamp]), key_times, key_poses)[0]
-        else:
-            azimuth_poses = None
-            scan_pose = key_poses[min(keys.first + index, len(key_poses) - 1)]
-        anchor = keys.anchor
+        azimuth_poses = interpolate_poses(times, key_times, key_poses) if p.motion_compensation else None
+        scan_pose = _scan_pose(key_times, key_poses, keys.first, index, stamp, p.motion_compensation)
         scan = Scan(
             power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
             azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
             resolution_m=p.resolution_m,
             timestamp_us=stamp,
-            pose=Pose2D(*compose(anchor, scan_pose)),
+            pose=Pose2D(*compose(keys.anchor, scan_pose)),
             azimuth_timestamps_us=times,
-            azimuth_poses=None if azimuth_poses is None else compose(anchor, azimuth_poses),
+            azimuth_poses=None if azimuth_poses is None else compose(keys.anchor, azimuth_poses),
             index=index,
             label=label,
         )
@@ -212,3 +204,12 @@ class _Keyframes:
     margin_us: int
     anchor: np.ndarray
     n_bins: int | None = None
+
+
+def _scan_pose(key_times_us: np.ndarray, key_poses: np.ndarray, first_key: int, index: int, stamp_us: int,
+               compensated: bool) -> np.ndarray:
+    """Scan ``index``'s pose (x, y, yaw) in the odometry's frame: interpolated at its file stamp
+    (motion compensation), or its own key."""
+    if compensated:
+        return interpolate_poses(np.array([stamp_us]), key_times_us, key_poses)[0]
+    return key_poses[min(first_key + index, len(key_poses) - 1)]
