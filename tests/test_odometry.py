@@ -605,3 +605,35 @@ def test_kiss_icp_takes_scans_without_azimuth_times_and_refuses_to_resume():
         assert np.isfinite(out.pose.as_array()).all()
     with pytest.raises(radarmap.DataError, match="cannot resume"):
         odometry.restore_state(odometry.checkpoint_state())
+
+
+@pytest.mark.parametrize("clock", ["one scan stamped 30 s ahead", "the clock set back 60 s"])
+def test_cfear_recovers_from_a_glitch_or_a_reset_of_the_clock(clock):
+    """6 m/s straight. One scan's stamp 30 s ahead (a glitch), or every stamp from scan 6 on 60 s
+    earlier (the clock set back): each scan more than ``max_gap_s`` from the one before is
+    searched for (its velocity unknown, its returns not moved), and the velocity measured again
+    from the next normal step. Measured: the glitch 9.6-10.1 cm off at scans 5-7 and at most
+    1.6 cm after; the clock set back 7.7-8.0 cm at scans 6-7 and at most 3.7 cm after; the
+    velocity 5.93 m/s at the end. Before, every scan after the jump counted as out of order and
+    left the odometry's state as it was: after the glitch the velocity stayed the 0.05 m/s
+    measured across it and no keyframe was added again; after the clock was set back every scan
+    was placed 364 m behind (the velocity times the 60 s) and degenerate."""
+    scans, truths = _drive(14, [np.array([6.0, 0.0, 0.0])] * 14)
+    true_mid = np.array([truth[N_AZIMUTHS // 2] for truth in truths])
+    true_mid = compose(inverse(true_mid[0]), true_mid)
+    if clock.startswith("one scan"):
+        delivered = [*scans[:5], _restamped(scans[5], 30_000_000), *scans[6:]]
+        jumps = 2
+    else:
+        delivered = [*scans[:6], *(_restamped(s, -60_000_000) for s in scans[6:])]
+        jumps = 1
+    odometry = _cfear()
+    estimated = np.array([_mid(odometry.estimate(scan))[1] for scan in delivered])
+    error = np.hypot(*(estimated[:, :2] - true_mid[:, :2]).T)
+    report = odometry.report()
+    assert report["timestamp_jumps"] == jumps and report["out_of_order"] == 0
+    assert np.isfinite(estimated).all()
+    assert error.max() < 0.15, error
+    assert error[8:].max() < 0.05, error
+    assert abs(report["velocity"][0] - 6.0) < 0.2, report["velocity"]
+    assert report["keyframes"] >= 8

@@ -34,12 +34,14 @@ class Cfear:
     """Radar odometry by registration of oriented surface points (CFEAR).
 
     Degenerate scans (too few associations, an ill-conditioned registration, a velocity the
-    motion model rejects) keep the motion model's prediction and are counted; a jump in the
-    timestamps of more than ``max_gap_s`` restarts the velocity with the cold start's search. A
-    scan whose time is not after the last one's (out of order, or stamped again with the same
-    time) is placed by a registration from the pose the velocity gives at its time, and leaves
-    the state as it was (pose, time, velocity, keyframes). ``report()`` counts them all for
-    run.json (``timestamp_jumps`` both kinds, ``out_of_order`` the second).
+    motion model rejects) keep the motion model's prediction and are counted. A scan more than
+    ``max_gap_s`` after the last one, or before it (the clock set back, or the last scan's time a
+    glitch), is placed by the cold start's search and restarts the velocity, which the next
+    scan measures again. A scan at most ``max_gap_s`` before the last one's time, or at the same
+    time (out of order, or stamped again with the same time), is placed by a registration from
+    the pose the velocity gives at its time, and leaves the state as it was (pose, time,
+    velocity, keyframes). ``report()`` counts them all for run.json (``timestamp_jumps`` every
+    kind, ``out_of_order`` the last).
     """
 
     name: ClassVar[str] = "cfear"
@@ -194,11 +196,14 @@ class Cfear:
         jump = not (0.0 < gap_s <= p.max_gap_s)
         if jump:
             self.counts["timestamp_jumps"] += 1
-        if gap_s <= 0.0:
+        if -p.max_gap_s <= gap_s <= 0.0:
             return self._out_of_order(scan, gap_s, reference_us, dt_s)
         if jump:
+            # more than max_gap_s ahead, or behind (the clock went back, or the last scan's time was
+            # a glitch): where the car is now is searched for, and its velocity measured again
+            # from the next scan, whose step is known
             self.velocity.started = False
-        step_s = gap_s
+        step_s = p.max_gap_s if jump else gap_s
         if self.velocity.started:
             self.velocity.predict(step_s)
         velocity = self.velocity.velocity if self.velocity.started else np.zeros(3)
@@ -215,7 +220,7 @@ class Cfear:
             result = self._cold_start(surfaces, target, step_s, radii)
         # the velocity the registration found moves the returns to mid-revolution better than the
         # prediction where a turn begins or ends (and on the second scan, the first scan's too)
-        for _ in range(RECOMPENSATIONS if compensating and step_s > 0 else 0):
+        for _ in range(RECOMPENSATIONS if compensating and not jump else 0):
             if result is None or not self._usable(result):
                 break
             found = se2_log(compose(inverse(self.pose), result.pose)) / step_s
@@ -223,7 +228,8 @@ class Cfear:
                 break
             used = found
             if self._first_scan is not None:
-                self._keyframes = [self._surfaces(*self._first_scan, found)]
+                first = self._surfaces(*self._first_scan, found)
+                self._keyframes = [first.moved(self.keyframe_pose) if np.any(self.keyframe_pose) else first]
                 self._target = None
                 target = self._target_surfaces()
             moved = self._surfaces(scan.azimuths_rad, scan.ranges_m, returns, dt_s, used)
@@ -235,7 +241,10 @@ class Cfear:
         self._surface_total += len(surfaces)
         pose, along = predicted, velocity
         registered = False
-        if result is not None and self._usable(result) and step_s > 0:
+        if result is not None and self._usable(result) and jump:
+            pose, registered = result.pose, True
+            self._association_total += result.associations
+        elif result is not None and self._usable(result):
             measured = recompensation_velocity(self.pose, result.pose, step_s)
             if not self.velocity.started:
                 self.velocity.start(measured, p.measurement_std)
@@ -257,13 +266,18 @@ class Cfear:
         if self._pending is not None and registered and not jump:
             self._recompensate_keyframe(pose, step_s)
         self._pending = None
-        if self._keyframe_if_moved(surfaces, pose) and compensating and p.keyframe_recompensation:
+        made_keyframe = self._keyframe_if_moved(surfaces, pose)
+        if made_keyframe and compensating and p.keyframe_recompensation:
             self._pending = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s, along)
+        if made_keyframe and not self.velocity.started:
+            # the only keyframe, its returns not moved: moved once the next scan finds the velocity
+            self._first_scan = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s)
         return self._with_poses(scan, pose, reference_us, dt_s, along)
 
     def _out_of_order(self, scan: Scan, gap_s: float, reference_us: int, dt_s: np.ndarray | None) -> Scan:
-        """A scan at or before the last one's time (``gap_s <= 0``): registered from where the
-        velocity puts it, against the keyframes; the state is not changed."""
+        """A scan at or at most ``max_gap_s`` before the last one's time (``gap_s <= 0``):
+        registered from where the velocity puts it, against the keyframes; the state is not
+        changed."""
         p = self.params
         self.counts["out_of_order"] += 1
         velocity = self.velocity.velocity if self.velocity.started else np.zeros(3)
