@@ -16,6 +16,7 @@ import yaml
 
 from radarmap import BuildContext, DataError, GridSpec, create
 from radarmap.cli import main
+from radarmap_plugins.navtech.counts import counts_to_power
 from radarmap_plugins.navtech.emulator import Emulator, Fault, OxfordLog
 from radarmap.mapio import read_map_npz
 
@@ -101,6 +102,16 @@ def test_sixteen_bit_bins_arrive_as_sent(log):
         received = list(navtech(emu.port, max_scans=1, db_per_count_16bit=0.5))
     expected = from_file(log, max_scans=1)[0]
     np.testing.assert_allclose(received[0].power, expected.power, rtol=1e-13)   # the same counts and scale
+
+
+def test_sixteen_bit_counts_beyond_float64_at_their_scale_are_a_clear_error():
+    """0.5 dB per count, right for 8-bit counts sent as 16-bit bins, puts a 16-bit count of
+    6166 at 3083 dB: beyond float64 (before, inf power and an error that did not say why)."""
+    counts = np.array([[0, 6165, 255]], dtype=np.uint16)
+    np.testing.assert_allclose(counts_to_power(counts, 0.5, 0.5), 10.0 ** (counts * 0.05), rtol=1e-15)
+    assert np.isfinite(counts_to_power(np.array([[65535]], dtype=np.uint16), 0.5, 0.5 / 256)).all()
+    with pytest.raises(DataError, match=r"16-bit count of 6166 at db_per_count_16bit 0.5 is 3083 dB"):
+        counts_to_power(np.array([[0, 6166]], dtype=np.uint16), 0.5, 0.5)
 
 
 def test_a_dropped_connection_is_reconnected_and_only_whole_revolutions_pass(log):

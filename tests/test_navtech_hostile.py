@@ -1,7 +1,7 @@
 """The live source against a radar that sends what it should not: rows that do not fit its
 configuration, configurations cut short or declaring huge revolutions, a stray 16-bit row, a
-second row on the last azimuth; a consumer that stops while the reader reconnects; and the
-emulator against a client that asks without reading."""
+second row on the last azimuth; a consumer that stops while the reader reconnects; a host name
+the resolver never answers; and the emulator against a client that asks without reading."""
 
 from __future__ import annotations
 
@@ -185,6 +185,19 @@ def test_iterating_again_starts_from_whole_revolutions_of_the_new_session(radar)
         assert len(scans) == 1 and np.all(np.diff(times) == 62_500)          # one revolution's rows
 
 
+def _close_while_reconnecting(source, after_first=lambda: None) -> None:
+    """Read a scan, let the reader lose its connection and reconnect for a second, close the
+    source: it returns within 2 s and leaves no reader thread."""
+    scans = iter(source)
+    next(scans)
+    after_first()
+    time.sleep(1.0)                                  # the connection lost, the reader reconnecting
+    start = time.monotonic()
+    source.close()
+    assert time.monotonic() - start < 2.0
+    assert not any("navtech-reader" in t.name for t in threading.enumerate())
+
+
 def test_a_consumer_stopping_while_the_reader_reconnects_is_not_kept_waiting(radar):
     """The radar's address stops answering (its accept queue full: connections neither open nor
     fail); closing the source returns long before the connection timeout."""
@@ -212,14 +225,8 @@ def test_a_consumer_stopping_while_the_reader_reconnects_is_not_kept_waiting(rad
 
     threading.Thread(target=radar_then_silence, daemon=True).start()
     source = navtech(port, connect_timeout_s=30.0, reconnect_attempts=3)
-    scans = iter(source)
     try:
-        next(scans)
-        time.sleep(1.0)                              # the connection lost, the reader reconnecting
-        start = time.monotonic()
-        source.close()
-        assert time.monotonic() - start < 2.0
-        assert not any("navtech-reader" in t.name for t in threading.enumerate())
+        _close_while_reconnecting(source)
     finally:
         server.close()
         for filler in fillers:
@@ -261,3 +268,45 @@ def test_the_emulator_keeps_a_client_that_asks_without_reading_bounded():
                 largest = max(largest, emu.clients[0].writer.transport.get_write_buffer_size())
         client.close()
     assert 0 < largest < MAX_UNREAD_BYTES + 1024
+
+
+def test_a_host_name_the_resolver_never_answers_is_a_timeout_not_a_hang(radar, monkeypatch):
+    """The system's resolver has no timeout of its own (a DNS server that never answers holds
+    ``getaddrinfo`` for as long as the resolver's retries take). The lookup is waited for within
+    ``connect_timeout_s``, in slices (Ctrl-C and a closing consumer are taken between them);
+    before, ``socket.create_connection`` waited as long as the resolver did, and so did a
+    consumer closing the source while its reader looked the host up again to reconnect."""
+    answered = threading.Event()
+    resolve = socket.getaddrinfo
+
+    def never_answers(*args, **kwargs):
+        answered.wait(30.0)
+        raise socket.gaierror(socket.EAI_AGAIN, "Temporary failure in name resolution")
+
+    def script(connection):
+        connection.sendall(b"".join(row_message(k) for k in range(5)))
+        connection.close()
+
+    port = radar(script).port
+    try:
+        monkeypatch.setattr(socket, "getaddrinfo", never_answers)
+        start = time.monotonic()
+        with pytest.raises(DataError, match=r"radar\.example:3000: cannot connect \(the host name was not "
+                                            r"resolved within 1 s\)"):
+            next(iter(navtech(3000, host="radar.example", connect_timeout_s=1.0)))
+        assert time.monotonic() - start < 2.5
+        # the reader reconnecting after the radar closed the connection, the lookup hanging
+        monkeypatch.setattr(socket, "getaddrinfo", resolve)
+        source = navtech(port, connect_timeout_s=30.0, reconnect_attempts=3)
+        _close_while_reconnecting(source, lambda: monkeypatch.setattr(socket, "getaddrinfo", never_answers))
+    finally:
+        answered.set()
+
+
+def test_a_host_name_that_does_not_resolve_says_so(monkeypatch):
+    def unknown(*args, **kwargs):
+        raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+
+    monkeypatch.setattr(socket, "getaddrinfo", unknown)
+    with pytest.raises(DataError, match=r"radar\.example:3000: cannot connect \(Name or service not known\)"):
+        next(iter(navtech(3000, host="radar.example")))

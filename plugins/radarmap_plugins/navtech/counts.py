@@ -16,13 +16,18 @@ SourceParams)``); its ``__post_init__`` checks its fields after ``SourceParams``
 
 from __future__ import annotations
 
+import math
+import sys
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from radarmap import check_range
+from radarmap import DataError, check_range
 from radarmap.formats import oxford
+
+#: The largest power in dB that float64 holds (about 3082 dB).
+_MAX_DB = 10.0 * math.log10(sys.float_info.max)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,7 +104,18 @@ def counts_to_power(counts: np.ndarray, db_per_count: float, db_per_count_16bit:
     -------
     ndarray of float64, the shape of ``counts``
         Linear power.
+
+    Raises
+    ------
+    DataError
+        A 16-bit count whose power at ``db_per_count_16bit`` is beyond float64's range.
     """
     if counts.dtype == np.uint8:
         return oxford.counts_to_power(counts, db_per_count)
+    top = int(counts.max()) if counts.size else 0
+    if top * db_per_count_16bit >= _MAX_DB:
+        raise DataError(f"a 16-bit count of {top} at db_per_count_16bit {db_per_count_16bit:g} is "
+                        f"{top * db_per_count_16bit:.0f} dB, beyond float64's {_MAX_DB:.0f} dB: is the scale of "
+                        f"16-bit bins smaller? (the default, {HighPrecisionCounts.db_per_count_16bit:g}, is "
+                        "the 8-bit scale with eight more fractional bits)")
     return 10.0 ** (counts * db_per_count_16bit / 10.0)

@@ -550,7 +550,11 @@ class NavtechSource(ScanSource):
     def _scan(self, arrival: Arrival) -> Scan:
         p, revolution = self.params, arrival.revolution
         index = self.n_scans_yielded
-        return Scan(power=counts_to_power(revolution.counts, p.db_per_count, p.db_per_count_16bit),
+        try:
+            power = counts_to_power(revolution.counts, p.db_per_count, p.db_per_count_16bit)
+        except DataError as exc:
+            raise DataError(f"navtech {self.address} revolution {index}: {exc}") from None
+        return Scan(power=power,
                     azimuths_rad=oxford.encoder_to_azimuth(revolution.encoders, arrival.encoder_size),
                     resolution_m=p.resolution_m if p.resolution_m is not None else arrival.bin_size_m,
                     timestamp_us=int(revolution.timestamps_us[0]),
@@ -559,6 +563,22 @@ class NavtechSource(ScanSource):
                     index=index,
                     label=f"navtech {self.address} revolution {index}",
                     received_monotonic_s=arrival.received_monotonic_s)
+
+
+def _connect_any(addresses: list[tuple], timeout_s: float) -> socket.socket:
+    """A socket connected to the first of ``addresses`` (``getaddrinfo``'s) that takes the
+    connection within ``timeout_s`` each; the last address's error where none does."""
+    error: OSError | None = None
+    for family, kind, protocol, _, address in addresses:
+        sock = socket.socket(family, kind, protocol)
+        try:
+            sock.settimeout(timeout_s)
+            sock.connect(address)
+            return sock
+        except OSError as exc:
+            sock.close()
+            error = exc
+    raise error
 
 
 #: pseudo message type the session yields when the start fallback is due
@@ -585,13 +605,13 @@ class _Session:
         a halt (the consumer stopping) is taken between them; raises _Halted then."""
         p = self.params
         deadline = time.monotonic() + p.connect_timeout_s
+        addresses = self._resolve(deadline)
         while True:
             if self.halt is not None and self.halt.is_set():
                 raise _Halted
             remaining = deadline - time.monotonic()
             try:
-                self.sock = socket.create_connection((p.host, p.port), timeout=max(min(remaining, _CONNECT_SLICE_S),
-                                                                                   1e-3))
+                self.sock = _connect_any(addresses, max(min(remaining, _CONNECT_SLICE_S), 1e-3))
                 break
             except TimeoutError:
                 if remaining <= _CONNECT_SLICE_S:
@@ -600,6 +620,34 @@ class _Session:
             except OSError as exc:
                 raise DataError(f"navtech {self.address}: cannot connect ({exc.strerror or exc})") from None
         self.sock.settimeout(min(p.read_timeout_s, 0.5))
+
+    def _resolve(self, deadline: float) -> list[tuple]:
+        """The host's addresses, looked up in a thread of its own: the system's resolver has no
+        timeout, so it is waited for until ``deadline`` in slices, a halt taken between them."""
+        p, found = self.params, {}
+
+        def look_up() -> None:
+            try:
+                found["addresses"] = socket.getaddrinfo(p.host, p.port, type=socket.SOCK_STREAM)
+            except OSError as exc:
+                found["error"] = exc
+
+        lookup = threading.Thread(target=look_up, name=f"navtech {self.address} lookup", daemon=True)
+        lookup.start()
+        while lookup.is_alive():
+            if self.halt is not None and self.halt.is_set():
+                raise _Halted
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise DataError(f"navtech {self.address}: cannot connect (the host name was not resolved "
+                                f"within {p.connect_timeout_s:g} s)")
+            lookup.join(min(remaining, _CONNECT_SLICE_S))
+        if "error" in found:
+            exc = found["error"]
+            raise DataError(f"navtech {self.address}: cannot connect ({exc.strerror or exc})")
+        if not found.get("addresses"):
+            raise DataError(f"navtech {self.address}: cannot connect (the host name has no address)")
+        return found["addresses"]
 
     def send(self, message_type: int) -> None:
         try:
