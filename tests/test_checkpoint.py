@@ -97,6 +97,12 @@ def test_the_cli_resumes_a_run_that_failed_on_a_bad_scan(tmp_path, capsys):
     assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(out), "--checkpoint-every", "2"]) == 1
     assert "cannot decode PNG" in capsys.readouterr().err
     assert read_checkpoint(out / CHECKPOINT_FILE).scans_yielded == 4
+    # a fresh run into the folder would overwrite that state, or leave it to be resumed over its
+    # own outputs later: refused before any work (before, it ran, and the checkpoint stayed)
+    assert main(["run", str(log / "log.yaml"), "--quiet", "--out", str(out)]) == 1
+    assert (f"{out}: holds checkpoint.npz, the state of an interrupted run; go on with it "
+            f"(radarmap run --resume {out}), or remove the file") in capsys.readouterr().err
+    assert read_checkpoint(out / CHECKPOINT_FILE).scans_yielded == 4 and not (out / "map.npz").exists()
     pngs[5].write_bytes(good)
     assert main(["run", "--resume", str(out)]) == 0
     assert "resume    after scan 4 of the checkpoint" in capsys.readouterr().out

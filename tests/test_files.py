@@ -65,3 +65,35 @@ def test_a_run_leaves_a_users_folder_of_the_tiles_name_alone(tmp_path):
     radarmap.run("default", overrides=["source.max_scans=2", "output.exporters=[tiles]"], out=out)
     radarmap.run("default", overrides=["source.max_scans=3", "output.exporters=[tiles]"], out=out)
     assert (out / "map_tiles" / "index.json").is_file()
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="needs /proc to name a flushed descriptor")
+def test_every_file_of_a_run_reaches_the_disk_before_its_name_does(tmp_path, monkeypatch):
+    """A power cut must leave the old file or the new one, never an empty or partial file
+    under the name: each output's data is flushed (fsync) before it is renamed into place, and
+    the folder's entries after the last rename. Before, nothing was flushed."""
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        events.append(("fsync", os.path.realpath(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", os.path.realpath(src), os.path.realpath(dst)))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(files.os, "fsync", fsync)
+    monkeypatch.setattr(files.os, "replace", replace)
+    out = tmp_path / "out"
+    radarmap.run("default", overrides=["source.max_scans=2"], out=out)
+    written = sorted(p.name for p in out.iterdir())
+    assert {"map.npz", "map.pgm", "map.yaml", "map_mean.png", "run.json", "trajectory.tum"} <= set(written)
+    for name in written:
+        final = os.path.realpath(out / name)
+        into_place = [i for i, e in enumerate(events) if e[0] == "replace" and e[2] == final]
+        assert into_place, name
+        source = events[into_place[-1]][1]
+        assert ("fsync", source) in events[:into_place[-1]], f"{name}: renamed before its data was flushed"
+    last_move = max(i for i, e in enumerate(events) if e[0] == "replace" and os.path.dirname(e[2]) == str(out))
+    assert ("fsync", os.path.realpath(out)) in events[last_move + 1:]

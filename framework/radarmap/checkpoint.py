@@ -155,8 +155,6 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
     def write(tmp: str) -> None:
         with open(tmp, "wb") as handle:
             np.savez(handle, **arrays)
-            handle.flush()
-            os.fsync(handle.fileno())
 
     return atomic_write(path, write)
 

@@ -1,4 +1,10 @@
-"""Writing files so that a reader never sees half of one."""
+"""Writing files so that a reader never sees half of one, and a power cut leaves the old one or the new.
+
+A file is written beside its name, its data flushed to the disk (``fsync``), renamed over the
+name, and the folder's entry flushed too: without the flushes, a file system may put the rename
+on the disk before the data, and a power cut (a vehicle's, in the field) leave an empty or
+partial file under the new name.
+"""
 
 from __future__ import annotations
 
@@ -22,8 +28,33 @@ def _umask() -> int:
 FILE_MODE = 0o666 & ~_umask()
 
 
+def sync_file(path: str | Path) -> None:
+    """Flush a file's data to the disk; an error (EIO: the data did not reach it) is raised."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def sync_folder(path: str | Path) -> None:
+    """Flush a folder's entries (its renames) to the disk, where the platform and file system
+    can: not on Windows, which cannot open a folder, nor on file systems that refuse it."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
-    """Call ``write(tmp_name)`` to write a temporary file beside ``path``, then rename it to ``path``.
+    """Call ``write(tmp_name)`` to write a temporary file beside ``path``, flush it to the disk,
+    rename it to ``path`` and flush the folder's entry.
 
     On any error the temporary file is removed and ``path`` is left as it was.
     """
@@ -33,10 +64,12 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     try:
         os.chmod(tmp, FILE_MODE)
         write(tmp)
+        sync_file(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    sync_folder(path.parent)
     return path
 
 
@@ -73,13 +106,23 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
         items = sorted(stage.iterdir())
         for item in items:
             _check_replaceable(item, final_dir / item.name)
+        _sync_tree(stage)
         _move_all(items, final_dir, stage)
+        sync_folder(final_dir)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         if created and final_dir.is_dir() and not any(final_dir.iterdir()):
             final_dir.rmdir()
         raise
     shutil.rmtree(stage, ignore_errors=True)
+
+
+def _sync_tree(folder: Path) -> None:
+    """Flush every file under ``folder`` and every folder's entries, before they move."""
+    for root, _, files in os.walk(folder):
+        for name in files:
+            sync_file(Path(root) / name)
+        sync_folder(root)
 
 
 #: The file that marks a staged folder as one a later run may replace whole (a map-tiles store)

@@ -247,7 +247,8 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     Raises
     ------
     DataError
-        If the source yields no scan, or a scan is bad.
+        If the source yields no scan, or a scan is bad; if the output folder holds the
+        checkpoint of an interrupted run and this run is not its resumption.
     PluginError
         If a component or exporter fails.
     """
@@ -256,6 +257,12 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
     if checkpoint_every is not None and config is None:
         raise ValueError("execute: checkpoints need the configuration the assembly was built from")
+    if resume is None and checkpoint_path.exists():
+        # a run into this folder would overwrite that state, or leave it to be resumed later over
+        # this run's outputs
+        raise DataError(f"{assembly.output_dir}: holds {CHECKPOINT_FILE}, the state of an interrupted run; go "
+                        f"on with it (radarmap run --resume {assembly.output_dir}), or remove the file to "
+                        "start afresh there")
 
     def save_checkpoint(step) -> None:
         if pipeline.summary.scans_processed % checkpoint_every == 0:
