@@ -85,6 +85,31 @@ def test_a_restored_pipeline_holds_the_same_particles_and_random_state(tmp_path)
     assert a.filter.rng.random() == b.filter.rng.random()
 
 
+def test_a_live_runs_latencies_so_far_are_resumed(tmp_path):
+    """run.json's latency figures cover the whole run, not only the scans after a resume (before,
+    a checkpoint did not keep them). The latencies kept for the median are a ring: four of the
+    six added here, kept in the order they were written."""
+    config = config_of(FILTERS["moment"])
+    a = build_pipeline(config, output_dir=tmp_path).pipeline
+    steps = a.steps()
+    for _ in zip(range(2), steps):
+        pass
+    a.latencies.keep = 4
+    for latency_s in (0.31, 0.12, 0.55, 0.20, 0.18, 0.40):   # as a live source's scans would add them
+        a.latencies.add(latency_s)
+    write_checkpoint(tmp_path / CHECKPOINT_FILE, a, config, None)
+    checkpoint = read_checkpoint(tmp_path / CHECKPOINT_FILE)
+    b = build_pipeline(config, output_dir=tmp_path).pipeline
+    b.latencies.keep = 4
+    restore(b, checkpoint)
+    assert b.latencies.summary() == a.latencies.summary() == {"scans": 6, "median": 0.3, "max": 0.55}
+    assert b.latencies.latest_s == 0.40
+    b.latencies.add(0.90)                                      # replaces the oldest kept, 0.55
+    assert b.latencies.summary() == {"scans": 7, "median": 0.3, "max": 0.9}
+    report = radarmap.run(resume=checkpoint, out=tmp_path / "resumed")
+    assert report.record["latency_s"] == {"scans": 6, "median": 0.3, "max": 0.55}
+
+
 @pytest.mark.slow
 def test_the_cli_resumes_a_run_that_failed_on_a_bad_scan(tmp_path, capsys):
     log = tmp_path / "log"

@@ -44,6 +44,8 @@ STORE = "grid"
 TRAJECTORY = "trajectory"
 #: Where the next-scan predictive score so far goes.
 SCORE = "predictive_score"
+#: Where a live run's latencies so far go.
+LATENCIES = "latencies"
 _SKIPPED = frozenset({"params", "spec", "context"})
 _META = "__meta__"
 
@@ -150,6 +152,8 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
         arrays[f"{TRAJECTORY}/frame_in_source"] = np.asarray(pipeline.frame_in_source, dtype=float)
     for name, value in pipeline.score.state().items():
         arrays[f"{SCORE}/{name}"] = value
+    for name, value in pipeline.latencies.state().items():
+        arrays[f"{LATENCIES}/{name}"] = value
     arrays[_META] = np.array(json.dumps(meta, default=str))
 
     def write(tmp: str) -> None:
@@ -177,7 +181,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
         raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
     if meta.get("format") != FORMAT:
         raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
-    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE)}
+    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE, LATENCIES)}
     for key, value in arrays.items():
         slot, _, name = key.partition("/")
         if slot not in states:
@@ -235,6 +239,9 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     # a checkpoint from before the predictive score: scored from the resumed scans on
     if checkpoint.states[SCORE]:
         pipeline.score.restore(checkpoint.states[SCORE])
+    # a checkpoint from before the latencies were kept: counted from the resumed scans on
+    if checkpoint.states[LATENCIES]:
+        pipeline.latencies.restore(checkpoint.states[LATENCIES])
 
 
 def _command_line_values(data: Any, where: tuple = ()) -> list[list]:

@@ -87,6 +87,20 @@ class Latencies:
             return None
         return {"scans": self.count, "median": round(self.median_s, 6), "max": round(self.max_s, 6)}
 
+    def state(self) -> dict[str, np.ndarray]:
+        """The values kept and the counters, for a checkpoint (NaN for a maximum not yet seen)."""
+        return {"values": np.frombuffer(self._values, dtype=float).copy(), "count": np.array(self.count),
+                "max_s": np.array(np.nan if self.max_s is None else self.max_s),
+                "latest_s": np.array(np.nan if self.latest_s is None else self.latest_s)}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        """Go back to :meth:`state`'s values."""
+        values = np.asarray(state["values"], dtype=float)[-self.keep:]
+        self._values = array("d", values.tolist())
+        self.count = int(state["count"])
+        self.max_s, self.latest_s = (None if np.isnan(float(state[k])) else float(state[k])
+                                     for k in ("max_s", "latest_s"))
+
 
 class Pipeline:
     """One mapping run over a source's scans.
@@ -175,14 +189,15 @@ class Pipeline:
             output_dir=self.output_dir,
         )
 
-    def steps(self, *, skip_scans: int = 0) -> Iterator[StepResult]:
+    def steps(self, *, skip_scans: int = 0, latencies: Latencies | None = None) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
 
         ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward). A
         scan from a live source, which says when it arrived, has its latency measured after its
-        filter update (:attr:`StepResult.latency_s`, summed up in :attr:`latencies`).
+        filter update (:attr:`StepResult.latency_s`, summed up in :attr:`latencies`: a new
+        :class:`Latencies`, or ``latencies``, a resumed run's so far).
         """
-        self.latencies = Latencies()
+        self.latencies = Latencies() if latencies is None else latencies
         # numba's thread count is the calling thread's own setting
         numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
         scans = iter(self.source)
@@ -267,7 +282,7 @@ class Pipeline:
         start = time.perf_counter()
         failure = None
         try:
-            for step in self.steps(skip_scans=skip_scans):
+            for step in self.steps(skip_scans=skip_scans, latencies=None if resume is None else self.latencies):
                 if after_step is not None:
                     # the wall time so far, for a checkpoint taken now
                     self.summary.wall_time_s = earlier_s + time.perf_counter() - start
