@@ -7,6 +7,7 @@ sample's own standard error for means. Seeds are fixed, so every check is reprod
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -91,6 +92,46 @@ def test_so_with_equal_halves_is_methods_half_sum_formula():
         method = 2 * sum(comb(n - 1 + j, j) * (2 + t_sum) ** -(n + j) for j in range(n))
         assert float(theory.so_pfa(n * t_sum, n, n)) == pytest.approx(method, rel=1e-10)
         assert float(theory.go_pfa(n * t_sum, n, n)) == pytest.approx(2 * (1 + t_sum) ** -n - method, rel=1e-10)
+
+
+def _go_pfa_exact(factor: Fraction, n1: int, n2: int) -> Fraction:
+    """GO-CFAR's Pfa, E[exp(-factor max(U, V))] for U, V the means of n1 and n2 unit
+    exponentials, in exact rational arithmetic: each half's term E[exp(-f U) 1{U > V}] is
+    E[exp(-f U)] less E[exp(-f U) P(V <= U | U)], with P(V <= u) = 1 - sum_{j<n2} exp(-n2 u)
+    (n2 u)^j / j! and the Gamma moments E[exp(-s U) U^j] = n1^n1 (n1 + j - 1)! / ((n1 - 1)!
+    (n1 + s)^(n1 + j)). The difference that cancels in floating point is exact here."""
+    def greater(n1, n2):
+        def moment(s, j):
+            return Fraction(n1) ** n1 * math.factorial(n1 + j - 1) / (math.factorial(n1 - 1) * (n1 + s) ** (n1 + j))
+        return moment(factor, 0) - sum(Fraction(n2) ** j / math.factorial(j) * moment(factor + n2, j)
+                                       for j in range(n2))
+    return greater(n1, n2) + greater(n2, n1)
+
+
+@pytest.mark.parametrize("n1, n2", [(20, 20), (1, 20), (5, 20), (10, 7)])
+def test_go_pfa_against_exact_rational_arithmetic_far_into_the_tail(n1, n2):
+    """Within 1e-13 of the exact value from a Pfa of 0.5 to 1e-137 (measured: 2e-14 at most; the
+    exponential of a logarithm near -300 costs up to about 300 units in the last place, as
+    ``ca_pfa``'s does). The formula before (both
+    halves' CA terms less SO's) was 3.7e-8 off at (1, 20) and factor 40 (Pfa 8.6e-11), 5.6 %
+    at factor 100 (4.4e-17) and had no correct digit beyond; its factors for design values
+    below about 1e-15 came out far too large."""
+    for factor in ["1/2", "10", "40", "100", "200", "1000", "100000"]:
+        exact = _go_pfa_exact(Fraction(factor), n1, n2)
+        value = float(theory.go_pfa(float(Fraction(factor)), n1, n2))
+        assert abs(Fraction(value) - exact) <= Fraction(1, 10 ** 13) * exact, (factor, value, float(exact))
+
+
+@pytest.mark.parametrize("pfa", [1e-12, 1e-20, 1e-40])
+def test_go_factors_reach_small_design_pfas(pfa):
+    """The factor solved for a design Pfa gives it back, for every window shape of a scan's ends
+    (1 to 20 cells in the leading half): before, 1e-20 gave factors up to 1.5e10 (a threshold
+    nothing crosses), and 1e-25 no factor at all."""
+    for n1 in (1, 2, 5, 20):
+        factor = theory.go_factor(pfa, n1, 20)
+        exact = _go_pfa_exact(Fraction(factor), n1, 20)
+        assert abs(float(exact) / pfa - 1) < 1e-9, (n1, factor, float(exact))
+        assert factor < theory.ca_factor(pfa, 20) * 1.5      # GO's threshold on a 20-cell window
 
 
 @pytest.mark.parametrize("n1, n2", [(7, 12), (12, 3), (1, 9)])
@@ -473,3 +514,18 @@ def test_a_whitening_that_overflows_is_a_clear_error():
                                                  r"first at azimuth 0, bin 0\)"):
         _check_finite(whitened, scan, radarmap.create("noise_model", {"type": "rayleigh"}))
     _check_finite(np.full((3, 50), 1e300), scan, None)            # large, finite: a sum overflows, the values do not
+
+
+def test_a_design_pfa_out_of_the_reach_of_a_window_is_a_config_error_that_says_what_to_do():
+    """SO-CFAR with one cell in a half window (at a scan's ends) has a Pfa that falls only as
+    1 / factor: 1e-20 needs a factor of 1e20. Before, the run failed at its first scan with the
+    solver's ValueError as a plugin error; now a config error names the remedy, and the remedy
+    works (the bins nearer the ends untested)."""
+    power = np.random.default_rng(3).exponential(1.0, (4, 200))
+    with pytest.raises(ConfigError, match=r"detector\.pfa: 1e-20 is out of reach of so-CFAR's window of 1 leading "
+                                          r"and 20 lagging cells, at the scan's ends .*\(detector\.min_reference: 22\)"):
+        radarmap.create("detector", {"type": "so", "pfa": 1e-20}).detect(power)
+    detections = radarmap.create("detector", {"type": "so", "pfa": 1e-20, "min_reference": 22}).detect(power)
+    # bin 3 has 1 leading cell (2 guard cells between), bin 4 two: 22 reference cells with 20 lagging
+    assert detections.tested[4:196].all() and not detections.tested[:4].any() and not detections.tested[196:].any()
+    assert np.isfinite(detections.threshold[:, detections.tested]).all()

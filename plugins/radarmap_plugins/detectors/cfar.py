@@ -217,11 +217,36 @@ class CFARDetector:
         return dataclasses.replace(g, mean_of_statistic=self._mean_of_statistic(g))
 
     def _distinct(self, g: WindowGeometry, solve) -> np.ndarray:
-        """Solve for the factor once per distinct window shape; map it to every bin."""
+        """Solve for the factor once per distinct window shape; map it to every bin.
+
+        Raises
+        ------
+        ConfigError
+            If a tested bin's window cannot reach the design Pfa (an untested one gets an
+            infinite factor): the message names the fewest reference cells that can.
+        """
         keys = np.stack([g.leading, g.lagging, g.rank_index], axis=1)
         unique, inverse = np.unique(keys, axis=0, return_inverse=True)
-        values = np.array([solve(int(n1), int(n2), int(r)) if n1 + n2 > 0 else np.inf for n1, n2, r in unique])
-        return values[inverse.ravel()]
+        inverse = inverse.ravel()
+        tested = np.zeros(len(unique), dtype=bool)
+        np.logical_or.at(tested, inverse, g.tested)
+        values, unreachable = np.full(len(unique), np.inf), []
+        for i, (n1, n2, r) in enumerate(unique):
+            if n1 + n2 > 0:
+                try:
+                    values[i] = solve(int(n1), int(n2), int(r))
+                except theory.UnreachablePfa as exc:
+                    if tested[i]:
+                        unreachable.append((int(n1), int(n2), str(exc)))
+        if unreachable:
+            n1, n2, reason = max(unreachable, key=lambda shape: shape[0] + shape[1])
+            fewest = n1 + n2 + 1
+            remedy = (f"test only the bins with at least {fewest} reference cells (detector.min_reference: "
+                      f"{fewest}), or design for a larger pfa" if fewest <= 2 * self.params.n_train
+                      else "design for a larger pfa")
+            raise ConfigError(f"detector.pfa: {self.params.pfa:g} is out of reach of {self.name}-CFAR's window of "
+                              f"{n1} leading and {n2} lagging cells, at the scan's ends ({reason}); {remedy}")
+        return values[inverse]
 
     def detect(self, power: np.ndarray) -> Detections:
         """Detect on whitened power.

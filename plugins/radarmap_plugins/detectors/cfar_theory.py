@@ -23,10 +23,15 @@ import math
 
 import numba
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import betainc, gammaln, logsumexp
 
 #: The largest threshold factor :func:`solve_factor` searches before it gives up.
 FACTOR_MAX = 1e12
+
+
+class UnreachablePfa(ValueError):
+    """No threshold factor below :data:`FACTOR_MAX` gives the design Pfa (SO with a half window
+    of one cell, whose Pfa falls only as ``1 / factor``)."""
 
 
 def ca_pfa(factor: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -217,10 +222,26 @@ def so_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     return np.where(both, pair, ca_pfa(factor, single))
 
 
+def _log_go_term(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """log E[exp(-factor U) 1{U > V}] for U, V the means of n1 and n2 unit exponentials, both > 0:
+    ``-n1 log(1 + factor/n1) + log I_r(n2, n1)`` with ``r = n2 / (n1 + n2 + factor)`` and ``I``
+    the regularized incomplete beta function. (Given U = u, P(V < u) is a Poisson tail; its
+    expectation against exp(-factor U) is the negative-binomial tail ``sum_{j >= n2} C(n1-1+j, j)
+    r^j (1 - r)^n1 = I_r(n2, n1)`` times ``(1 + factor/n1)^-n1``.) Every term is positive: no
+    difference cancels, however far in the tail."""
+    with np.errstate(divide="ignore"):
+        return -n1 * np.log1p(factor / n1) + np.log(betainc(n2, n1, n2 / (n1 + n2 + factor)))
+
+
 def go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
-    """GO-CFAR false-alarm probability, threshold ``factor * max(mean_lead, mean_lag)``:
-    ``(1 + factor/n1)^-n1 + (1 + factor/n2)^-n2 - Pfa_SO`` (one half empty: that of the other
-    half).
+    """GO-CFAR false-alarm probability, threshold ``factor * max(mean_lead, mean_lag)``: the sum
+    of :func:`_log_go_term`'s two terms, each half the larger (one half empty: a CA-CFAR of the
+    other half).
+
+    It equals ``(1 + factor/n1)^-n1 + (1 + factor/n2)^-n2 - Pfa_SO``, which is how it was
+    computed before: that difference cancels in the tail, to a relative error of 4e-8 at a Pfa
+    of 1e-10 and none of its digits at 1e-20 (where the factors came out far too large), where
+    this is within 1e-13 of exact rational arithmetic down to 1e-137 (``tests/test_cfar.py``).
 
     Parameters
     ----------
@@ -234,14 +255,20 @@ def go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, the broadcast shape of the arguments
-        False-alarm probability, in [0, 1] up to rounding (the difference cancels far in the
-        tail).
+        False-alarm probability, in (0, 1].
     """
+    factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
+    return np.exp(log_go_pfa(factor, n1, n2))
+
+
+def log_go_pfa(factor: np.ndarray, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """The natural logarithm of :func:`go_pfa` (finite where the probability underflows)."""
     factor, n1, n2 = np.broadcast_arrays(np.asarray(factor, float), np.asarray(n1, float), np.asarray(n2, float))
     both = (n1 > 0) & (n2 > 0)
     safe1, safe2 = np.where(both, n1, 1.0), np.where(both, n2, 1.0)
-    pair = ca_pfa(factor, safe1) + ca_pfa(factor, safe2) - so_pfa(factor, safe1, safe2)
-    return np.where(both, pair, ca_pfa(factor, np.where(n1 > 0, n1, n2)))
+    pair = np.logaddexp(_log_go_term(factor, safe1, safe2), _log_go_term(factor, safe2, safe1))
+    single = np.where(n1 > 0, n1, n2)
+    return np.where(both, pair, -single * np.log1p(factor / np.maximum(single, 1.0)))
 
 
 def solve_factor(log_pfa_of_factor, pfa: float) -> float:
@@ -265,14 +292,14 @@ def solve_factor(log_pfa_of_factor, pfa: float) -> float:
 
     Raises
     ------
-    ValueError
+    UnreachablePfa
         If no factor below :data:`FACTOR_MAX` reaches ``pfa``.
     """
     target = math.log(pfa)
     low, high = 1e-12, 1.0
     while log_pfa_of_factor(high) > target:
         if high >= FACTOR_MAX:
-            raise ValueError(f"no threshold factor below {FACTOR_MAX:g} reaches pfa {pfa:g}")
+            raise UnreachablePfa(f"no threshold factor below {FACTOR_MAX:g} reaches pfa {pfa:g}")
         high = min(4.0 * high, FACTOR_MAX)
     from scipy import optimize          # imported where a threshold is solved: it takes ~0.5 s to import
 
@@ -335,11 +362,7 @@ def go_factor(pfa: float, n1: int, n2: int) -> float:
         The threshold factor on the half-window mean (method.md's factor on half-sums is this
         divided by ``n`` for ``n1 = n2 = n``), dimensionless.
     """
-    def log_pfa(factor: float) -> float:
-        value = float(go_pfa(factor, n1, n2))
-        # far in the tail the difference cancels; use its leading term there
-        return math.log(value) if value > 1e-300 else float(np.log(ca_pfa(factor, min(n1, n2) or max(n1, n2))))
-    return solve_factor(log_pfa, pfa)
+    return solve_factor(lambda factor: float(log_go_pfa(factor, n1, n2)), pfa)
 
 
 def swerling1_pd(pfa_function, factor: np.ndarray, snr: np.ndarray, *args: np.ndarray) -> np.ndarray:
