@@ -4,6 +4,7 @@ simulated car park and on the real Oxford scans."""
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 
@@ -607,33 +608,53 @@ def test_kiss_icp_takes_scans_without_azimuth_times_and_refuses_to_resume():
         odometry.restore_state(odometry.checkpoint_state())
 
 
-@pytest.mark.parametrize("clock", ["one scan stamped 30 s ahead", "the clock set back 60 s"])
-def test_cfear_recovers_from_a_glitch_or_a_reset_of_the_clock(clock):
-    """6 m/s straight. One scan's stamp 30 s ahead (a glitch), or every stamp from scan 6 on 60 s
-    earlier (the clock set back): each scan more than ``max_gap_s`` from the one before is
-    searched for (its velocity unknown, its returns not moved), and the velocity measured again
-    from the next normal step. Measured: the glitch 9.6-10.1 cm off at scans 5-7 and at most
-    1.6 cm after; the clock set back 7.7-8.0 cm at scans 6-7 and at most 3.7 cm after; the
-    velocity 5.93 m/s at the end. Before, every scan after the jump counted as out of order and
-    left the odometry's state as it was: after the glitch the velocity stayed the 0.05 m/s
-    measured across it and no keyframe was added again; after the clock was set back every scan
-    was placed 364 m behind (the velocity times the 60 s) and degenerate."""
-    scans, truths = _drive(14, [np.array([6.0, 0.0, 0.0])] * 14)
+def _noise(scan: Scan) -> Scan:
+    """The scan with its power replaced by noise of the same scale as its returns (a scan the
+    radar's receiver broke)."""
+    broken = copy.copy(scan)
+    object.__setattr__(broken, "power", np.random.default_rng(scan.index).exponential(1e3, scan.power.shape))
+    return broken
+
+
+@pytest.mark.parametrize("twist", [(6.0, 0.0, 0.0), (3.0, 0.0, 0.0), (10.0, 0.0, 0.0), (6.0, 0.0, 0.3)],
+                         ids=["6 m/s", "3 m/s", "10 m/s", "6 m/s turning"])
+@pytest.mark.parametrize("clock", ["one scan stamped 30 s ahead", "the clock set back 60 s",
+                                   "noise at the reset", "noise after the reset"])
+def test_cfear_recovers_from_a_glitch_or_a_reset_of_the_clock(clock, twist):
+    """One scan's stamp 30 s ahead (a glitch), or every stamp from scan 6 on 60 s earlier (the
+    clock set back): each scan more than ``max_gap_s`` from the one before is searched for, its
+    returns moved with the velocity held before the jump, the keyframes kept, and the velocity
+    measured again from the next normal step. A registration without a velocity to gate it (at
+    the jump, and the cold start after it) is taken only where it agrees with the keyframes at
+    least half as well as the last one taken: a scan of noise at the reset, or after it, is
+    degenerate and the state stays at the last scan registered. Measured, every scan within
+    1.8-2.5 cm of the truth (the same drives without a jump: 2.0-2.5 cm), with noise after the
+    reset within 3.0 cm; the noise scan at the reset itself is a scan's motion off (its time says
+    nothing), the others within 2.5 cm. Before, every scan after the jump counted as out of
+    order and froze the odometry (after the reset each was placed 364 m behind); and a first
+    version of this change kept 3-43 cm offsets after the jump, and lost the map (49 m) to a
+    noise scan after it."""
+    scans, truths = _drive(16, [np.array(twist)] * 16)
     true_mid = np.array([truth[N_AZIMUTHS // 2] for truth in truths])
     true_mid = compose(inverse(true_mid[0]), true_mid)
     if clock.startswith("one scan"):
-        delivered = [*scans[:5], _restamped(scans[5], 30_000_000), *scans[6:]]
-        jumps = 2
+        delivered, jumps = [*scans[:5], _restamped(scans[5], 30_000_000), *scans[6:]], 2
     else:
-        delivered = [*scans[:6], *(_restamped(s, -60_000_000) for s in scans[6:])]
-        jumps = 1
+        delivered, jumps = [*scans[:6], *(_restamped(s, -60_000_000) for s in scans[6:])], 1
+    noisy = {"noise at the reset": 6, "noise after the reset": 7}.get(clock)
+    if noisy is not None:
+        delivered[noisy] = _noise(delivered[noisy])
+        jumps += noisy == 6                 # the scan after a noise scan at the reset is a jump again
     odometry = _cfear()
     estimated = np.array([_mid(odometry.estimate(scan))[1] for scan in delivered])
     error = np.hypot(*(estimated[:, :2] - true_mid[:, :2]).T)
     report = odometry.report()
     assert report["timestamp_jumps"] == jumps and report["out_of_order"] == 0
+    assert report["degenerate"] == (noisy is not None)
     assert np.isfinite(estimated).all()
-    assert error.max() < 0.15, error
-    assert error[8:].max() < 0.05, error
-    assert abs(report["velocity"][0] - 6.0) < 0.2, report["velocity"]
-    assert report["keyframes"] >= 8
+    kept = np.ones(len(error), dtype=bool)
+    if noisy == 6:
+        kept[6] = False
+        assert error[6] == pytest.approx(np.hypot(*(true_mid[6, :2] - true_mid[5, :2])), abs=0.05)
+    assert error[kept].max() < 0.05, error
+    assert np.allclose(report["velocity"], twist, atol=0.1), report["velocity"]

@@ -28,6 +28,9 @@ from .surfaces import Surfaces, k_strongest, returns_at_reference, surface_point
 RECOMPENSATIONS = 3
 #: The velocity has settled when it changes by less than this ([m/s, m/s, rad/s]).
 VELOCITY_SETTLED = np.array([0.1, 0.1, 0.01])
+#: Without a velocity to gate it (a cold start, a jump in the timestamps), a registration is taken
+#: where its support per surface point is at least this share of the last registration's taken.
+JUMP_AGREEMENT = 0.5
 
 
 class Cfear:
@@ -166,9 +169,12 @@ class Cfear:
                        "keyframes": 0}
         self._surface_total = 0
         self._association_total = 0
-        # the first scan's geometry and returns, until the cold start has found the velocity that
-        # compensates it: (azimuths_rad, ranges_m, returns, dt_s)
+        # the geometry and returns of a keyframe made before any velocity was known (the first
+        # scan, or one the odometry started again from), until the cold start has found the
+        # velocity that compensates it: (azimuths_rad, ranges_m, returns, dt_s)
         self._first_scan: tuple[np.ndarray, np.ndarray, tuple, np.ndarray | None] | None = None
+        # the support per surface point of the last registration taken (see _agrees)
+        self._support_share: float | None = None
         # the last keyframe's geometry, returns, azimuth times and velocity, while it waits for the
         # next scan's pose to move its returns again: (azimuths_rad, ranges_m, returns, dt_s, velocity)
         self._pending: tuple[np.ndarray, np.ndarray, tuple, np.ndarray, np.ndarray] | None = None
@@ -198,10 +204,12 @@ class Cfear:
             self.counts["timestamp_jumps"] += 1
         if -p.max_gap_s <= gap_s <= 0.0:
             return self._out_of_order(scan, gap_s, reference_us, dt_s)
+        held = self.velocity.velocity            # the last estimate, kept while the velocity restarts
         if jump:
-            # more than max_gap_s ahead, or behind (the clock went back, or the last scan's time was
-            # a glitch): where the car is now is searched for, and its velocity measured again
-            # from the next scan, whose step is known
+            # more than max_gap_s ahead, or behind (the clock set back, or the last scan's time a
+            # glitch): the car is searched for, its returns moved with the velocity held before (a
+            # jump of the clock does not change the car's speed), and the velocity measured again
+            # from the next step, whose time is known
             self.velocity.started = False
         step_s = p.max_gap_s if jump else gap_s
         if self.velocity.started:
@@ -209,7 +217,7 @@ class Cfear:
         velocity = self.velocity.velocity if self.velocity.started else np.zeros(3)
         predicted = compose(self.pose, se2_exp(velocity * step_s))
         compensating = p.motion_compensation and dt_s is not None
-        used = velocity if compensating else np.zeros(3)
+        used = (held if jump else velocity) if compensating else np.zeros(3)
         returns = self._returns(scan)
         surfaces = self._surfaces(scan.azimuths_rad, scan.ranges_m, returns, dt_s, used)
         target = self._target_surfaces()
@@ -241,15 +249,22 @@ class Cfear:
         self._surface_total += len(surfaces)
         pose, along = predicted, velocity
         registered = False
-        if result is not None and self._usable(result) and jump:
-            pose, registered = result.pose, True
-            self._association_total += result.associations
+        if jump:
+            # no velocity gate here: a registration agreeing with the keyframes far less than the
+            # last accepted one (a scan of noise) is not taken, and the map stays
+            if result is not None and self._usable(result) and self._agrees(result, surfaces):
+                pose, along, registered = result.pose, used, True
+                self._association_total += result.associations
+            else:
+                self.counts["degenerate"] += 1
         elif result is not None and self._usable(result):
             measured = recompensation_velocity(self.pose, result.pose, step_s)
-            if not self.velocity.started:
+            if not self.velocity.started and self._agrees(result, surfaces):
                 self.velocity.start(measured, p.measurement_std)
                 self.counts["cold_starts"] += 1
                 pose, along, registered = result.pose, measured, True
+            elif not self.velocity.started:
+                self.counts["degenerate"] += 1
             elif self.velocity.update(measured):
                 pose, along, registered = result.pose, measured, True
             else:
@@ -258,20 +273,31 @@ class Cfear:
         else:
             self.counts["degenerate"] += 1
         pose = np.array([pose[0], pose[1], float(wrap_angle(pose[2]))])
+        if not registered and not self.velocity.started and self._support_share is not None:
+            # lost after it had locked on (a jump whose scan, or the next, did not register): the
+            # state stays at the last scan registered, whose keyframes the next scan is searched
+            # against, from its time (a jump again after max_gap_s); this scan is placed where
+            # the velocity held puts it, where its time allows
+            if 0.0 < gap_s <= p.max_gap_s:
+                pose, along = compose(self.pose, se2_exp(held * gap_s)), held
+            return self._with_poses(scan, np.array([pose[0], pose[1], float(wrap_angle(pose[2]))]), reference_us,
+                                    dt_s, along)
+        if registered:
+            self._support_share = result.support / max(len(surfaces), 1)
         self.pose, self.reference_us = pose, reference_us
-        if not self.velocity.started and len(surfaces):
-            # no cold start from these keyframes (too few points, or left behind by a jump in the
-            # timestamps): the next scan starts again from this one
+        if not self.velocity.started and not jump and len(surfaces):
+            # no cold start from these keyframes before any registration (too few points): the
+            # next scan starts again from this one
             self._keyframes, self.keyframe_pose = [], None
         if self._pending is not None and registered and not jump:
             self._recompensate_keyframe(pose, step_s)
         self._pending = None
         made_keyframe = self._keyframe_if_moved(surfaces, pose)
-        if made_keyframe and compensating and p.keyframe_recompensation:
-            self._pending = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s, along)
-        if made_keyframe and not self.velocity.started:
+        if made_keyframe and not self.velocity.started and not jump:
             # the only keyframe, its returns not moved: moved once the next scan finds the velocity
             self._first_scan = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s)
+        elif made_keyframe and compensating and p.keyframe_recompensation:
+            self._pending = (np.asarray(scan.azimuths_rad), np.asarray(scan.ranges_m), returns, dt_s, along)
         return self._with_poses(scan, pose, reference_us, dt_s, along)
 
     def _out_of_order(self, scan: Scan, gap_s: float, reference_us: int, dt_s: np.ndarray | None) -> Scan:
@@ -341,6 +367,14 @@ class Cfear:
         return register(surfaces, target, initial, radii, loss_scale_m=p.loss_scale_m,
                         point_to_point=self._point_to_point,
                         iterations=p.iterations if iterations is None else iterations)
+
+    def _agrees(self, result: Registration, surfaces: Surfaces) -> bool:
+        """Whether a registration without a velocity to gate it (a cold start, or after a jump in
+        the timestamps) agrees with the keyframes at least :data:`JUMP_AGREEMENT` as well, per
+        surface point, as the last registration taken (any, before the first)."""
+        if self._support_share is None:
+            return True
+        return result.support / max(len(surfaces), 1) >= JUMP_AGREEMENT * self._support_share
 
     def _usable(self, result: Registration) -> bool:
         p = self.params
@@ -422,6 +456,8 @@ class Cfear:
                 state[name] = value
         if self.reference_us is not None:
             state["reference_us"] = int(self.reference_us)
+        if self._support_share is not None:
+            state["support_share"] = float(self._support_share)
         state["keyframe_sizes"] = np.array([len(k) for k in self._keyframes], dtype=np.int64)
         keyframes = Surfaces.concatenate(self._keyframes)
         state.update(keyframe_points=keyframes.points, keyframe_normals=keyframes.normals,
@@ -446,6 +482,7 @@ class Cfear:
         self.pose = np.asarray(state["pose"], dtype=float) if "pose" in state else None
         self.keyframe_pose = np.asarray(state["keyframe_pose"], dtype=float) if "keyframe_pose" in state else None
         self.reference_us = int(state["reference_us"]) if "reference_us" in state else None
+        self._support_share = float(state["support_share"]) if "support_share" in state else None
         ends = np.cumsum(np.asarray(state["keyframe_sizes"], dtype=np.int64))
         starts = ends - np.asarray(state["keyframe_sizes"], dtype=np.int64)
         points, normals, weights = (np.asarray(state[k]) for k in ("keyframe_points", "keyframe_normals",
