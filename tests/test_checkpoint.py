@@ -108,6 +108,32 @@ def test_a_live_runs_latencies_so_far_are_resumed(tmp_path):
     assert b.latencies.summary() == {"scans": 7, "median": 0.3, "max": 0.9}
     report = radarmap.run(resume=checkpoint, out=tmp_path / "resumed")
     assert report.record["latency_s"] == {"scans": 6, "median": 0.3, "max": 0.55}
+    # kept fewer on the way back: the latest, and the next value replaces the oldest of them
+    c = build_pipeline(config, output_dir=tmp_path).pipeline
+    c.latencies.keep = 3
+    restore(c, checkpoint)
+    assert sorted(c.latencies._values) == [0.18, 0.20, 0.40]
+    c.latencies.add(0.50)                                      # replaces 0.20, the oldest of the three
+    assert sorted(c.latencies._values) == [0.18, 0.40, 0.50]
+
+
+def test_a_resumed_run_does_not_overwrite_another_runs_checkpoint(tmp_path):
+    """Resuming the run of folder A into folder B, which holds the checkpoint of another
+    interrupted run, is refused (before, B's state was overwritten and then deleted); resuming
+    A in place is not."""
+    config = config_of(FILTERS["moment"])
+    pipeline = build_pipeline(config, output_dir=tmp_path).pipeline
+    for _ in zip(range(2), pipeline.steps()):
+        pass
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    write_checkpoint(tmp_path / "a" / CHECKPOINT_FILE, pipeline, config, None)
+    (tmp_path / "b" / CHECKPOINT_FILE).write_bytes(b"another run's state")
+    with pytest.raises(radarmap.DataError, match=r"b: holds checkpoint\.npz, the state of an interrupted run"):
+        radarmap.run(resume=tmp_path / "a", out=tmp_path / "b")
+    assert (tmp_path / "b" / CHECKPOINT_FILE).read_bytes() == b"another run's state"
+    report = radarmap.run(resume=tmp_path / "a")
+    assert report.record["resumed_after_scans"] == 2 and not (tmp_path / "a" / CHECKPOINT_FILE).exists()
 
 
 @pytest.mark.slow

@@ -106,12 +106,13 @@ def test_sixteen_bit_bins_arrive_as_sent(log):
 
 def test_sixteen_bit_counts_beyond_float64_at_their_scale_are_a_clear_error():
     """0.5 dB per count, right for 8-bit counts sent as 16-bit bins, puts a 16-bit count of
-    6166 at 3083 dB: beyond float64 (before, inf power and an error that did not say why)."""
-    counts = np.array([[0, 6165, 255]], dtype=np.uint16)
+    6086 at 3043 dB: beyond what float64 holds with room for the detectors' window sums (before,
+    inf power and an error that did not say why)."""
+    counts = np.array([[0, 6085, 255]], dtype=np.uint16)
     np.testing.assert_allclose(counts_to_power(counts, 0.5, 0.5), 10.0 ** (counts * 0.05), rtol=1e-15)
     assert np.isfinite(counts_to_power(np.array([[65535]], dtype=np.uint16), 0.5, 0.5 / 256)).all()
-    with pytest.raises(DataError, match=r"16-bit count of 6166 at db_per_count_16bit 0.5 is 3083 dB"):
-        counts_to_power(np.array([[0, 6166]], dtype=np.uint16), 0.5, 0.5)
+    with pytest.raises(DataError, match=r"16-bit count of 6086 at db_per_count_16bit 0.5 is 3043 dB"):
+        counts_to_power(np.array([[0, 6086]], dtype=np.uint16), 0.5, 0.5)
 
 
 def test_a_dropped_connection_is_reconnected_and_only_whole_revolutions_pass(log):

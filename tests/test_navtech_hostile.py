@@ -310,3 +310,40 @@ def test_a_host_name_that_does_not_resolve_says_so(monkeypatch):
     monkeypatch.setattr(socket, "getaddrinfo", unknown)
     with pytest.raises(DataError, match=r"radar\.example:3000: cannot connect \(Name or service not known\)"):
         next(iter(navtech(3000, host="radar.example")))
+    monkeypatch.undo()
+    # a name IDNA refuses: its UnicodeError said, not "no address" (and no traceback from the thread)
+    with pytest.raises(DataError, match=r"a\.\.b:3000: cannot connect \(.*idna.*\)"):
+        next(iter(navtech(3000, host="a..b")))
+
+
+def test_a_host_with_several_addresses_shares_each_attempt_between_them(monkeypatch):
+    """Each address gets an equal share of the half-second attempt (a halt is taken between
+    attempts); an address that timed out makes the attempt a timeout, tried again until
+    ``connect_timeout_s``, where one refusing at once ended the run before; otherwise the first
+    address's error is the one reported, as ``socket.create_connection`` reports it."""
+    from radarmap_plugins.navtech.source import _connect_any
+
+    attempts = []
+
+    class Fake:
+        def __init__(self, family, kind, protocol):
+            self.timeout = None
+
+        def settimeout(self, timeout):
+            self.timeout = timeout
+
+        def connect(self, address):
+            attempts.append((address, self.timeout))
+            raise {"slow": TimeoutError("timed out"), "refusing": ConnectionRefusedError(111, "Connection refused"),
+                   "unreachable": OSError(101, "Network is unreachable")}[address[0]]
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(socket, "socket", Fake)
+    entry = (socket.AF_INET, socket.SOCK_STREAM, 6, "")
+    with pytest.raises(TimeoutError):
+        _connect_any([(*entry, ("slow", 1)), (*entry, ("refusing", 1))], 0.5)
+    assert attempts == [(("slow", 1), 0.25), (("refusing", 1), 0.25)]
+    with pytest.raises(ConnectionRefusedError):
+        _connect_any([(*entry, ("refusing", 1)), (*entry, ("unreachable", 1))], 0.5)

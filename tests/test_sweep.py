@@ -16,7 +16,7 @@ from radarmap.cli import main
 from radarmap.config import apply_overrides, load_config, locate_config
 from radarmap.mapio import read_map_npz
 from radarmap.study.results import RESULTS_FILE, columns
-from radarmap.study.sweep import parse_grid, plan_runs, run_sweep
+from radarmap.study.sweep import execute_run, parse_grid, plan_runs, run_sweep
 
 SMALL = ["source.n_scans=6", "source.n_azimuths=100"]
 GRID = [("detector.pfa", ["1e-3", "1e-5"]), ("filter.type", ["binary_bayes", "moment"])]
@@ -114,6 +114,19 @@ def test_a_restart_reruns_what_the_base_config_changed_and_keeps_rows_the_plan_n
     record_path.write_text(json.dumps(record))
     report = run_sweep(changed, grid, seeds=[0], out=out, workers=1, say=quiet)
     assert (report.skipped, report.ok) == (1, 0)
+
+
+def test_a_run_the_sweep_tries_again_after_a_stop_at_the_memory_limit_starts_afresh(tmp_path):
+    """A run stopped at its memory limit leaves a checkpoint in its folder; a plain run there is
+    refused (it would overwrite the state), but the sweep owns the folder and runs it again
+    from the start, as it runs every failed run again."""
+    folder = tmp_path / "runs" / "one"
+    folder.mkdir(parents=True)
+    (folder / "checkpoint.npz").write_bytes(b"an earlier attempt's state")
+    spec = plan_runs(parse_grid(["detector.pfa=1e-3"]), seeds=[0])[0]
+    row = execute_run(apply_overrides(base(), ["source.n_scans=2"]), spec, str(folder))
+    assert row["status"] == "ok", row
+    assert not (folder / "checkpoint.npz").exists() and (folder / "run.json").exists()
 
 
 def test_the_plan_is_the_cartesian_product_with_every_seed():

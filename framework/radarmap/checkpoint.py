@@ -67,6 +67,8 @@ class Checkpoint:
         The run's counters at that point.
     states : dict
         Per slot, the component state.
+    path : Path or None
+        The file it was read from.
     """
 
     config: RawConfig
@@ -75,6 +77,7 @@ class Checkpoint:
     scans_yielded: int
     summary: RunSummary
     states: dict[str, dict[str, Any]]
+    path: Path | None = None
 
 
 def component_state(component: Any) -> dict[str, Any]:
@@ -171,6 +174,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
     DataError
         If the file is missing, not a checkpoint, or of another format.
     """
+    checkpoint_path = path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: no such checkpoint (a run writes one with --checkpoint-every N)")
     try:
@@ -199,7 +203,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
         data = _marked(data, where, meta["working_dir"])
     return Checkpoint(config=RawConfig(data, base_dir, meta["origin"], path), config_file=meta["config_file"],
                       effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=summary,
-                      states=states)
+                      states=states, path=checkpoint_path)
 
 
 def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:

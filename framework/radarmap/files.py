@@ -8,6 +8,7 @@ partial file under the new name.
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -28,11 +29,20 @@ def _umask() -> int:
 FILE_MODE = 0o666 & ~_umask()
 
 
+#: What a file system says when it cannot flush (some FUSE and network mounts): no flush, no error.
+_CANNOT_SYNC = frozenset({errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP})
+
+
 def sync_file(path: str | Path) -> None:
-    """Flush a file's data to the disk; an error (EIO: the data did not reach it) is raised."""
-    fd = os.open(path, os.O_RDONLY)
+    """Flush a file's data to the disk; an error (EIO: the data did not reach it) is raised,
+    but not a file system's saying that it cannot flush at all. Opened for writing: Windows
+    flushes only such a handle."""
+    fd = os.open(path, os.O_RDWR | getattr(os, "O_BINARY", 0))
     try:
         os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in _CANNOT_SYNC:
+            raise
     finally:
         os.close(fd)
 
@@ -109,6 +119,8 @@ def staging_directory(final_dir: str | Path) -> Iterator[Path]:
         _sync_tree(stage)
         _move_all(items, final_dir, stage)
         sync_folder(final_dir)
+        if created:
+            sync_folder(final_dir.parent)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         if created and final_dir.is_dir() and not any(final_dir.iterdir()):

@@ -65,13 +65,15 @@ class Latencies:
         self.max_s: float | None = None
         self.latest_s: float | None = None
         self._values = array("d")
+        self._oldest = 0            # where the next value goes once ``keep`` are kept
 
     def add(self, latency_s: float) -> None:
         """Record one scan's latency, in seconds."""
         if len(self._values) < self.keep:
             self._values.append(latency_s)
         else:
-            self._values[self.count % self.keep] = latency_s
+            self._values[self._oldest] = latency_s
+            self._oldest = (self._oldest + 1) % self.keep
         self.count += 1
         self.latest_s = latency_s
         self.max_s = latency_s if self.max_s is None else max(self.max_s, latency_s)
@@ -88,15 +90,18 @@ class Latencies:
         return {"scans": self.count, "median": round(self.median_s, 6), "max": round(self.max_s, 6)}
 
     def state(self) -> dict[str, np.ndarray]:
-        """The values kept and the counters, for a checkpoint (NaN for a maximum not yet seen)."""
-        return {"values": np.frombuffer(self._values, dtype=float).copy(), "count": np.array(self.count),
+        """The values kept, oldest first, and the counters, for a checkpoint (NaN for a maximum
+        not yet seen)."""
+        kept = np.frombuffer(self._values, dtype=float)
+        return {"values": np.roll(kept, -self._oldest), "count": np.array(self.count),
                 "max_s": np.array(np.nan if self.max_s is None else self.max_s),
                 "latest_s": np.array(np.nan if self.latest_s is None else self.latest_s)}
 
     def restore(self, state: dict[str, np.ndarray]) -> None:
-        """Go back to :meth:`state`'s values."""
+        """Go back to :meth:`state`'s values (the latest ``keep`` of them)."""
         values = np.asarray(state["values"], dtype=float)[-self.keep:]
         self._values = array("d", values.tolist())
+        self._oldest = 0
         self.count = int(state["count"])
         self.max_s, self.latest_s = (None if np.isnan(float(state[k])) else float(state[k])
                                      for k in ("max_s", "latest_s"))
@@ -147,7 +152,8 @@ class Pipeline:
         #: threads of the compiled kernels (None: every core numba may use); results do not depend on it
         self.threads = threads
         self.summary = RunSummary()
-        #: the latencies of the scans of the current (or last) iteration of :meth:`steps`
+        #: the latencies of the scans of the current (or last) iteration of :meth:`steps`, a
+        #: resumed run's from its start
         self.latencies = Latencies()
         #: one pose per scan processed, at its reference time (mid-revolution), in the map frame
         self.trajectory = TrajectoryRecorder()

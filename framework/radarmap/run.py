@@ -248,7 +248,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     ------
     DataError
         If the source yields no scan, or a scan is bad; if the output folder holds the
-        checkpoint of an interrupted run and this run is not its resumption.
+        checkpoint of an interrupted run and this run is not its resumption (from that file).
     PluginError
         If a component or exporter fails.
     """
@@ -257,9 +257,10 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
     if checkpoint_every is not None and config is None:
         raise ValueError("execute: checkpoints need the configuration the assembly was built from")
-    if resume is None and checkpoint_path.exists():
-        # a run into this folder would overwrite that state, or leave it to be resumed later over
-        # this run's outputs
+    if checkpoint_path.exists() and not (resume is not None and resume.path is not None
+                                         and resume.path.exists() and resume.path.samefile(checkpoint_path)):
+        # a run into this folder, other than this checkpoint's resumption, would overwrite that
+        # state, or leave it to be resumed later over this run's outputs
         raise DataError(f"{assembly.output_dir}: holds {CHECKPOINT_FILE}, the state of an interrupted run; go "
                         f"on with it (radarmap run --resume {assembly.output_dir}), or remove the file to "
                         "start afresh there")

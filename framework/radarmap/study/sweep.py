@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..checkpoint import CHECKPOINT_FILE
 from ..config import RawConfig, override_value
 from ..errors import ConfigError, DataError, MissingExtra, RadarmapError
 from ..metrics import curves
@@ -153,6 +154,9 @@ def execute_run(config: RawConfig, spec: RunSpec, folder: str) -> dict[str, Any]
     os.environ.setdefault("RADARMAP_PROGRESS", "0")
     row = _row(spec)
     try:
+        # the sweep owns the folder: a checkpoint there is an earlier attempt's (one stopped at
+        # the memory limit), which the sweep runs again from the start rather than resume
+        (Path(folder) / CHECKPOINT_FILE).unlink(missing_ok=True)
         report = run(config, overrides=spec.overrides, out=folder)
         if report.truth is not None:
             write_curves(Path(folder) / CURVES_FILE, curves(report.occupancy_map, report.truth))

@@ -26,8 +26,9 @@ import numpy as np
 from radarmap import DataError, check_range
 from radarmap.formats import oxford
 
-#: The largest power in dB that float64 holds (about 3082 dB).
-_MAX_DB = 10.0 * math.log10(sys.float_info.max)
+#: The largest power in dB a bin may have: float64 holds 3082 dB, and a detector's window sums
+#: up to 10^4 such values (40 dB more).
+_MAX_DB = 10.0 * math.log10(sys.float_info.max) - 40.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,7 +116,8 @@ def counts_to_power(counts: np.ndarray, db_per_count: float, db_per_count_16bit:
     top = int(counts.max()) if counts.size else 0
     if top * db_per_count_16bit >= _MAX_DB:
         raise DataError(f"a 16-bit count of {top} at db_per_count_16bit {db_per_count_16bit:g} is "
-                        f"{top * db_per_count_16bit:.0f} dB, beyond float64's {_MAX_DB:.0f} dB: is the scale of "
-                        f"16-bit bins smaller? (the default, {HighPrecisionCounts.db_per_count_16bit:g}, is "
-                        "the 8-bit scale with eight more fractional bits)")
+                        f"{top * db_per_count_16bit:.0f} dB, beyond the {_MAX_DB:.0f} dB whose sums float64 "
+                        f"holds: is the scale of 16-bit bins smaller? (the default, "
+                        f"{HighPrecisionCounts.db_per_count_16bit:g}, is the 8-bit scale with eight more "
+                        "fractional bits)")
     return 10.0 ** (counts * db_per_count_16bit / 10.0)

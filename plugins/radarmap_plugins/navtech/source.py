@@ -567,18 +567,27 @@ class NavtechSource(ScanSource):
 
 def _connect_any(addresses: list[tuple], timeout_s: float) -> socket.socket:
     """A socket connected to the first of ``addresses`` (``getaddrinfo``'s) that takes the
-    connection within ``timeout_s`` each; the last address's error where none does."""
-    error: OSError | None = None
+    connection, each given an equal share of ``timeout_s`` (so that the attempt ends within it).
+    Where none does: TimeoutError if one timed out (the caller tries again), else the first
+    address's error."""
+    share_s = max(timeout_s / len(addresses), 1e-3)
+    first: OSError | None = None
+    timed_out = False
     for family, kind, protocol, _, address in addresses:
         sock = socket.socket(family, kind, protocol)
         try:
-            sock.settimeout(timeout_s)
+            sock.settimeout(share_s)
             sock.connect(address)
             return sock
+        except TimeoutError:
+            sock.close()
+            timed_out = True
         except OSError as exc:
             sock.close()
-            error = exc
-    raise error
+            first = first or exc
+    if timed_out or first is None:
+        raise TimeoutError(f"no connection within {timeout_s:g} s")
+    raise first
 
 
 #: pseudo message type the session yields when the start fallback is due
@@ -629,7 +638,7 @@ class _Session:
         def look_up() -> None:
             try:
                 found["addresses"] = socket.getaddrinfo(p.host, p.port, type=socket.SOCK_STREAM)
-            except OSError as exc:
+            except Exception as exc:  # noqa: BLE001 - OSError, or UnicodeError for a name IDNA refuses
                 found["error"] = exc
 
         lookup = threading.Thread(target=look_up, name=f"navtech {self.address} lookup", daemon=True)
@@ -644,7 +653,7 @@ class _Session:
             lookup.join(min(remaining, _CONNECT_SLICE_S))
         if "error" in found:
             exc = found["error"]
-            raise DataError(f"navtech {self.address}: cannot connect ({exc.strerror or exc})")
+            raise DataError(f"navtech {self.address}: cannot connect ({getattr(exc, 'strerror', None) or exc})")
         if not found.get("addresses"):
             raise DataError(f"navtech {self.address}: cannot connect (the host name has no address)")
         return found["addresses"]

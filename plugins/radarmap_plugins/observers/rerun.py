@@ -69,6 +69,7 @@ from radarmap import (
     check_range,
     hookimpl,
 )
+from radarmap.files import sync_file, sync_folder
 from radarmap.geometry import bin_positions
 
 from .rerun_writer import FLUSH_TIMEOUT_S, encode
@@ -376,7 +377,9 @@ class RerunView:
         if not writing.exists():
             return
         target = path if summary.error is None else path.with_name(f"{path.stem}.partial{path.suffix}")
+        sync_file(writing)
         os.replace(writing, target)
+        sync_folder(target.parent)
 
 
 class RecordingProcess:
