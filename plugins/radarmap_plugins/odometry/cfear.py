@@ -39,12 +39,15 @@ class Cfear:
     Degenerate scans (too few associations, an ill-conditioned registration, a velocity the
     motion model rejects) keep the motion model's prediction and are counted. A scan more than
     ``max_gap_s`` after the last one, or before it (the clock set back, or the last scan's time a
-    glitch), is placed by the cold start's search and restarts the velocity, which the next
-    scan measures again. A scan at most ``max_gap_s`` before the last one's time, or at the same
-    time (out of order, or stamped again with the same time), is placed by a registration from
-    the pose the velocity gives at its time, and leaves the state as it was (pose, time,
-    velocity, keyframes). ``report()`` counts them all for run.json (``timestamp_jumps`` every
-    kind, ``out_of_order`` the last).
+    glitch), is placed by the cold start's search against the keyframes, its returns moved with
+    the velocity held before, and restarts the velocity, which the next scan measures again. A
+    registration without a velocity to gate it (there, and at a cold start) is taken only where it
+    agrees with the keyframes (:data:`JUMP_AGREEMENT`); once locked on, a scan that does not
+    leaves the state at the last scan registered. A scan at most ``max_gap_s`` before the last
+    one's time, or at the same time (out of order, or stamped again with the same time), is
+    placed by a registration from the pose the velocity gives at its time, and leaves the state
+    as it was (pose, time, velocity, keyframes). ``report()`` counts them all for run.json
+    (``timestamp_jumps`` every kind, ``out_of_order`` the last).
     """
 
     name: ClassVar[str] = "cfear"
