@@ -126,3 +126,61 @@ def test_png_variance_scale_ignores_nan_in_never_observed_cells(tmp_path):
     image = read_map_png(export("png", OccupancyMap(grid, mean, variance, observations, "x", {}), tmp_path)[1])
     row = image.data[image.data.shape[0] // 2, ::image.upsample_factor][:20, :3].astype(int)
     assert np.all(np.diff(row.sum(axis=1)[::4]) > 0), row[::4]      # the ramp, brighter along it
+
+
+def _nav2_yaml(folder, image):
+    (folder / "map.yaml").write_text(yaml.safe_dump({"image": image, "resolution": 0.5, "origin": [0.0, 0.0, 0.0],
+                                                     "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}))
+    return folder / "map.yaml"
+
+
+def test_a_colour_or_transparent_nav2_image_reads_as_map_server_reads_it(tmp_path):
+    """map_server averages red, green and blue, and in trinary mode the opacity too; Pillow's
+    grey conversion weights the colours (0.299, 0.587, 0.114) and drops the opacity, which made
+    pure green unknown and a transparent near-white pixel free (map_server: occupied, unknown)."""
+    from radarmap.mapio import read_nav2_map
+
+    Image.fromarray(np.array([[[0, 255, 0], [255, 0, 0], [0, 0, 255], [254, 254, 254]]], dtype=np.uint8),
+                    "RGB").save(tmp_path / "rgb.png")
+    colour = read_nav2_map(_nav2_yaml(tmp_path, "rgb.png"))
+    # mean 85 of 255: occupancy 0.667 > 0.65, occupied; near white free
+    np.testing.assert_array_equal(colour.cells, [[100, 100, 100, 0]])
+    Image.fromarray(np.array([[[254, 0], [254, 255]]], dtype=np.uint8), "LA").save(tmp_path / "la.png")
+    transparent = read_nav2_map(_nav2_yaml(tmp_path, "la.png"))
+    # (3 x 254 + 0) / 4 = 190.5 of 255: occupancy 0.253, between the thresholds: unknown
+    np.testing.assert_array_equal(transparent.cells, [[-1, 0]])
+    Image.fromarray(np.array([[0, 128, 255]], dtype=np.uint8), "L").save(tmp_path / "grey.png")
+    np.testing.assert_array_equal(read_nav2_map(_nav2_yaml(tmp_path, "grey.png")).cells, [[100, -1, 0]])
+
+
+def test_map_files_with_bad_values_are_errors_that_name_the_file(occupancy_map, tmp_path, monkeypatch):
+    """Before, each of these ended in an "internal error" (a ParameterError, a TypeError, a
+    ValueError of bincount's, Pillow's DecompressionBombError) that named no file."""
+    from radarmap import DataError
+    from radarmap.mapio import read_nav2_map, write_map_npz
+
+    path = write_map_npz(tmp_path / "map.npz", occupancy_map)
+    arrays = dict(np.load(path))
+    for name, value, message in [("origin_m", np.array([np.nan, 0.0]), "origin_m: must be two finite numbers"),
+                                 ("resolution_m", np.float64(np.inf), "resolution_m: must be finite"),
+                                 ("mean", np.zeros((0, 5)), "size_m: must be positive")]:
+        np.savez(tmp_path / "bad.npz", **{**arrays, name: value})
+        with pytest.raises(DataError, match=rf"bad\.npz: .*{message}"):
+            read_map_npz(tmp_path / "bad.npz")
+    mean = arrays["mean"].copy()
+    mean[1, 1] = np.nan                                   # an observed cell
+    np.savez(tmp_path / "nan.npz", **{**arrays, "mean": mean})
+    with pytest.raises(DataError, match=r"nan\.npz: mean is nan at the observed cell \(row 1, column 1\) and 0 more"):
+        read_map_npz(tmp_path / "nan.npz")
+    mean[1, 1] = 0.5
+    mean[0, 3] = np.nan                                   # never observed: the reader takes it
+    np.savez(tmp_path / "unobserved.npz", **{**arrays, "mean": mean})
+    assert np.isnan(read_map_npz(tmp_path / "unobserved.npz").mean[0, 3])
+    np.save(tmp_path / "array.npy", mean)
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
+    with pytest.raises(DataError, match=r"array\.npz: a single \.npy array, expected an \.npz archive"):
+        read_map_npz(tmp_path / "array.npz")
+    Image.fromarray(np.zeros((10, 10), dtype=np.uint8) + 100, "P").save(tmp_path / "big.png")
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10)    # 100 pixels: more than twice Pillow's limit
+    with pytest.raises(DataError, match=r"big\.png: .*reads as a PGM"):
+        read_nav2_map(_nav2_yaml(tmp_path, "big.png"))

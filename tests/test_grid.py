@@ -195,6 +195,20 @@ def test_memory_limit_error_is_raised_before_anything_is_allocated():
     assert store.n_blocks == 0 and store.n_cells == 0
 
 
+def test_a_bounded_grid_too_large_for_the_memory_limit_is_refused_as_its_layers_are_made():
+    """A bounded grid is one block, allocated whole before any layer exists: its layers (and the
+    map laid out for export) are checked against the limit as they are made. Before, neither
+    was, and a run over a 5000 x 5000 grid limited to 0.45 GiB peaked at 1.2 GiB."""
+    store = BlockStore(GridSpec(resolution_m=1.0, size_m=(100.0, 100.0), max_memory_gb=1e-6))
+    with pytest.raises(MemoryLimitError, match=r"grid.max_memory_gb: test.value over 10000 cells \(0 MiB\)"):
+        store.layers("test", value=(np.float64, 0.0))
+    roomy = BlockStore(GridSpec(resolution_m=1.0, size_m=(100.0, 100.0)))
+    values = roomy.layers("test", value=(np.float64, 0.5)).value
+    roomy.limit_bytes = 1
+    with pytest.raises(MemoryLimitError, match="the map laid out on its bounding box"):
+        roomy.dense(values, 0.0)
+
+
 def test_growing_grid_settings_are_checked(tmp_path):
     with pytest.raises(radarmap.ConfigError, match="grid.origin_m: places a bounded grid"):
         radarmap.check("default", overrides=["grid.size_m=null"])

@@ -447,11 +447,11 @@ class BlockStore:
         if values.shape != (self.n_cells,):
             raise ValueError(f"BlockStore.dense: expected {self.n_cells} values (one per pool cell), "
                              f"got shape {values.shape}")
+        n_y, n_x = self.map_spec().shape
+        self.check_memory(n_y * n_x * values.itemsize, "the map laid out on its bounding box")
         if self.bounds is not None:
             return values.reshape(self.block_shape).copy()
         b = self.block_shape[0]
-        n_y, n_x = self.map_spec().shape
-        self.check_memory(n_y * n_x * values.itemsize, "the map laid out on its bounding box")
         out = np.full((n_y // b, b, n_x // b, b), fill, dtype=values.dtype)
         if self.n_blocks:
             rel = self.block_coordinates - self.block_coordinates.min(axis=0)
@@ -513,6 +513,8 @@ class BlockStore:
         """
         arrays = {}
         for name, (dtype, fill) in fields.items():
+            # a bounded grid's one block is allocated already: its layers come whole, now
+            self.check_memory(self.n_cells * np.dtype(dtype).itemsize, f"{namespace}.{name} over {self.n_cells} cells")
             array = self._register(f"{namespace}.{name}", PoolArray(dtype, (), fill, reserve_bytes=self._reserve))
             array.resize(self.n_cells)
             self._per_cell[f"{namespace}.{name}"] = array

@@ -34,13 +34,24 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from .errors import DataError
+from .errors import DataError, ParameterError
 from .files import FILE_MODE, atomic_write
 from .types import GridSpec, GroundTruth, OccupancyMap
 
+#: How far outside [0, 1] an observed cell's mean may round before a map file is refused.
+PROBABILITY_SLACK = 1e-9
 #: zlib level of the ``.npz`` files written here. Level 1 deflates a map's float layers about
 #: twice as fast as numpy's default (6), for files a few per cent larger.
 NPZ_COMPRESSLEVEL = 1
+
+
+def _file_spec(path: Path, **fields: Any) -> GridSpec:
+    """A map file's grid, a bad value (a NaN origin, an infinite or empty extent) an error that
+    names the file."""
+    try:
+        return GridSpec(**fields)
+    except ParameterError as exc:
+        raise DataError(f"{path}: {exc}") from None
 
 
 def _spec_from(arrays: dict[str, np.ndarray], shape: tuple[int, int], path: Path) -> GridSpec:
@@ -51,7 +62,8 @@ def _spec_from(arrays: dict[str, np.ndarray], shape: tuple[int, int], path: Path
         raise DataError(f"{path}: resolution_m or origin_m is not numeric: {exc}") from exc
     if len(origin) != 2 or not resolution > 0:
         raise DataError(f"{path}: expected resolution_m > 0 and origin_m = (x, y), got {resolution}, {origin}")
-    return GridSpec(resolution_m=resolution, size_m=(shape[1] * resolution, shape[0] * resolution), origin_m=origin)
+    return _file_spec(path, resolution_m=resolution, size_m=(shape[1] * resolution, shape[0] * resolution),
+                      origin_m=origin)
 
 
 def read_arrays(path: str | Path, required: Iterable[str] = ()) -> dict[str, np.ndarray]:
@@ -75,7 +87,10 @@ def read_arrays(path: str | Path, required: Iterable[str] = ()) -> dict[str, np.
     """
     path, required = Path(path), tuple(required)
     try:
-        with np.load(path, allow_pickle=False) as data:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise DataError(f"{path}: a single .npy array, expected an .npz archive of named arrays")
+        with data:
             arrays = {name: data[name] for name in data.files}
     except FileNotFoundError:
         raise DataError(f"{path}: no such file") from None
@@ -127,11 +142,18 @@ def read_map_npz(path: str | Path) -> OccupancyMap:
     spec = _spec_from(arrays, mean.shape, path)
     layers = {name[len("layer_"):]: value for name, value in arrays.items() if name.startswith("layer_")}
     try:
-        return OccupancyMap(spec, mean, arrays["variance"].astype(float, copy=False),
-                            arrays["observations"].astype(int, copy=False),
-                            str(arrays.get("variance_meaning", "unknown")), layers)
+        occupancy = OccupancyMap(spec, mean, arrays["variance"].astype(float, copy=False),
+                                 arrays["observations"].astype(int, copy=False),
+                                 str(arrays.get("variance_meaning", "unknown")), layers)
     except ValueError as exc:
         raise DataError(f"{path}: {exc}") from exc
+    # an observed cell's mean is a probability (to rounding): NaN or 1.5 there would be scored
+    bad = (occupancy.observations > 0) & ~((mean >= -PROBABILITY_SLACK) & (mean <= 1.0 + PROBABILITY_SLACK))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise DataError(f"{path}: mean is {mean[row, col]} at the observed cell (row {row}, column {col}) and "
+                        f"{int(bad.sum()) - 1} more; expected probabilities in [0, 1]")
+    return occupancy
 
 
 def write_truth_npz(path: str | Path, truth: GroundTruth) -> Path:
@@ -511,7 +533,7 @@ def _index_spec(meta: Mapping[str, Any], path: Path) -> GridSpec:
     shape = meta.get("shape")
     if not (isinstance(shape, list) and len(shape) == 2 and all(_is_int(v) and v >= 1 for v in shape)):
         raise _bad_field(path, "shape", shape, "[n_y, n_x], positive integers")
-    spec = GridSpec(resolution_m=float(resolution), size_m=size, origin_m=origin)
+    spec = _file_spec(path, resolution_m=float(resolution), size_m=size, origin_m=origin)
     if spec.shape != tuple(shape):
         raise DataError(f"{path}: size_m {list(size)} at resolution_m {resolution} makes {list(spec.shape)} "
                         f"cells, but shape is {shape}")
@@ -762,7 +784,10 @@ def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
 
 
 def _read_grey_image(path: Path, yaml_path: Path) -> tuple[np.ndarray, int]:
-    """An image's grey values and their maximum: a PGM by :func:`_read_pgm`, others by Pillow."""
+    """An image's grey values and their maximum: a PGM by :func:`_read_pgm`, others by Pillow,
+    as map_server takes them: a grey image's values; a colour one's sum of red, green and blue,
+    and of its opacity too where it has one (map_server averages them, alpha included in
+    trinary mode), against the sum's maximum."""
     if not path.is_file():
         raise DataError(f"{path}: no such file; {yaml_path} names it as its image")
     if path.suffix.lower() in (".pgm", ".pnm"):
@@ -771,7 +796,16 @@ def _read_grey_image(path: Path, yaml_path: Path) -> tuple[np.ndarray, int]:
 
     try:
         with Image.open(path) as image:
-            return np.asarray(image.convert("L")), 255
+            if image.mode in ("1", "L"):
+                return np.asarray(image.convert("L")), 255
+            if image.mode.startswith("I;16"):
+                return np.asarray(image).astype(np.int64), 65535
+            has_alpha = image.mode in ("RGBA", "LA", "PA") or "transparency" in image.info
+            channels = np.asarray(image.convert("RGBA" if has_alpha else "RGB"), dtype=np.int64)
+            return channels.sum(axis=2), 255 * channels.shape[2]
+    except Image.DecompressionBombError as exc:
+        raise DataError(f"{path}: {exc}; a map this large reads as a PGM (the nav2 exporter's format), "
+                        "which has no such limit") from None
     except (OSError, UnidentifiedImageError, ValueError) as exc:
         raise DataError(f"{path}: not a readable image: {exc}") from exc
 
@@ -811,7 +845,8 @@ def nav2_cells(pixels: np.ndarray, maxval: int, *, negate: bool, occupied_thresh
     Parameters
     ----------
     pixels : ndarray of int, shape (n_y, n_x)
-        Grey values in ``[0, maxval]``, image order (row 0 at the highest y).
+        Grey values in ``[0, maxval]``, image order (row 0 at the highest y) (for a colour
+        image, the sum of its channels).
     maxval : int
         The image's white.
     negate : bool
@@ -857,8 +892,8 @@ def read_nav2_map(yaml_path: str | Path) -> Nav2Map:
         raise DataError(f"{image_path}: holds values up to {int(pixels.max())}, above its maxval {maxval}")
     resolution = float(meta["resolution"])
     n_y, n_x = pixels.shape
-    spec = GridSpec(resolution_m=resolution, size_m=(n_x * resolution, n_y * resolution),
-                    origin_m=(float(meta["origin"][0]), float(meta["origin"][1])))
+    spec = _file_spec(yaml_path, resolution_m=resolution, size_m=(n_x * resolution, n_y * resolution),
+                      origin_m=(float(meta["origin"][0]), float(meta["origin"][1])))
     cells = nav2_cells(pixels, maxval, negate=bool(meta["negate"]), occupied_thresh=float(meta["occupied_thresh"]),
                        free_thresh=float(meta["free_thresh"]))
     return Nav2Map(spec, pixels, cells, yaml_path, image_path, bool(meta["negate"]),
