@@ -267,3 +267,80 @@ def test_scans_the_odometry_does_not_reach_are_bad_scans_when_skipping(simulated
     read, source = _poses(path, on_bad_scan="skip")
     assert len(read) == 7 and len(source.skipped_scans) == 1
     assert "the odometry does not cover this scan" in source.skipped_scans[0]
+
+
+def test_a_gap_after_the_first_scan_leaves_no_scan_at_a_made_up_pose_when_skipping(simulated_log):
+    """The row from scan 0 to scan 1 missing: no later scan can be placed in scan 0's frame.
+    Skipping, each is a bad scan naming why; before, with one key left and a margin of a second
+    around it, four of them were mapped at scan 0's pose (the car had moved 3.75 m)."""
+    _, path = simulated_log
+    odometry = path / "gt" / "radar_odometry.csv"
+    rows = odometry.read_text().splitlines()
+    second = sorted((path / "radar").glob("*.png"))[1]
+    odometry.write_text("\n".join(r for r in rows if r.split(",")[8:9] != [second.stem]) + "\n")
+    read, source = _poses(path, on_bad_scan="skip")
+    assert len(read) == 1 and len(source.skipped_scans) == 7
+    assert all("links it to no scan before it" in message for message in source.skipped_scans)
+
+
+def test_a_stray_scan_the_odometry_does_not_know_is_skipped_and_the_scans_after_it_kept(simulated_log):
+    """A PNG between two scans that the odometry links directly: skipping, the stray is the bad
+    scan and every other scan keeps its pose. Before, chaining stopped at the stray: the stray
+    was mapped at the next scan's key, and the six scans after it were skipped."""
+    _, path = simulated_log
+    intact, _ = _poses(path)
+    files = sorted((path / "radar").glob("*.png"))
+    stray = path / "radar" / f"{int(files[2].stem) + 100_000}.png"
+    image = oxford.decode_polar_png(files[2])
+    oxford.encode_polar_png(stray, image.timestamps_us + 100_000, image.encoder, image.counts, image.valid)
+    read, source = _poses(path, on_bad_scan="skip")
+    assert sorted(read) == sorted(intact) and len(source.skipped_scans) == 1
+    assert str(stray) in source.skipped_scans[0]
+    for stamp, pose in read.items():
+        np.testing.assert_allclose(pose, intact[stamp], atol=1e-9)
+    with pytest.raises(DataError, match="no row links scan"):
+        _poses(path)
+
+
+def test_without_motion_compensation_the_map_frame_is_still_the_first_azimuths(simulated_log):
+    """Each scan at its own (mid-scan) key, in the frame of scan 0's first azimuth, as the
+    docstring says and as the simulator's truth is written; before, the frame was scan 0's
+    mid-scan pose, half a revolution of travel (0.62 m at 5 m/s) from the truth's."""
+    source, path = simulated_log
+    uncompensated, _ = _poses(path, motion_compensation=False)
+    compensated = radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4})
+    for scan in compensated:
+        middle = scan.poses_per_azimuth()[len(scan.azimuths_rad) // 2]
+        np.testing.assert_allclose(uncompensated[scan.timestamp_us][:2], middle[:2], atol=0.02)
+
+
+def test_a_single_scan_log_is_compensated_at_its_own_speed(simulated_log):
+    """One scan, the odometry's row from it to the next: its key at its own mid-scan time. Before,
+    the key sat at its first azimuth and the motion was spread over 1.5 revolutions (2/3 of the
+    speed)."""
+    _, path = simulated_log
+    one = next(iter(radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4,
+                                               "max_scans": 1})))
+    two = next(iter(radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4,
+                                               "max_scans": 2})))
+    np.testing.assert_allclose(one.poses_per_azimuth(), two.poses_per_azimuth(), atol=1e-9)
+
+
+def test_an_odometry_file_with_a_byte_order_mark_reads(simulated_log):
+    _, path = simulated_log
+    intact, _ = _poses(path)
+    odometry = path / "gt" / "radar_odometry.csv"
+    odometry.write_bytes(b"\xef\xbb\xbf" + odometry.read_bytes())        # as a spreadsheet saves it
+    read, _ = _poses(path)
+    assert read.keys() == intact.keys()
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("scan_rate_hz=0.5", "--set scan_rate_hz: the oxford source reads revolutions of at most 1 s"),
+    ("start_time_us=-1000000", "--set start_time_us: the log's files are named by UNIX time in microseconds"),
+])
+def test_simulate_refuses_a_log_the_oxford_source_would_refuse(tmp_path, capsys, setting, message):
+    from radarmap.cli import main
+
+    assert main(["simulate", "--out", str(tmp_path / "log"), "--set", "n_scans=2", "--set", setting]) == 1
+    assert message in capsys.readouterr().err and not (tmp_path / "log").exists()

@@ -48,7 +48,7 @@ def test_tum_roundtrip_and_bad_files(tmp_path):
         "1 2 3 0 0 0 nan 1\n": "not finite",
         "1 2 3 0 0 0 0 2\n": "norm",
         "1 0 0 0 0.2 0 0 0.9798\n": "tilted",
-        "1 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n": "appears twice",
+        "1 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n": "timestamp 1.0 appears twice",
         "# only a comment\n": "no pose",
     }
     for text, message in cases.items():

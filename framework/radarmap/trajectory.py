@@ -217,7 +217,7 @@ def read_tum(path: str | Path) -> Trajectory:
     times = data[order, 0]
     repeated = np.flatnonzero(np.diff(times) <= 0)
     if repeated.size:
-        raise DataError(f"{path}:{numbers[order[repeated[0] + 1]]}: timestamp {times[repeated[0]]!r} appears twice")
+        raise DataError(f"{path}:{numbers[order[repeated[0] + 1]]}: timestamp {float(times[repeated[0]])!r} appears twice")
     return Trajectory(times, np.column_stack([data[order, 1], data[order, 2], wrap_angle(yaw[order])]))
 
 

@@ -214,7 +214,8 @@ class Odometry:
 def read_odometry(path: Path) -> Odometry:
     """Read ``radar_odometry.csv``; errors name the file, line and column."""
     try:
-        handle = open(path, newline="", encoding="utf-8")
+        # utf-8-sig: a file saved by a spreadsheet begins with a byte-order mark
+        handle = open(path, newline="", encoding="utf-8-sig")
     except FileNotFoundError:
         raise DataError(f"{path}: no such odometry file") from None
     except OSError as exc:
@@ -315,7 +316,7 @@ def _linking_rows(odometry: Odometry, by_source: dict[int, int], by_destination:
 
 
 def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
-                   where: str, *, partial: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+                   where: str, *, unlinked: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """Chain odometry rows into the poses of consecutive scans, in radarmap's frame.
 
     The pose of a row refers to its ``source_timestamp`` (mid-scan). Scan 0 is placed at the
@@ -332,9 +333,10 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
         The scans' file timestamps, in order.
     where : str
         The odometry file, for messages.
-    partial : bool
-        Where two scans are not linked, return the keys of the scans before them (the later
-        scans then lie outside the keys) instead of raising.
+    unlinked : list of int or None
+        None: two scans not linked are an error. A list: a scan not linked to the last scan
+        linked before it (a file the odometry does not know, or every scan after a gap in it)
+        gets no key and its index is appended; the chain goes on from the last scan linked.
 
     Returns
     -------
@@ -342,12 +344,13 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     key_poses : ndarray, shape (m, 3)
         ``[x_m, y_m, yaw_rad]`` relative to scan 0's reference pose.
     first_scan_key : int
-        Index of scan 0's key (1 when a key before it was added, else 0).
+        Index of scan 0's key (1 when a key before it was added, else 0); the linked scans'
+        keys follow it in order.
 
     Raises
     ------
     DataError
-        If two consecutive scans are not linked by rows (and not ``partial``).
+        If two consecutive scans are not linked by rows (and ``unlinked`` is None).
     """
     _check_duplicates(odometry, where)
     by_source = {int(s): i for i, s in enumerate(odometry.source_radar_us)}
@@ -356,13 +359,14 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
 
     times, poses = [], [np.zeros(3)]
     last_linked = scan_stamps_us[0]
-    for previous, stamp in zip(scan_stamps_us, scan_stamps_us[1:]):
-        rows = _linking_rows(odometry, by_source, by_destination, previous, stamp)
+    for index, stamp in enumerate(scan_stamps_us[1:], start=1):
+        rows = _linking_rows(odometry, by_source, by_destination, last_linked, stamp)
         if rows is None:
-            if partial:
-                break
-            raise DataError(f"{where}: no row links scan {previous} to scan {stamp} (expected a row with "
-                            f"source_radar_timestamp {stamp} and destination_radar_timestamp {previous}, or a "
+            if unlinked is not None:
+                unlinked.append(index)
+                continue
+            raise DataError(f"{where}: no row links scan {last_linked} to scan {stamp} (expected a row with "
+                            f"source_radar_timestamp {stamp} and destination_radar_timestamp {last_linked}, or a "
                             f"chain of rows through at most {MAX_MISSING_SCANS} scans between them); the odometry "
                             "does not cover this log")
         if not times:
@@ -375,15 +379,21 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
         poses.append(compose(poses[-1], step))
         last_linked = stamp
     first = by_source.get(scan_stamps_us[0])
+    after = by_destination.get(last_linked)
     if not times:
-        # a single scan: it defines the map frame, whatever the odometry holds
-        times.append(int(odometry.source_us[first]) if first is not None else int(scan_stamps_us[0]))
+        # a single scan linked: it defines the map frame, whatever the odometry holds; its key at
+        # its own mid-scan time, as the rows into and out of it give it
+        if first is not None:
+            times.append(int(odometry.source_us[first]))
+        elif after is not None:
+            times.append(int(odometry.destination_us[after]))
+        else:
+            times.append(int(scan_stamps_us[0]))
     first_scan_key = 0
     if first is not None:
         times.insert(0, int(odometry.destination_us[first]))
         poses.insert(0, compose(poses[0], inverse(relative[first])))
         first_scan_key = 1
-    after = by_destination.get(last_linked)
     if after is not None:
         times.append(int(odometry.source_us[after]))
         poses.append(compose(poses[-1], relative[after]))

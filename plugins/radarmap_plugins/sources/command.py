@@ -15,6 +15,7 @@ from radarmap.formats.oxford import write_log
 from radarmap.mapio import write_truth_npz
 from radarmap.trajectory import TrajectoryRecorder, reference_pose, write_tum
 
+from .oxford import MAX_SCAN_SPAN_US
 from .scenes import SCENES
 from .simulator import SimulatorSource
 
@@ -74,6 +75,14 @@ def simulate_command(args: argparse.Namespace) -> int:
         section[key] = value
     context = radarmap.BuildContext(grid=radarmap.GridSpec(), rng=radarmap.component_rng(args.seed, "source"))
     source = radarmap.create("source", section, context=context)
+    # what the oxford source reads back: file names of UNIX microseconds, revolutions of at most 1 s
+    if source.params.start_time_us < 0:
+        raise ConfigError(f"--set start_time_us: the log's files are named by UNIX time in microseconds; "
+                          f"expected >= 0, got {source.params.start_time_us}")
+    if 1e6 / source.params.scan_rate_hz > MAX_SCAN_SPAN_US:
+        raise ConfigError(f"--set scan_rate_hz: the oxford source reads revolutions of at most "
+                          f"{MAX_SCAN_SPAN_US / 1e6:g} s; expected >= {1e6 / MAX_SCAN_SPAN_US:g} Hz, got "
+                          f"{source.params.scan_rate_hz:g}")
     try:
         truth_grid = source.truth_grid(args.truth_resolution)
     except ValueError as exc:

@@ -135,26 +135,35 @@ class OxfordSource(ScanSource):
         # skipping bad scans may need scans beyond max_scans to reach it
         files = self._files if p.on_bad_scan == "skip" else self._files[: self.expected_scans]
         stamps = [int(f.stem) for f in files]
+        # skipping: scans the odometry does not link to the scans before them are each a bad
+        # scan of their own (a file it does not know, every scan after a gap in it)
+        unlinked: list[int] | None = [] if p.on_bad_scan == "skip" else None
         if p.poses == "odometry":
-            # skipping: scans the odometry does not reach are each a bad scan of their own
             key_times, key_poses, first_key = oxford.scan_keyframes(
-                oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path),
-                partial=p.on_bad_scan == "skip")
+                oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path), unlinked=unlinked)
         else:
             key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
+        linked = np.ones(len(stamps), dtype=bool)
+        linked[unlinked or []] = False
+        key_of = (np.where(linked, first_key + np.cumsum(linked) - 1, -1) if p.poses == "odometry"
+                  else np.zeros(len(stamps), dtype=np.int64))        # identity: every scan at the one key
         # poses may be extrapolated by up to one scan interval beyond the odometry's ends
         margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
-        # the map frame is scan 0's, whether or not scan 0 reads
-        anchor = inverse(_scan_pose(key_times, key_poses, first_key, 0, stamps[0], p.motion_compensation))
-        keys = _Keyframes(key_times, key_poses, first_key, margin, anchor)
+        # the map frame is scan 0's sensor at its first azimuth, whether or not scan 0 reads
+        anchor = inverse(interpolate_poses(np.array([stamps[0]]), key_times, key_poses)[0])
+        keys = _Keyframes(key_times, key_poses, key_of, margin, anchor)
         for index, (path, stamp) in enumerate(zip(files, stamps)):
             yield functools.partial(self._read_scan, index, path, stamp, keys)
 
     def _read_scan(self, index: int, path: Path, stamp: int, keys: _Keyframes) -> Scan:
         p = self.params
         key_times, key_poses, margin = keys.times_us, keys.poses, keys.margin_us
-        image = oxford.decode_polar_png(path, encoder_size=p.encoder_size)
         label = str(path)
+        if keys.key_of[index] < 0:
+            raise DataError(f"{label}: the odometry ({self._odometry_path}) links it to no scan before it (no row with "
+                            f"source_radar_timestamp {stamp} chains to the last scan it links); the odometry does "
+                            "not cover this scan")
+        image = oxford.decode_polar_png(path, encoder_size=p.encoder_size)
         if keys.n_bins is not None and image.counts.shape[1] != keys.n_bins:
             raise DataError(f"{label}: has {image.counts.shape[1]} range bins, expected {keys.n_bins} "
                             "like the scans before it")
@@ -177,7 +186,9 @@ class OxfordSource(ScanSource):
                             f"odometry's poses ({key_times[0]} to {key_times[-1]} µs) by more than one scan; "
                             "the odometry does not cover this scan")
         azimuth_poses = interpolate_poses(times, key_times, key_poses) if p.motion_compensation else None
-        scan_pose = _scan_pose(key_times, key_poses, keys.first, index, stamp, p.motion_compensation)
+        # compensated, its pose at its file stamp (the first azimuth); else its own key (mid-scan)
+        scan_pose = (interpolate_poses(np.array([stamp]), key_times, key_poses)[0] if p.motion_compensation
+                     else key_poses[keys.key_of[index]])
         scan = Scan(
             power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
             azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
@@ -196,20 +207,11 @@ class OxfordSource(ScanSource):
 @dataclass
 class _Keyframes:
     """The poses of a log's scans, the map frame (scan 0's) and what its first good scan fixed
-    (the bins)."""
+    (the bins). ``key_of[i]`` is scan ``i``'s key, -1 for a scan the odometry does not link."""
 
     times_us: np.ndarray
     poses: np.ndarray
-    first: int
+    key_of: np.ndarray
     margin_us: int
     anchor: np.ndarray
     n_bins: int | None = None
-
-
-def _scan_pose(key_times_us: np.ndarray, key_poses: np.ndarray, first_key: int, index: int, stamp_us: int,
-               compensated: bool) -> np.ndarray:
-    """Scan ``index``'s pose (x, y, yaw) in the odometry's frame: interpolated at its file stamp
-    (motion compensation), or its own key."""
-    if compensated:
-        return interpolate_poses(np.array([stamp_us]), key_times_us, key_poses)[0]
-    return key_poses[min(first_key + index, len(key_poses) - 1)]
