@@ -344,3 +344,19 @@ def test_simulate_refuses_a_log_the_oxford_source_would_refuse(tmp_path, capsys,
 
     assert main(["simulate", "--out", str(tmp_path / "log"), "--set", "n_scans=2", "--set", setting]) == 1
     assert message in capsys.readouterr().err and not (tmp_path / "log").exists()
+
+
+def test_rows_flagged_invalid_are_not_checked_whatever_their_metadata(simulated_log):
+    """A dropped azimuth flagged invalid (byte 10 not 255) with its metadata zeroed, the first row
+    and one in the middle: the scan reads without them. Before, their zero timestamps and encoder
+    counts failed the scan ("azimuth timestamps decrease"), where the rosbag reader ignored them."""
+    _, path = simulated_log
+    first = sorted((path / "radar").glob("*.png"))[0]
+    image = oxford.decode_polar_png(first)
+    times, encoder, valid = image.timestamps_us.copy(), image.encoder.copy(), image.valid.copy()
+    for row in (0, 10):
+        times[row], encoder[row], valid[row] = 0, 0, False
+    oxford.encode_polar_png(first, times, encoder, image.counts, valid)
+    scan = next(iter(radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4})))
+    assert scan.n_azimuths == len(valid) - 2
+    np.testing.assert_array_equal(scan.azimuth_timestamps_us, image.timestamps_us[valid])

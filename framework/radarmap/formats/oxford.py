@@ -108,7 +108,7 @@ def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarIm
     ------
     DataError
         If the file is missing, not a decodable 8-bit grayscale PNG, too narrow to hold the
-        metadata columns, or its timestamps or encoder counts are inconsistent.
+        metadata columns, or its valid rows' timestamps or encoder counts are inconsistent.
     """
     pixels = read_grayscale_png(path)
     if pixels.ndim != 2 or pixels.shape[1] <= METADATA_COLUMNS:
@@ -118,19 +118,21 @@ def decode_polar_png(path: Path, *, encoder_size: int = ENCODER_SIZE) -> PolarIm
     timestamps = meta[:, 0:8].copy().view("<i8").ravel().astype(np.int64)
     encoder = meta[:, 8:10].copy().view("<u2").ravel().astype(np.int64)
     valid = meta[:, 10] == VALID
-    if np.any(np.diff(timestamps) < 0):
-        row = int(np.flatnonzero(np.diff(timestamps) < 0)[0]) + 1
-        raise DataError(f"{path}: azimuth timestamps decrease at row {row}; expected rising per-azimuth "
-                        "UNIX microseconds in bytes 0-7 (is this an Oxford polar scan?)")
-    if np.any(encoder >= encoder_size):
-        row = int(np.flatnonzero(encoder >= encoder_size)[0])
-        raise DataError(f"{path}: encoder count {encoder[row]} at row {row} is not below the encoder "
+    # the rows flagged invalid (a dropped azimuth) are never read: their metadata may be anything
+    rows = np.flatnonzero(valid)
+    decreasing = np.flatnonzero(np.diff(timestamps[rows]) < 0)
+    if decreasing.size:
+        raise DataError(f"{path}: azimuth timestamps decrease at row {rows[decreasing[0] + 1]}; expected rising "
+                        "per-azimuth UNIX microseconds in bytes 0-7 (is this an Oxford polar scan?)")
+    beyond = rows[encoder[rows] >= encoder_size]
+    if beyond.size:
+        raise DataError(f"{path}: encoder count {encoder[beyond[0]]} at row {beyond[0]} is not below the encoder "
                         f"size {encoder_size}")
-    values, first, counts = np.unique(encoder, return_index=True, return_counts=True)
+    values, counts = np.unique(encoder[rows], return_counts=True)
     if np.any(counts > 1):
         value = int(values[counts > 1][0])
-        rows = np.flatnonzero(encoder == value)[:2].tolist()
-        raise DataError(f"{path}: encoder count {value} appears at rows {rows[0]} and {rows[1]}; expected one "
+        twice = rows[encoder[rows] == value][:2].tolist()
+        raise DataError(f"{path}: encoder count {value} appears at rows {twice[0]} and {twice[1]}; expected one "
                         "azimuth per encoder position within a revolution")
     return PolarImage(timestamps, encoder, valid, pixels[:, METADATA_COLUMNS:])
 

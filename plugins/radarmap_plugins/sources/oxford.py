@@ -169,12 +169,12 @@ class OxfordSource(ScanSource):
                             "like the scans before it")
         if not image.valid.any():
             raise DataError(f"{label}: no azimuth has the valid flag (byte 10 = 255)")
-        if abs(int(image.timestamps_us[0]) - stamp) > MAX_STAMP_OFFSET_US:
-            raise DataError(f"{label}: its first azimuth is stamped {image.timestamps_us[0]}, "
-                            f"{(int(image.timestamps_us[0]) - stamp) / 1e6:+.3f} s from the file name; "
-                            "expected the file name to be the first azimuth's UNIX time in microseconds")
         keep = image.valid
         times = image.timestamps_us[keep]
+        if abs(int(times[0]) - stamp) > MAX_STAMP_OFFSET_US:
+            raise DataError(f"{label}: its first azimuth is stamped {times[0]}, {(int(times[0]) - stamp) / 1e6:+.3f} s "
+                            "from the file name; expected the file name to be the first azimuth's UNIX time in "
+                            "microseconds")
         span = int(times[-1]) - int(times[0])
         if span > MAX_SCAN_SPAN_US:
             late = int(np.argmax(times - times[0] > MAX_SCAN_SPAN_US))         # of the valid rows
