@@ -656,3 +656,48 @@ def test_the_moment_variance_never_exceeds_what_a_probability_of_its_mean_can_ha
     mean, variance = run(make("moment", n_cells=1), steps)
     assert mean[0] == pytest.approx(exact_posterior(steps), rel=1e-12)
     assert 0.0 <= variance[0] <= mean[0] * (1.0 - mean[0])
+
+
+@pytest.mark.parametrize("kind, params", [("particle", {"n_particles": 8}),
+                                          ("particle", {"n_particles": 8, "mixing": "full"}),
+                                          ("particle", {"n_particles": 8, "storage": "float32"}),
+                                          ("evidential", {})], ids=["paired", "full", "float32", "evidential"])
+def test_a_cell_made_certain_is_still_brought_back_by_the_opposite_evidence(kind, params):
+    """Strong detections (theta_d 0.9, theta_fa 1e-6) multiply the odds by 9e5 each: after about
+    55 the particles' stored 1 - p, and the evidential filter's m(Theta), underflowed to 0, p = 1
+    exactly, and nothing moved the cell again (the same from misses the other way). Now the
+    smallest normal number floors them. Exact Bayes: 1.8e-63 after 60 detections and 420 misses,
+    and 1 after 330 misses and 60 detections; measured now, 4.5e-113 and 1 (the floor acts as a
+    bound of the log-odds at 708); before, 1 and 0."""
+    detections = [(True, 0.9, 0.0, 1e-6, 0.0)] * 60
+    misses = [(False, 0.9, 0.0, 1e-6, 0.0)]
+    filt = make(kind, n_cells=4, **params)
+    run(filt, detections + misses * 420)
+    assert np.all(filt.map().mean < 1e-30)
+    filt = make(kind, n_cells=4, **params)
+    run(filt, misses * 330 + detections)
+    assert np.all(filt.map().mean > 0.99)
+
+
+def test_a_theta_fa_spread_beyond_a_betas_is_drawn_from_the_widest_beta_of_its_mean():
+    """theta_fa 0.01 with a std of 0.2, beyond the largest a Beta of mean 0.01 has (0.0995): the
+    Beta's two shapes were both floored, a Beta(1e-9, 1e-9) of mean 0.5 whatever the mean, and
+    one detection gave the particle filter 0.617 where exact Bayes with the mean gives 0.9877.
+    Now the widest Beta of the mean (0.999 of that std): measured 0.9887 paired and full, over
+    4000 cells of 16 particles (standard errors 0.0004 and 0.0006; 16 particles' weighted mean
+    is a ratio estimate, off by about 0.001); the bound, 0.005, is far from the 0.37 before."""
+    step = (True, 0.8, 0.0, 0.01, 0.2)
+    exact = exact_posterior([step])
+    for params in ({"n_particles": 16}, {"n_particles": 16, "mixing": "full"}):
+        filt = make("particle", n_cells=4000, **params)
+        run(filt, [step])
+        assert filt.map().mean.mean() == pytest.approx(exact, abs=0.005), params
+
+
+def test_certain_likelihoods_give_a_finite_log_odds_without_clamps():
+    """theta_d 1 and theta_fa 0 are allowed: a detection then a miss added +inf and -inf, and the
+    unclamped log-odds map was NaN. Each logarithm is now at least log(1e-300)."""
+    filt = make("binary_bayes", n_cells=4, clamp_min=None, clamp_max=None)
+    run(filt, [(True, 1.0, 0.0, 0.0, 0.0), (False, 1.0, 0.0, 0.0, 0.0)])
+    mean = filt.map().mean
+    assert np.all(np.isfinite(mean)) and np.all((mean >= 0) & (mean <= 1))

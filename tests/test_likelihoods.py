@@ -307,3 +307,36 @@ def test_spread_peaks_keeps_the_strongest_detection_of_each_neighbourhood_by_bru
     plain = radarmap.create("likelihood", {"type": "swerling1"}).estimate(power, detections, detector)
     expected = np.broadcast_to(plain.informative, power.shape) & ~non_peaks(power, detections.mask, 1, 1)
     np.testing.assert_array_equal(np.broadcast_to(lik.informative, power.shape), expected)
+
+
+def test_an_infinite_snr_estimate_gives_no_nan_spread():
+    """A noise estimate so small that power over it overflows (1e300 over 1e-10): the direct
+    formula's spread was |slope| (1 + S) = 0 x inf = NaN there, and a learned prior SNR from such
+    detections inf dB (NaN spreads on every missed bin), which made the particle filter's cells
+    NaN. Now 0 spread at an infinite SNR, a learned prior at most 300 dB, and a NaN or negative
+    spread refused by Likelihoods."""
+    power = np.full((4, 200), 1e-10)
+    power[:, 100] = 1e300
+    detector = radarmap.create("detector", {"type": "ca", "pfa": 1e-3, "noise_floor": None})
+    detections = detector.detect(power)
+    assert detections.mask[:, 100].all()
+    for mode in ({}, {"non_detection": "snr_prior"}):
+        estimator = radarmap.create("likelihood", {"type": "swerling1", "pd_curve": "direct", **mode})
+        likelihoods = estimator.estimate(power, detections, detector)
+        assert np.isfinite(likelihoods.theta_d_std).all() and (likelihoods.theta_d_std >= 0).all()
+    assert np.isfinite(estimator.prior_snr_used).all() and max(estimator.prior_snr_used) <= 300.0
+    with pytest.raises(ValueError, match="theta_d_std must be finite and >= 0"):
+        dataclasses.replace(likelihoods, theta_d_std=np.full(power.shape, np.nan))
+
+
+def test_a_zero_noise_estimate_puts_no_detection_in_the_strong_returns_shadow():
+    """pfa_contexts' shadow follows the estimator's rule: an SNR of 0 where the noise estimate is
+    0 (clipped data without a noise floor), where power / 0 made every detection strong."""
+    from radarmap_plugins.likelihoods.context_kernels import context_codes
+
+    power = np.zeros((2, 50))
+    power[:, 10] = 5.0
+    noise = np.zeros((2, 50))
+    mask = power > 0
+    codes = context_codes(power, noise, mask, 2, 10.0)
+    assert (codes[:, 3:] == codes[0, 3]).all()             # no shadow begins after bin 10

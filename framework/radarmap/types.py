@@ -268,6 +268,10 @@ class Likelihoods:
             # min and max carry a NaN through: a NaN fails too
             if value.size and not (np.min(value) >= 0.0 and np.max(value) <= 1.0):
                 raise ValueError(f"Likelihoods.{name} must lie in [0, 1] (no NaN)")
+        for name in ("theta_d_std", "theta_fa_std"):
+            value = np.asarray(getattr(self, name))
+            if value.size and not (np.min(value) >= 0.0 and np.max(value) < np.inf):
+                raise ValueError(f"Likelihoods.{name} must be finite and >= 0 (no NaN)")
         try:
             np.broadcast_shapes(*(np.shape(getattr(self, n)) for n in
                                   ("theta_d", "theta_d_std", "theta_fa", "theta_fa_std", "informative")))

@@ -13,8 +13,10 @@ def context_of_bins_reference(power: np.ndarray, noise: np.ndarray, mask: np.nda
     """``radarmap_plugins.likelihoods.contexts.context_of_bins`` in whole-array numpy."""
     n_az, n_bins = power.shape
     rows, bins = np.nonzero(mask)
-    snr = power[rows, bins] / np.broadcast_to(noise, power.shape)[rows, bins] - 1.0
-    strong = snr >= strong_snr
+    mu = np.broadcast_to(noise, power.shape)[rows, bins]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = power[rows, bins] / mu - 1.0
+    strong = (mu > 0) & (snr >= strong_snr)            # an SNR of 0 where the noise estimate is 0
     first = np.full(n_az, n_bins)
     np.minimum.at(first, rows[strong], bins[strong])
     codes = np.where(np.arange(n_bins) > first[:, None], SHADOW, CLEAR).astype(np.int8)

@@ -129,9 +129,10 @@ def beta_draws_without_squeeze(key, index, n, a, b):
 
 
 @numba.njit(cache=True)
-def bayes_with_branches(x, l1, l0):
+def bayes_with_branches(x, l1, l0, tiny):
     """The kernels' Bayes step of one stored particle as it was written before it became
-    selects: the stored posterior and gamma (the particle and 0 where gamma is 0)."""
+    selects: the stored posterior (its min(p, 1 - p) at least ``tiny``, the storage type's
+    smallest normal number) and gamma (the particle and 0 where gamma is 0)."""
     if math.copysign(1.0, x) < 0.0:
         p, q = 1.0 + x, -x
     else:
@@ -141,7 +142,7 @@ def bayes_with_branches(x, l1, l0):
     if gamma <= 0.0:
         return x, 0.0
     p, q = a / gamma, b / gamma
-    return (p if p <= q else -q), gamma
+    return (max(p, tiny) if p <= q else -max(q, tiny)), gamma
 
 
 @numba.njit(cache=True)
@@ -167,7 +168,9 @@ def full_update_one_pair_at_a_time(particles, weights, rows, detected, theta_d, 
         for i in range(n):
             for j in range(n_samples):
                 k = i * n_samples + j
-                candidates[k], gamma = bayes_with_branches(particles[r, i], l1s[j], l0s[j])
+                candidates[k], gamma = bayes_with_branches(particles[r, i], l1s[j], l0s[j],
+                                                           1.1754943508222875e-38 if particles.itemsize == 4
+                                                           else 2.2250738585072014e-308)
                 running += weights[r, i] * gamma / n_samples
                 cumulative[k] = running
         if running <= 0.0:
@@ -196,7 +199,9 @@ def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d
         for i in range(n):
             td, state = pk._truncated_normal(theta_d[c], theta_d_std[c], low, span, state)
             tf, state = pk._beta(theta_fa[c], theta_fa_std[c], shapes, state)
-            p_new[i], gamma = bayes_with_branches(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf)
+            p_new[i], gamma = bayes_with_branches(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf,
+                                                  1.1754943508222875e-38 if particles.itemsize == 4
+                                                  else 2.2250738585072014e-308)
             w_new[i] = weights[r, i] * gamma
             total += w_new[i]
             square += w_new[i] * w_new[i]

@@ -10,12 +10,12 @@ from scipy.special import expit, logit
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, ParameterError, check_range
 
-from .binary_bayes_kernels import add_log_likelihood_ratios
+from .binary_bayes_kernels import LOG_FLOOR, add_log_likelihood_ratios
 
 
 def log_likelihood_ratio(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np.ndarray) -> np.ndarray:
     """Log-odds increment of a decision: ``log(theta_d / theta_fa)`` on D, else
-    ``log((1 - theta_d) / (1 - theta_fa))``.
+    ``log((1 - theta_d) / (1 - theta_fa))``, each logarithm at least :data:`LOG_FLOOR`.
 
     Parameters
     ----------
@@ -29,8 +29,9 @@ def log_likelihood_ratio(detected: np.ndarray, theta_d: np.ndarray, theta_fa: np
     ndarray, shape (n,)
         Log-odds increments (natural log).
     """
-    hit = np.log(theta_d) - np.log(theta_fa)
-    miss = np.log1p(-theta_d) - np.log1p(-theta_fa)
+    with np.errstate(divide="ignore"):
+        hit = np.maximum(np.log(theta_d), LOG_FLOOR) - np.maximum(np.log(theta_fa), LOG_FLOOR)
+        miss = np.maximum(np.log1p(-theta_d), LOG_FLOOR) - np.maximum(np.log1p(-theta_fa), LOG_FLOOR)
     return np.where(detected, hit, miss)
 
 

@@ -12,11 +12,16 @@ import numpy as np
 from .moment_kernels import CHUNK, MEMO_SLOTS, memo_slot
 
 
+#: The least logarithm of a likelihood taken (of 1e-300): a theta_d of 1 with a theta_fa of 0
+#: gives a finite log-odds step, where -inf and +inf in turn made a cell's log-odds NaN.
+LOG_FLOOR = math.log(1e-300)
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _ratio(theta_d, theta_fa, hit):
     if hit:
-        return math.log(theta_d) - math.log(theta_fa)
-    return math.log1p(-theta_d) - math.log1p(-theta_fa)
+        return max(math.log(theta_d), LOG_FLOOR) - max(math.log(theta_fa), LOG_FLOOR)
+    return max(math.log1p(-theta_d), LOG_FLOOR) - max(math.log1p(-theta_fa), LOG_FLOOR)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)

@@ -73,6 +73,10 @@ def dempster(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]):
     return m_o, m_e, m_t, conflict
 
 
+#: The least m(Theta) a cell keeps: the smallest normal float64.
+IGNORANCE_FLOOR = float(np.finfo(np.float64).tiny)
+
+
 class EvidentialFilter:
     """Per cell the masses of occupied, empty and ignorance, from total ignorance.
 
@@ -113,7 +117,9 @@ class EvidentialFilter:
         c = m.cells
         sensor = sensor_masses(m.detected, np.broadcast_to(m.theta_d, c.shape), np.broadcast_to(m.theta_fa, c.shape))
         o, e, t, conflict = dempster((s.m_occupied[c], s.m_empty[c], s.m_ignorance[c]), sensor)
-        s.m_occupied[c], s.m_empty[c], s.m_ignorance[c] = o, e, t
+        # m(Theta) is the way the opposite evidence comes in: at 0 (underflowed, after about 55
+        # strong detections) m(O) = 1 could never change again; the smallest normal keeps it open
+        s.m_occupied[c], s.m_empty[c], s.m_ignorance[c] = o, e, np.maximum(t, IGNORANCE_FLOOR)
         s.log_kept[c] += np.log1p(-np.minimum(conflict, 1.0 - 1e-15))
         s.observations[c] += 1
 

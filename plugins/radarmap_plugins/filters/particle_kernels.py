@@ -65,6 +65,8 @@ def _normal_cdf(x):
 
 
 _REJECT_ABOVE = 0.25  # mass of [0, 1] from which rejection of normal draws beats inversion
+#: A theta_fa std beyond a Beta's largest, sqrt(m (1 - m)), is drawn at this share of it.
+BETA_WIDEST = 0.999
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -118,6 +120,10 @@ def _beta_shapes(mean, std):
     if std * std <= 0.0:
         return gamma_constants(math.nan), gamma_constants(math.nan)
     common = mean * (1.0 - mean) / (std * std) - 1.0
+    if common <= 0.0:
+        # a std at or beyond what a Beta of this mean allows, sqrt(m (1 - m)): the widest Beta
+        # of the mean (BETA_WIDEST of it), where both shapes floored made every mean 0.5
+        common = 1.0 / (BETA_WIDEST * BETA_WIDEST) - 1.0
     return gamma_constants(max(mean * common, 1e-9)), gamma_constants(max((1.0 - mean) * common, 1e-9))
 
 
@@ -132,12 +138,25 @@ def _beta(mean, std, shapes, state):
     return (mean if math.isnan(draw) else draw), state
 
 
+#: The least a stored particle's min(p, 1 - p) may be, per storage type: the smallest normal
+#: number. Below it 1 - p underflows to 0 after about 55 strong detections, p = 1 exactly, and
+#: no number of misses could bring the cell back (the module docstring's promise).
+FLOOR_FLOAT64 = float(np.finfo(np.float64).tiny)
+FLOOR_FLOAT32 = float(np.finfo(np.float32).tiny)
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
-def _bayes(x, l1, l0):
-    """One particle through the Bayes step: the stored posterior and ``gamma`` (the particle
-    itself and 0 where gamma is 0). Written as selects, without a branch, so that a loop of
-    them runs on vector instructions (their divisions too, under numpy's error model: a
-    quotient by a gamma of 0 is computed and not used)."""
+def _floor_of(particles):
+    """The floor of :data:`FLOOR_FLOAT64` or :data:`FLOOR_FLOAT32` for the particles' storage."""
+    return FLOOR_FLOAT32 if particles.itemsize == 4 else FLOOR_FLOAT64
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bayes(x, l1, l0, floor):
+    """One particle through the Bayes step: the stored posterior (its min(p, 1 - p) at least
+    ``floor``) and ``gamma`` (the particle itself and 0 where gamma is 0). Written as selects,
+    without a branch, so that a loop of them runs on vector instructions (their divisions too,
+    under numpy's error model: a quotient by a gamma of 0 is computed and not used)."""
     flipped = math.copysign(1.0, x) < 0.0
     p = 1.0 + x if flipped else x
     q = -x if flipped else 1.0 - x
@@ -145,7 +164,8 @@ def _bayes(x, l1, l0):
     gamma = a + b
     a, b = a / gamma, b / gamma
     empty = gamma <= 0.0
-    return (x if empty else (a if a <= b else -b)), (0.0 if empty else gamma)
+    smaller = max(min(a, b), floor)
+    return (x if empty else (smaller if a <= b else -smaller)), (0.0 if empty else gamma)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -167,11 +187,11 @@ _CHUNK = 256  # cells per parallel task, each task with its own scratch arrays
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _bayes_rows(x, w, td, tf, hit, p_new, w_new):
+def _bayes_rows(x, w, td, tf, hit, p_new, w_new, floor):
     """:func:`_bayes` of every particle ``x[i]`` with its draws ``td[i]`` and ``tf[i]``, and its
     new weight ``w[i] gamma``: a loop without a branch or a draw, on vector instructions."""
     for i in range(x.size):
-        p_new[i], gamma = _bayes(x[i], td[i] if hit else 1.0 - td[i], tf[i] if hit else 1.0 - tf[i])
+        p_new[i], gamma = _bayes(x[i], td[i] if hit else 1.0 - td[i], tf[i] if hit else 1.0 - tf[i], floor)
         w_new[i] = w[i] * gamma
 
 
@@ -190,7 +210,7 @@ def _paired_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, r
         for i in range(n_particles):
             td_draws[i], state = _truncated_normal(td_mean, td_std, low, span, state)
             tf_draws[i], state = _beta(tf_mean, tf_std, shapes, state)
-    _bayes_rows(particles[r], weights[r], td_draws, tf_draws, hit, p_new, w_new)
+    _bayes_rows(particles[r], weights[r], td_draws, tf_draws, hit, p_new, w_new, _floor_of(particles))
     total = 0.0
     square = 0.0
     for i in range(n_particles):
@@ -273,10 +293,11 @@ def _full_cell(particles, weights, r, hit, td_mean, td_std, tf_mean, tf_std, sta
         l0s[j] = tf if hit else 1.0 - tf
     # every pair through the Bayes step first (vector instructions), its gamma held in
     # ``cumulative``, then the running sum in the pairs' order
+    floor = _floor_of(particles)
     for i in range(n_particles):
         x = particles[r, i]
         for j in range(n_samples):
-            candidates[i * n_samples + j], cumulative[i * n_samples + j] = _bayes(x, l1s[j], l0s[j])
+            candidates[i * n_samples + j], cumulative[i * n_samples + j] = _bayes(x, l1s[j], l0s[j], floor)
     running = 0.0
     for i in range(n_particles):
         w = weights[r, i]
@@ -393,6 +414,7 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
     td = np.where(theta_d_std > 0, td, np.clip(theta_d, 0.0, 1.0))
     spread = np.where(theta_fa_std > 0, theta_fa_std, 1.0)
     common = theta_fa * (1.0 - theta_fa) / spread**2 - 1.0
+    common = np.where(common > 0, common, 1.0 / BETA_WIDEST**2 - 1.0)
     a, b = np.maximum(theta_fa * common, 1e-9), np.maximum((1.0 - theta_fa) * common, 1e-9)
     tf = np.where((theta_fa_std > 0) & (theta_fa * (1.0 - theta_fa) > 0), stats.beta.rvs(a, b, size=shape,
                                                                                          random_state=rng), theta_fa)

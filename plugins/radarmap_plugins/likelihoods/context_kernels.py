@@ -34,7 +34,8 @@ def context_codes(power, noise, mask, near_bins, strong_snr):
     for a in numba.prange(n_az):
         first = n_bins
         for b in range(n_bins):
-            if mask[a, b] and power[a, b] / noise[a, b] - 1.0 >= strong_snr:
+            # an SNR of 0 where the noise estimate is 0, as the estimator takes it (snr_estimate)
+            if mask[a, b] and noise[a, b] > 0.0 and power[a, b] / noise[a, b] - 1.0 >= strong_snr:
                 first = b
                 break
         for b in range(n_bins):

@@ -296,7 +296,9 @@ class Swerling1Likelihood:
             return Likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, informative)
         snr = snr_estimate(power, detections.noise_estimate)
         theta_d, slope = pd_and_slope(detector, snr, detections)
-        theta_d_std = np.abs(slope) * snr_std(snr, relative)
+        # an infinite SNR (power over a noise estimate that underflowed): Pd 1, flat, no spread
+        with np.errstate(invalid="ignore"):
+            theta_d_std = np.where(snr < np.inf, np.abs(slope) * snr_std(snr, relative), 0.0)
         informative = np.broadcast_to(tested, snr.shape)
         if prior is not None:
             missed = ~detections.mask & informative
@@ -325,7 +327,8 @@ class Swerling1Likelihood:
             detected = detections.mask & tested
             noise = np.broadcast_to(detections.noise_estimate, power.shape)
             detected_snr = snr_estimate(power[detected], noise[detected])
-            prior_db = (10.0 * math.log10(max(float(np.median(detected_snr)), 1e-3)) if detected_snr.size
+            # between -30 and +300 dB: an infinite SNR (an underflowed noise estimate) is no prior
+            prior_db = (10.0 * math.log10(min(max(float(np.median(detected_snr)), 1e-3), 1e30)) if detected_snr.size
                         else FALLBACK_PRIOR_SNR_DB)
         self.prior_snr_used.append(prior_db)
         table = None
