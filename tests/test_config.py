@@ -224,3 +224,46 @@ def test_yaml_merge_keys_and_non_finite_numbers(host):
     assert data["detector"] == {"type": "fixed", "pfa": 1e-4}
     assert message(with_("detector", pfa="nan"), host) == "detector.pfa: expected a number, got 'nan'"
     assert message(with_("detector", pfa=float("inf")), host) == "detector.pfa: expected a finite number, got inf"
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    (["detector={type: os, n_train: 10}", "detector.type=ca"], {"type": "ca", "n_train": 20}),
+    (["detector.pfa=1e-3", "detector=os"], {"type": "os", "pfa": 1e-3}),
+    (["detector.pfa=1e-3", "detector.type=os"], {"type": "os", "pfa": 1e-3}),
+    (["detector.n_train=12", "detector={type: so, pfa: 1e-2}"], {"type": "so", "pfa": 1e-2, "n_train": 12}),
+])
+def test_a_whole_slot_given_with_set_is_a_type_switch_like_its_type(overrides, expected):
+    """Before, a whole slot was applied among the parameters, after the type overrides: a later
+    detector.type was lost, and detector=os dropped a Pfa given before it (a sweep over
+    detector=ca,os and detector.pfa ran every configuration at the default Pfa, under ids that
+    said otherwise)."""
+    import radarmap
+
+    effective = radarmap.check("default", overrides=overrides)["detector"]
+    assert {k: effective[k] for k in expected} == expected
+
+
+def test_exporter_file_names_stay_in_the_output_folder_and_do_not_collide(tmp_path):
+    """A path in an exporter's file name wrote outside the output folder; one exporter's file
+    under another's name (or run.json's) replaced it without a word."""
+    import radarmap
+
+    for bad in ("../../escaped.npz", "sub/map.npz", "", ".."):
+        with pytest.raises(ConfigError, match=r"output.exporters\[0\].filename: must be a plain file name"):
+            radarmap.check("default", overrides=[f"output.exporters=[{{type: npz, filename: '{bad}'}}]"])
+    with pytest.raises(ConfigError, match=r"'npz' writes run.json, which the run writes too"):
+        radarmap.run("default", overrides=["source.n_scans=2", "output.exporters=[{type: npz, filename: run.json}]"],
+                     out=tmp_path / "a")
+    with pytest.raises(ConfigError, match=r"'nav2' writes map.yaml, which another exporter writes too"):
+        radarmap.run("default", overrides=["source.n_scans=2", "output.exporters=[{type: npz, filename: map.yaml}, nav2]"],
+                     out=tmp_path / "b")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_bounded_grid_beyond_the_memory_limit_is_a_config_error_before_any_scan(tmp_path, capsys):
+    """Exit status 3 promises a checkpoint to resume from; a grid whose layers do not fit when
+    the filter is made has none (before: exit 3, and --resume found no checkpoint)."""
+    from radarmap.cli import main
+
+    assert main(["run", "default", "--quiet", "--set", "grid.max_memory_gb=0.01", "--out", str(tmp_path / "o")]) == 1
+    assert "the grid does not fit before any scan" in capsys.readouterr().err

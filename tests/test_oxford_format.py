@@ -360,3 +360,15 @@ def test_rows_flagged_invalid_are_not_checked_whatever_their_metadata(simulated_
     scan = next(iter(radarmap.create("source", {"type": "oxford", "path": str(path), "resolution_m": 0.4})))
     assert scan.n_azimuths == len(valid) - 2
     np.testing.assert_array_equal(scan.azimuth_timestamps_us, image.timestamps_us[valid])
+
+
+def test_simulate_writes_the_log_config_of_the_scene_it_ran(tmp_path):
+    """--set scene=... (after the default --scene carpark) simulated that scene, but log.yaml
+    named the car park and mapped the log on its grid and pipeline."""
+    from radarmap.cli import main
+
+    assert main(["simulate", "--out", str(tmp_path / "log"), "--set", "n_scans=2", "--set", "scene=single_bearing"]) == 0
+    text = (tmp_path / "log" / "log.yaml").read_text()
+    assert "--scene single_bearing" in text
+    assert radarmap.read_config(tmp_path / "log" / "log.yaml").data["grid"] == \
+        radarmap.read_config("single_bearing").data["grid"]

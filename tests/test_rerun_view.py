@@ -201,8 +201,10 @@ def test_viewer_urls():
 
 @needs_rerun
 def test_radarmap_run_view_saves_the_recording_in_the_output_folder(tmp_path, capsys):
+    """--view wins over observers given with --set, wherever they are on the command line
+    (before, --set observers=[] after it dropped the recording without a word)."""
     argv = ["run", "--quiet", "--out", str(tmp_path), "--view", "drive.rrd",
-            *(item for override in [*SMALL, "source.n_scans=3"] for item in ("--set", override))]
+            *(item for override in [*SMALL, "source.n_scans=3", "observers=[]"] for item in ("--set", override))]
     assert main(argv) == 0, capsys.readouterr().err
     record = json.loads((tmp_path / "run.json").read_text())
     assert record["config"]["observers"][0]["save"] == "drive.rrd"

@@ -23,7 +23,7 @@ from pathlib import Path
 import yaml
 
 from .checkpoint import CHECKPOINT_FILE, read_checkpoint
-from .config import RawConfig, load_config, locate_config, packaged_configs
+from .config import RawConfig, apply_overrides, load_config, locate_config, packaged_configs
 from .errors import ConfigError, DataError, MemoryLimitError, MissingExtra, PluginError, RadarmapError
 from .files import check_writable_folder
 from .kinds import KINDS
@@ -154,13 +154,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         path = locate_config(args.config)
         config = load_config(path)
+    overrides = args.overrides
     if args.view is not None:
         if checkpoint is not None:
             raise ConfigError("--view: a resumed run keeps the observers saved in its checkpoint; "
                               "give --view to a new run")
-        config = with_view(config, view_observer(args.view))
+        # after the overrides: --set observers=... does not drop the view
+        config, overrides = with_view(apply_overrides(config, overrides), view_observer(args.view)), []
     resumed = None if checkpoint is None else f"after scan {checkpoint.scans_yielded} of the checkpoint in {args.resume}"
-    report = run(config, overrides=args.overrides, out=args.out if checkpoint is None else args.out or args.resume,
+    report = run(config, overrides=overrides, out=args.out if checkpoint is None else args.out or args.resume,
                  host=host, observers=[] if args.quiet else [_Console(path, resumed)],
                  checkpoint_every=args.checkpoint_every, resume=checkpoint)
     record = report.record

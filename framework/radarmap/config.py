@@ -168,13 +168,23 @@ def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
 
     Keys are dotted paths (``detector.pfa``); intermediate mappings are created as needed.
     Setting a component's ``type`` to another component resets that slot to the new
-    component's defaults before the other overrides apply.
+    component's defaults before the other overrides apply; so does a whole slot (``detector=os``
+    or ``detector={type: os, n_train: 10}``), applied before the ``type`` overrides. Within
+    each of the three groups (whole slots, types, the rest) the overrides apply in their order.
     """
     data = copy.deepcopy(config.data)
     parsed = [split_override(item) for item in overrides]
-    # a new component type starts from its own defaults: the old one's parameters are dropped
-    # (so type overrides are applied first, and parameters given with --set then apply to it)
-    for key, value in sorted(parsed, key=lambda kv: not kv[0].endswith(".type")):
+
+    def group(item: tuple[str, Any]) -> int:
+        parts = item[0].split(".")
+        if len(parts) == 1 and parts[0] in COMPONENT_SLOTS:
+            return 0
+        return 1 if len(parts) == 2 and parts[0] in COMPONENT_SLOTS and parts[1] == "type" else 2
+
+    # a new component starts from its own defaults: the old one's parameters are dropped (so the
+    # slots and types given are applied first, and parameters given with --set then apply to
+    # them: --set detector.pfa=1e-3 --set detector=os keeps the Pfa, as detector.type=os does)
+    for key, value in sorted(parsed, key=group):
         parts = key.split(".")
         if len(parts) == 2 and parts[0] in COMPONENT_SLOTS and parts[1] == "type":
             current = data.get(parts[0])

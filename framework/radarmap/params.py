@@ -8,6 +8,22 @@ from typing import Literal
 from .errors import ParameterError
 
 
+def check_file_name(field: str, value: str) -> None:
+    """Raise :class:`ParameterError` unless ``value`` is a plain file or folder name: not empty,
+    not ``.`` or ``..``, without a path separator (an output of an exporter stays in the
+    output folder).
+
+    Parameters
+    ----------
+    field : str
+        Name of the ``Params`` field, used in the message.
+    value : str
+    """
+    if (not isinstance(value, str) or value in ("", ".", "..") or "/" in value or "\\" in value
+            or "\0" in value):
+        raise ParameterError(field, f"must be a plain file name (no folder, not empty), got {value!r}")
+
+
 def check_range(
     field: str,
     value: float,

@@ -22,7 +22,7 @@ import numpy as np
 
 from .components import Closes, CountsScans, Describes, LearnsFromMap, Validates
 from .config import OutputParams, RawConfig, check_top_level
-from .errors import ConfigError, DataError, ParameterError, PluginError, RadarmapError
+from .errors import ConfigError, DataError, MemoryLimitError, ParameterError, PluginError, RadarmapError
 from .kinds import LISTS, SINGLE, Kind, component_rng
 from .plugin_manager import PluginHost
 from .predictive import WARM_UP_SCANS, PredictiveScore
@@ -489,7 +489,12 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
     for kind in SINGLE:
         section = data[kind.key] if kind.key in data or kind.default is None else kind.default
         entry, params = registries[kind.name].params(section, kind.key, base_dir=config.base_dir)
-        parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
+        try:
+            parts[kind.key] = construct(entry, params, kind.key, context_for(kind.key))
+        except MemoryLimitError as exc:
+            # a bounded grid's layers, made whole with the filter: no scan read, nothing to resume
+            raise ConfigError(f"{exc}: the grid does not fit before any scan (a larger grid.max_memory_gb, a "
+                              "coarser grid.resolution_m, or a growing grid with grid.size_m: null)") from None
         entries[kind.key] = entry
         effective[kind.key] = {"type": entry.name, **to_plain(params)}
 

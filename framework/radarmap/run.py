@@ -390,7 +390,14 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                     entry = assembly.components[f"exporter:{exporter.name}"]
                     raise PluginError(f"{entry.plugin}: exporter {exporter.name!r} failed: "
                                       f"{type(exc).__name__}: {exc}") from exc
-                outputs.extend(out / Path(p).name for p in written)
+                for path in written:
+                    name = Path(path).name
+                    if name in (RUN_FILE, TRAJECTORY_FILE) or out / name in outputs:
+                        # caught before anything moves: the staged files are dropped
+                        raise ConfigError(f"output.exporters: {exporter.name!r} writes {name}, which "
+                                          f"{'the run' if name in (RUN_FILE, TRAJECTORY_FILE) else 'another exporter'}"
+                                          " writes too; give it another file name")
+                    outputs.append(out / name)
             if len(pipeline.trajectory):
                 write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
                 outputs.append(out / TRAJECTORY_FILE)

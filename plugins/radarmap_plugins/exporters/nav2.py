@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 from PIL import Image
 
-from radarmap import BuildContext, OccupancyMap, ParameterError, check_range
+from radarmap import BuildContext, OccupancyMap, ParameterError, check_file_name, check_range
 from radarmap.files import atomic_write
 
 #: Trinary pixel values written by nav2's map_saver.
@@ -70,6 +70,7 @@ class Nav2Exporter:
         free_p: float = 0.25
 
         def __post_init__(self) -> None:
+            check_file_name("basename", self.basename)
             check_range("occupied_p", self.occupied_p, low=0.0, high=1.0)
             check_range("free_p", self.free_p, low=0.0, high=1.0)
             if self.free_p >= self.occupied_p:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
-from radarmap import BuildContext, OccupancyMap
+from radarmap import BuildContext, OccupancyMap, check_file_name
 from radarmap.mapio import write_map_npz
 
 
@@ -25,6 +25,9 @@ class NpzExporter:
         """
 
         filename: str = "map.npz"
+
+        def __post_init__(self) -> None:
+            check_file_name("filename", self.filename)
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
 
-from radarmap import BuildContext, OccupancyMap, check_range
+from radarmap import BuildContext, OccupancyMap, check_file_name, check_range
 from radarmap.files import atomic_write
 from radarmap.mapio import PNG_FORMAT_VERSION, PNG_METADATA_KEY
 
@@ -213,6 +213,7 @@ class PngExporter:
         mean_reduction: Literal["max", "mean"] = "max"
 
         def __post_init__(self) -> None:
+            check_file_name("prefix", self.prefix)
             check_range("max_pixels", self.max_pixels, low=100, high=10000)
 
     def __init__(self, params: Params, *, context: BuildContext) -> None:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
-from radarmap import BuildContext, OccupancyMap, check_range
+from radarmap import BuildContext, OccupancyMap, check_file_name, check_range
 from radarmap.mapio import NPZ_COMPRESSLEVEL, write_map_tiles
 
 
@@ -58,6 +58,7 @@ class TilesExporter:
         compresslevel: int = NPZ_COMPRESSLEVEL
 
         def __post_init__(self) -> None:
+            check_file_name("folder", self.folder)
             check_range("tile_cells", self.tile_cells, low=16, high=8192)
             check_range("compresslevel", self.compresslevel, low=0, high=9)
 

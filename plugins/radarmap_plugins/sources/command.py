@@ -109,10 +109,11 @@ def simulate_command(args: argparse.Namespace) -> int:
 def _log_config(args: argparse.Namespace, source: SimulatorSource) -> str:
     """A config that maps the written log like the scene's packaged config maps the simulation."""
     packaged = radarmap.packaged_configs()
-    base = radarmap.read_config(packaged.get(args.scene, packaged["default"])).data
+    scene = source.params.scene                # --scene, or a --set scene=... after it
+    base = radarmap.read_config(packaged.get(scene, packaged["default"])).data
     base["source"] = {"type": "oxford", "path": ".", "resolution_m": source.params.resolution_m,
                       "db_per_count": args.db_per_count, "truth": "truth.npz"}
     base["output"] = dict(base.get("output") or {}, dir="out")
-    header = (f"# Maps the log written by `radarmap simulate --scene {args.scene} --seed {args.seed}`;\n"
+    header = (f"# Maps the log written by `radarmap simulate --scene {scene} --seed {args.seed}`;\n"
               "# paths are relative to this file.\n")
     return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
