@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -267,3 +268,18 @@ def test_a_bounded_grid_beyond_the_memory_limit_is_a_config_error_before_any_sca
 
     assert main(["run", "default", "--quiet", "--set", "grid.max_memory_gb=0.01", "--out", str(tmp_path / "o")]) == 1
     assert "the grid does not fit before any scan" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("override, message", [
+    ("grid.size_m=[1e308, 1e308]", "grid.size_m: a grid of inf x inf cells is too large"),
+    ("grid.resolution_m=1e-320", "grid.size_m: a grid of inf x inf cells is too large"),
+    ("source={type: simulator, scene: town, speed_mps: 1e-300}", "source.speed_mps: drives scene 'town' once round"),
+    ("source.noise_power_db=1e308", "source.noise_power_db: must be in [-300, 300]"),
+])
+def test_numbers_whose_results_overflow_are_config_errors(override, message):
+    """Before, each passed or ended in an internal OverflowError (or, for the noise power, a
+    plugin error at the first scan)."""
+    import radarmap
+
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        radarmap.check("default", overrides=[override])

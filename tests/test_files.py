@@ -97,3 +97,9 @@ def test_every_file_of_a_run_reaches_the_disk_before_its_name_does(tmp_path, mon
         assert ("fsync", source) in events[:into_place[-1]], f"{name}: renamed before its data was flushed"
     last_move = max(i for i, e in enumerate(events) if e[0] == "replace" and os.path.dirname(e[2]) == str(out))
     assert ("fsync", os.path.realpath(out)) in events[last_move + 1:]
+
+
+def test_an_output_folder_name_longer_than_file_systems_take_is_refused_before_any_work(tmp_path):
+    """Before, check passed and the run ended in an internal error (OSError: file name too long)."""
+    with pytest.raises(DataError, match=r"has a name of 300 bytes; file systems take at most 255"):
+        files.check_writable_folder(tmp_path / ("a" * 300), "output.dir")

@@ -157,6 +157,15 @@ def test_values_that_are_lists_and_values_that_a_folder_name_would_merge():
     assert runs[0].overrides[0] == "grid.size_m=[100, 80]"
 
 
+def test_a_long_run_id_is_cut_to_a_folder_name_file_systems_take():
+    """A sweep of many keys made ids of 300 characters and more: the run mapped, then could not
+    write its folder (file name too long). Now a name over 200 characters is cut, with its hash."""
+    grid = parse_grid([f"detector.{key}=1,2" for key in ("n_train", "n_guard", "min_reference")]
+                      + [f"source.{'x' * 60}{i}=a,b" for i in range(4)])
+    runs = plan_runs(grid, [0])
+    assert max(len(r.run_id) for r in runs) <= 200 and len({r.run_id for r in runs}) == len(runs)
+
+
 def test_a_bad_value_fails_before_any_cluster_starts(tmp_path, capsys):
     code = main(["sweep", "default", "--grid", "detector.pfa=1e-3,2", "--out", str(tmp_path / "s")])
     err = capsys.readouterr().err

@@ -83,9 +83,16 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> Path:
     return path
 
 
+#: The longest file or folder name most file systems take, in bytes.
+NAME_MAX = 255
+
+
 def check_writable_folder(folder: str | Path, what: str) -> Path:
     """Fail early, before any work, if ``folder`` cannot become an output folder."""
     folder = Path(folder)
+    longest = max((len(part.encode()) for part in folder.parts), default=0)
+    if longest > NAME_MAX:
+        raise DataError(f"{what}: {folder} has a name of {longest} bytes; file systems take at most {NAME_MAX}")
     existing = folder
     while not existing.exists():
         existing = existing.parent

@@ -323,13 +323,19 @@ def _split_values(text: str) -> list[str]:
     return values
 
 
+#: A run's folder name at most (file systems take 255 bytes; the staging and aside names add some).
+MAX_FOLDER_NAME = 200
+
+
 def _safe_name(run_id: str) -> str:
     """A run id usable as a folder name everywhere: other characters become ``_``, and then a
-    short hash of the id is added, so that two ids never give one name."""
+    short hash of the id is added, so that two ids never give one name; a name longer than
+    :data:`MAX_FOLDER_NAME` is cut there, before its hash."""
     safe = re.sub(r"[^A-Za-z0-9._=,+-]", "_", run_id)
-    if safe == run_id:
+    if safe == run_id and len(safe) <= MAX_FOLDER_NAME:
         return safe
-    return f"{safe},{hashlib.sha256(run_id.encode()).hexdigest()[:8]}"
+    digest = hashlib.sha256(run_id.encode()).hexdigest()[:8]
+    return f"{safe[:MAX_FOLDER_NAME - len(digest) - 1]},{digest}"
 
 
 def _same_config(record: Path, effective: dict[str, Any]) -> bool:

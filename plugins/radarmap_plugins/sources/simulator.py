@@ -28,6 +28,8 @@ from . import radar_model
 from .scenes import SCENES, Scene, rasterize
 
 SCENE_DEFAULT = "scene"
+#: The most scans a drive once round a scene may take (at 4 Hz, about 29 days).
+MAX_DRIVE_SCANS = 1e7
 SceneDefault = Literal["scene"]
 
 
@@ -115,11 +117,17 @@ class SimulatorSource(ScanSource):
                 # a scene without a scan count of its own is driven once round, at the speed set
                 if scene.path is None or self.speed_mps == 0:
                     raise ParameterError("n_scans", f"scene {self.scene!r} needs a number of scans here")
-                object.__setattr__(self, "n_scans", math.ceil(scene.path.length_m * self.scan_rate_hz / self.speed_mps))
+                scans = scene.path.length_m * self.scan_rate_hz / self.speed_mps
+                if not scans <= MAX_DRIVE_SCANS:
+                    raise ParameterError("speed_mps", f"drives scene {self.scene!r} once round in {scans:.3g} scans at "
+                                                      f"{self.speed_mps:g} m/s; at most {MAX_DRIVE_SCANS:g} (a faster "
+                                                      "speed, or n_scans)")
+                object.__setattr__(self, "n_scans", math.ceil(scans))
             check_range("n_scans", self.n_scans, low=1)
             check_range("n_azimuths", self.n_azimuths, low=1, high=100_000)
             check_range("n_bins", self.n_bins, low=1, high=100_000)
             check_range("resolution_m", self.resolution_m, low=0.0, low_open=True)
+            check_range("noise_power_db", self.noise_power_db, low=-300.0, high=300.0)     # powers stay finite
             check_range("beamwidth_deg", self.beamwidth_deg, low=0.0, high=90.0, low_open=True)
             check_range("beam_rays", self.beam_rays, low=1, high=64)
             check_range("range_spread_bins", self.range_spread_bins, low=0.0, high=50.0)
