@@ -283,3 +283,12 @@ def test_numbers_whose_results_overflow_are_config_errors(override, message):
 
     with pytest.raises(ConfigError, match=re.escape(message)):
         radarmap.check("default", overrides=[override])
+
+
+def test_an_output_folder_under_home_is_expanded(tmp_path, monkeypatch):
+    """output.dir: ~/maps made a folder named '~' in the working directory (paths given to a
+    component were expanded; this one was not)."""
+    import radarmap
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert build_pipeline(radarmap.read_config("default", ["output.dir=~/maps"])).output_dir == tmp_path / "maps"

@@ -514,7 +514,7 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
             entries[f"{kind.name}:{entry.name}"] = entry
             plain[kind.name].append({"type": entry.name, **to_plain(params)})
 
-    out = Path(output_dir if output_dir is not None else output.dir)
+    out = Path(output_dir if output_dir is not None else output.dir).expanduser()
     effective["grid"] = to_plain(grid)
     effective["output"] = {"dir": str(out), "predictive_warm_up_scans": output.predictive_warm_up_scans}
     if threads is not None:
