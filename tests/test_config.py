@@ -232,12 +232,16 @@ def test_yaml_merge_keys_and_non_finite_numbers(host):
     (["detector.pfa=1e-3", "detector=os"], {"type": "os", "pfa": 1e-3}),
     (["detector.pfa=1e-3", "detector.type=os"], {"type": "os", "pfa": 1e-3}),
     (["detector.n_train=12", "detector={type: so, pfa: 1e-2}"], {"type": "so", "pfa": 1e-2, "n_train": 12}),
+    (["detector.type=os", "detector=ca"], {"type": "ca"}),                         # the later switch wins
+    (["detector.pfa=1e-4", "detector={type: os, pfa: 1e-3}"], {"type": "os", "pfa": 1e-3}),
+    (["detector.type=os", "detector.pfa=1e-3", "detector.type=os"], {"type": "os", "pfa": 1e-3}),
 ])
 def test_a_whole_slot_given_with_set_is_a_type_switch_like_its_type(overrides, expected):
-    """Before, a whole slot was applied among the parameters, after the type overrides: a later
-    detector.type was lost, and detector=os dropped a Pfa given before it (a sweep over
-    detector=ca,os and detector.pfa ran every configuration at the default Pfa, under ids that
-    said otherwise)."""
+    """Overrides apply in their order; a switch (type or whole slot) applies again the
+    parameters given for the slot before it, unless it names them itself. Before, a whole slot
+    was applied among the parameters, after every type override: a later detector.type was
+    lost, and detector=os dropped a Pfa given before it (a sweep over detector=ca,os and
+    detector.pfa ran every configuration at the default Pfa, under ids that said otherwise)."""
     import radarmap
 
     effective = radarmap.check("default", overrides=overrides)["detector"]
@@ -258,7 +262,11 @@ def test_exporter_file_names_stay_in_the_output_folder_and_do_not_collide(tmp_pa
     with pytest.raises(ConfigError, match=r"'nav2' writes map.yaml, which another exporter writes too"):
         radarmap.run("default", overrides=["source.n_scans=2", "output.exporters=[{type: npz, filename: map.yaml}, nav2]"],
                      out=tmp_path / "b")
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(ConfigError, match=r"'npz' writes checkpoint.npz, which the run writes too"):
+        radarmap.run("default", overrides=["source.n_scans=2",
+                                           "output.exporters=[{type: npz, filename: checkpoint.npz}]"],
+                     out=tmp_path / "c")
+    assert not any((tmp_path / name).exists() for name in "abc")
 
 
 def test_a_bounded_grid_beyond_the_memory_limit_is_a_config_error_before_any_scan(tmp_path, capsys):

@@ -319,6 +319,8 @@ def test_an_infinite_snr_estimate_gives_no_nan_spread():
     power[:, 100] = 1e300
     detector = radarmap.create("detector", {"type": "ca", "pfa": 1e-3, "noise_floor": None})
     detections = detector.detect(power)
+    # every detection's SNR overflows: a noise estimate of 1e-300 everywhere
+    detections = dataclasses.replace(detections, noise_estimate=np.full(power.shape, 1e-300))
     assert detections.mask[:, 100].all()
     for mode in ({}, {"non_detection": "snr_prior"}):
         estimator = radarmap.create("likelihood", {"type": "swerling1", "pd_curve": "direct", **mode})

@@ -269,18 +269,25 @@ def test_scans_the_odometry_does_not_reach_are_bad_scans_when_skipping(simulated
     assert "the odometry does not cover this scan" in source.skipped_scans[0]
 
 
-def test_a_gap_after_the_first_scan_leaves_no_scan_at_a_made_up_pose_when_skipping(simulated_log):
-    """The row from scan 0 to scan 1 missing: no later scan can be placed in scan 0's frame.
-    Skipping, each is a bad scan naming why; before, with one key left and a margin of a second
-    around it, four of them were mapped at scan 0's pose (the car had moved 3.75 m)."""
+def test_a_first_scan_the_odometry_does_not_hold_is_an_error_even_when_skipping(simulated_log):
+    """The row from scan 0 to scan 1 missing (scan 0 then in no row), or a stray file before the
+    first scan: the map frame is the first scan's pose, which the odometry does not reach, so no
+    scan can be placed; skipping cannot mend it. Before, with one key left and a margin of a
+    second around it, four scans were mapped at scan 0's pose (the car had moved 3.75 m); with a
+    stray first, only the stray was mapped, at the identity, and every real scan skipped."""
     _, path = simulated_log
     odometry = path / "gt" / "radar_odometry.csv"
     rows = odometry.read_text().splitlines()
-    second = sorted((path / "radar").glob("*.png"))[1]
-    odometry.write_text("\n".join(r for r in rows if r.split(",")[8:9] != [second.stem]) + "\n")
-    read, source = _poses(path, on_bad_scan="skip")
-    assert len(read) == 1 and len(source.skipped_scans) == 7
-    assert all("links it to no scan before it" in message for message in source.skipped_scans)
+    files = sorted((path / "radar").glob("*.png"))
+    odometry.write_text("\n".join(r for r in rows if r.split(",")[8:9] != [files[1].stem]) + "\n")
+    with pytest.raises(DataError, match=rf"no row holds the first scan, {files[0].stem}"):
+        _poses(path, on_bad_scan="skip")
+    odometry.write_text("\n".join(rows) + "\n")
+    image = oxford.decode_polar_png(files[0])
+    stray = path / "radar" / f"{int(files[0].stem) - 300_000}.png"
+    oxford.encode_polar_png(stray, image.timestamps_us - 300_000, image.encoder, image.counts, image.valid)
+    with pytest.raises(DataError, match=rf"no row holds the first scan, {stray.stem}"):
+        _poses(path, on_bad_scan="skip")
 
 
 def test_a_stray_scan_the_odometry_does_not_know_is_skipped_and_the_scans_after_it_kept(simulated_log):

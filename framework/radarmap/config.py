@@ -164,52 +164,60 @@ def override_value(text: str, key: str) -> Any:
 
 
 def apply_overrides(config: RawConfig, overrides: Iterable[str]) -> RawConfig:
-    """Apply ``KEY=VALUE`` overrides; VALUE is read as YAML (``1e-4`` is a float, ``[1, 2]`` a list).
+    """Apply ``KEY=VALUE`` overrides in their order; VALUE is read as YAML (``1e-4`` is a float,
+    ``[1, 2]`` a list).
 
     Keys are dotted paths (``detector.pfa``); intermediate mappings are created as needed.
-    Setting a component's ``type`` to another component resets that slot to the new
-    component's defaults before the other overrides apply; so does a whole slot (``detector=os``
-    or ``detector={type: os, n_train: 10}``), applied before the ``type`` overrides. Within
-    each of the three groups (whole slots, types, the rest) the overrides apply in their order.
+    Switching a component, by its ``type`` or by a whole slot (``detector=os``,
+    ``detector={type: os, n_train: 10}``), starts that slot from the new component's defaults
+    and applies again the parameters given for the slot before it (those the new mapping does
+    not name itself): ``--set detector.pfa=1e-3 --set detector=os`` is OS at 1e-3, and of two
+    switches of one slot the later wins.
     """
     data = copy.deepcopy(config.data)
-    parsed = [split_override(item) for item in overrides]
-
-    def group(item: tuple[str, Any]) -> int:
-        parts = item[0].split(".")
-        if len(parts) == 1 and parts[0] in COMPONENT_SLOTS:
-            return 0
-        return 1 if len(parts) == 2 and parts[0] in COMPONENT_SLOTS and parts[1] == "type" else 2
-
-    # a new component starts from its own defaults: the old one's parameters are dropped (so the
-    # slots and types given are applied first, and parameters given with --set then apply to
-    # them: --set detector.pfa=1e-3 --set detector=os keeps the Pfa, as detector.type=os does)
-    for key, value in sorted(parsed, key=group):
+    given: dict[str, list[tuple[str, Any]]] = {}        # per slot, the parameters set so far
+    for key, value in (split_override(item) for item in overrides):
         parts = key.split(".")
-        if len(parts) == 2 and parts[0] in COMPONENT_SLOTS and parts[1] == "type":
-            current = data.get(parts[0])
-            current_type = current.get("type") if isinstance(current, dict) else current
-            if current_type != value:
-                data[parts[0]] = {"type": value}
-                continue
-        if any(not p for p in parts):
-            raise ConfigError(f"--set {key}: empty component in the key")
-        if parts[0] not in TOP_LEVEL_KEYS:
-            raise ConfigError(f"{key}: unknown top-level key {parts[0]!r}{suggest(parts[0], list(TOP_LEVEL_KEYS))}; "
-                              f"accepted: {', '.join(TOP_LEVEL_KEYS)}")
-        node = data
-        for depth, part in enumerate(parts[:-1]):
-            child = node.get(part)
-            if child is None:
-                child = node[part] = {}
-            elif isinstance(child, str) and parts[0] in COMPONENT_SLOTS and depth == 0:
-                child = node[part] = {"type": child}
-            elif not isinstance(child, dict):
-                raise ConfigError(f"{'.'.join(parts[: depth + 1])}: is {child!r}, not a mapping; "
-                                  f"cannot set {key}")
-            node = child
-        node[parts[-1]] = value
+        slot = parts[0]
+        if slot in COMPONENT_SLOTS and (len(parts) == 1 or (len(parts) == 2 and parts[1] == "type")):
+            if len(parts) == 2:
+                current = data.get(slot)
+                if (current.get("type") if isinstance(current, dict) else current) == value:
+                    continue                             # the same component: its parameters stay
+                data[slot], named = {"type": value}, {"type"}
+            else:
+                data[slot] = value
+                named = set(value) if isinstance(value, dict) else {"type"}
+            for earlier, earlier_value in given.get(slot, []):
+                if earlier.split(".")[1] not in named:
+                    _set_key(data, earlier, earlier_value)
+            continue
+        _set_key(data, key, value)
+        if slot in COMPONENT_SLOTS:
+            given.setdefault(slot, []).append((key, value))
     return RawConfig(data, config.base_dir, config.origin, config.path)
+
+
+def _set_key(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set the dotted ``key`` of ``data`` to ``value``, creating mappings on the way."""
+    parts = key.split(".")
+    if any(not p for p in parts):
+        raise ConfigError(f"--set {key}: empty component in the key")
+    if parts[0] not in TOP_LEVEL_KEYS:
+        raise ConfigError(f"{key}: unknown top-level key {parts[0]!r}{suggest(parts[0], list(TOP_LEVEL_KEYS))}; "
+                          f"accepted: {', '.join(TOP_LEVEL_KEYS)}")
+    node = data
+    for depth, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        elif isinstance(child, str) and parts[0] in COMPONENT_SLOTS and depth == 0:
+            child = node[part] = {"type": child}
+        elif not isinstance(child, dict):
+            raise ConfigError(f"{'.'.join(parts[: depth + 1])}: is {child!r}, not a mapping; "
+                              f"cannot set {key}")
+        node = child
+    node[parts[-1]] = value
 
 
 @dataclass(frozen=True)

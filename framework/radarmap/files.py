@@ -90,7 +90,7 @@ NAME_MAX = 255
 def check_writable_folder(folder: str | Path, what: str) -> Path:
     """Fail early, before any work, if ``folder`` cannot become an output folder."""
     folder = Path(folder)
-    longest = max((len(part.encode()) for part in folder.parts), default=0)
+    longest = max((len(os.fsencode(part)) for part in folder.parts), default=0)
     if longest > NAME_MAX:
         raise DataError(f"{what}: {folder} has a name of {longest} bytes; file systems take at most {NAME_MAX}")
     existing = folder

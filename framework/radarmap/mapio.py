@@ -740,8 +740,9 @@ class Nav2Map:
     ----------
     spec : GridSpec
         Resolution and lower-left corner from the YAML; extent from the image.
-    pixels : ndarray of uint8 or uint16, shape (n_y, n_x)
-        The image's values as stored, image order (row 0 at the highest y).
+    pixels : ndarray of int, shape (n_y, n_x)
+        The image's grey values as stored (uint8 or uint16; for a colour image the sum of its
+        channels, int64), image order (row 0 at the highest y).
     cells : ndarray of int8, shape (n_y, n_x)
         map_server's occupancy values, grid order (row 0 at the lowest y): 100 occupied,
         0 free, -1 unknown.

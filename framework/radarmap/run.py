@@ -381,6 +381,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     outputs: list[Path] = []
     try:
         with staging_directory(out) as stage:
+            exported_here: list[Path] = []
             for exporter in assembly.exporters:
                 try:
                     written = exporter.export(occupancy_map, stage)
@@ -390,14 +391,23 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                     entry = assembly.components[f"exporter:{exporter.name}"]
                     raise PluginError(f"{entry.plugin}: exporter {exporter.name!r} failed: "
                                       f"{type(exc).__name__}: {exc}") from exc
+                reserved = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
                 for path in written:
-                    name = Path(path).name
-                    if name in (RUN_FILE, TRAJECTORY_FILE) or out / name in outputs:
+                    # what moves into the output folder: the path's first part inside the stage
+                    try:
+                        name = Path(path).resolve().relative_to(stage.resolve()).parts[0]
+                    except (ValueError, IndexError):
+                        raise PluginError(f"exporter {exporter.name!r} reports {path}, which is not inside the "
+                                          "folder it was given") from None
+                    if name in reserved or out / name in outputs:
                         # caught before anything moves: the staged files are dropped
                         raise ConfigError(f"output.exporters: {exporter.name!r} writes {name}, which "
-                                          f"{'the run' if name in (RUN_FILE, TRAJECTORY_FILE) else 'another exporter'}"
+                                          f"{'the run' if name in reserved else 'another exporter'}"
                                           " writes too; give it another file name")
-                    outputs.append(out / name)
+                    if out / name not in exported_here:
+                        exported_here.append(out / name)
+                outputs.extend(exported_here)
+                exported_here = []
             if len(pipeline.trajectory):
                 write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
                 outputs.append(out / TRAJECTORY_FILE)

@@ -358,6 +358,11 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     by_source = {int(s): i for i, s in enumerate(odometry.source_radar_us)}
     by_destination = {int(d): i for i, d in enumerate(odometry.destination_radar_us)}
     relative = oxford_to_radarmap(odometry.xyyaw)
+    first_known = scan_stamps_us[0] in by_source or scan_stamps_us[0] in by_destination
+    if unlinked is not None and len(scan_stamps_us) > 1 and not first_known:
+        # skipping cannot mend this one: the map frame is the first scan's
+        raise DataError(f"{where}: no row holds the first scan, {scan_stamps_us[0]}, whose pose is the map frame "
+                        "(a file the odometry does not know: remove it; or its rows missing)")
 
     times, poses = [], [np.zeros(3)]
     last_linked = scan_stamps_us[0]

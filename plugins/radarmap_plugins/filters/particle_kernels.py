@@ -119,11 +119,9 @@ def _beta_shapes(mean, std):
     (NaN constants where the std is 0, which draws nothing)."""
     if std * std <= 0.0:
         return gamma_constants(math.nan), gamma_constants(math.nan)
-    common = mean * (1.0 - mean) / (std * std) - 1.0
-    if common <= 0.0:
-        # a std at or beyond what a Beta of this mean allows, sqrt(m (1 - m)): the widest Beta
-        # of the mean (BETA_WIDEST of it), where both shapes floored made every mean 0.5
-        common = 1.0 / (BETA_WIDEST * BETA_WIDEST) - 1.0
+    # a std near or beyond what a Beta of this mean allows, sqrt(m (1 - m)): the widest Beta of
+    # the mean (BETA_WIDEST of it), where both shapes floored made every mean 0.5
+    common = max(mean * (1.0 - mean) / (std * std) - 1.0, 1.0 / (BETA_WIDEST * BETA_WIDEST) - 1.0)
     return gamma_constants(max(mean * common, 1e-9)), gamma_constants(max((1.0 - mean) * common, 1e-9))
 
 
@@ -413,8 +411,7 @@ def draw_likelihoods(theta_d, theta_d_std, theta_fa, theta_fa_std, size, rng):
                              random_state=rng)
     td = np.where(theta_d_std > 0, td, np.clip(theta_d, 0.0, 1.0))
     spread = np.where(theta_fa_std > 0, theta_fa_std, 1.0)
-    common = theta_fa * (1.0 - theta_fa) / spread**2 - 1.0
-    common = np.where(common > 0, common, 1.0 / BETA_WIDEST**2 - 1.0)
+    common = np.maximum(theta_fa * (1.0 - theta_fa) / spread**2 - 1.0, 1.0 / BETA_WIDEST**2 - 1.0)
     a, b = np.maximum(theta_fa * common, 1e-9), np.maximum((1.0 - theta_fa) * common, 1e-9)
     tf = np.where((theta_fa_std > 0) & (theta_fa * (1.0 - theta_fa) > 0), stats.beta.rvs(a, b, size=shape,
                                                                                          random_state=rng), theta_fa)
