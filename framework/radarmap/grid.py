@@ -100,7 +100,7 @@ class GridSpec:
         object.__setattr__(self, "size_m", tuple(float(v) for v in self.size_m))
         object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
         cells = [size / self.resolution_m for size in self.size_m]
-        if not all(math.isfinite(n) for n in cells) or cells[0] * cells[1] > MAX_DENSE_CELLS:
+        if not all(math.isfinite(n) for n in cells):        # before shape takes their ceiling
             raise ParameterError("size_m", f"a grid of {cells[0]:.3g} x {cells[1]:.3g} cells is too large to "
                                            "hold as one array")
         if self.shape[0] * self.shape[1] > MAX_DENSE_CELLS:

@@ -381,7 +381,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     outputs: list[Path] = []
     try:
         with staging_directory(out) as stage:
-            exported_here: list[Path] = []
+            reserved = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
             for exporter in assembly.exporters:
                 try:
                     written = exporter.export(occupancy_map, stage)
@@ -391,7 +391,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                     entry = assembly.components[f"exporter:{exporter.name}"]
                     raise PluginError(f"{entry.plugin}: exporter {exporter.name!r} failed: "
                                       f"{type(exc).__name__}: {exc}") from exc
-                reserved = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
+                exported: list[Path] = []
                 for path in written:
                     # what moves into the output folder: the path's first part inside the stage
                     try:
@@ -404,10 +404,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                         raise ConfigError(f"output.exporters: {exporter.name!r} writes {name}, which "
                                           f"{'the run' if name in reserved else 'another exporter'}"
                                           " writes too; give it another file name")
-                    if out / name not in exported_here:
-                        exported_here.append(out / name)
-                outputs.extend(exported_here)
-                exported_here = []
+                    if out / name not in exported:
+                        exported.append(out / name)
+                outputs.extend(exported)
             if len(pipeline.trajectory):
                 write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
                 outputs.append(out / TRAJECTORY_FILE)

@@ -152,6 +152,7 @@ def full_update_one_pair_at_a_time(particles, weights, rows, detected, theta_d, 
     a cell's pairs through the Bayes step first and summed after: one pair after another, the
     running sum beside each (the same streams, so the same result bit for bit). In place."""
     n = particles.shape[1]
+    tiny = pk.FLOOR_FLOAT32 if particles.itemsize == 4 else pk.FLOOR_FLOAT64
     candidates, cumulative = np.empty(n * n_samples), np.empty(n * n_samples)
     l1s, l0s = np.empty(n_samples), np.empty(n_samples)
     chosen = np.empty(n, dtype=np.int64)
@@ -168,9 +169,7 @@ def full_update_one_pair_at_a_time(particles, weights, rows, detected, theta_d, 
         for i in range(n):
             for j in range(n_samples):
                 k = i * n_samples + j
-                candidates[k], gamma = bayes_with_branches(particles[r, i], l1s[j], l0s[j],
-                                                           1.1754943508222875e-38 if particles.itemsize == 4
-                                                           else 2.2250738585072014e-308)
+                candidates[k], gamma = bayes_with_branches(particles[r, i], l1s[j], l0s[j], tiny)
                 running += weights[r, i] * gamma / n_samples
                 cumulative[k] = running
         if running <= 0.0:
@@ -189,6 +188,7 @@ def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d
     cell after another, each particle drawing its theta_d and theta_fa and passing through the
     Bayes step in turn (the same streams, so the same result bit for bit). In place."""
     n = particles.shape[1]
+    tiny = pk.FLOOR_FLOAT32 if particles.itemsize == 4 else pk.FLOOR_FLOAT64
     p_new, w_new, cumulative = np.empty(n), np.empty(n), np.empty(n)
     chosen = np.empty(n, dtype=np.int64)
     for c in range(rows.size):
@@ -199,9 +199,7 @@ def paired_update_one_draw_at_a_time(particles, weights, rows, detected, theta_d
         for i in range(n):
             td, state = pk._truncated_normal(theta_d[c], theta_d_std[c], low, span, state)
             tf, state = pk._beta(theta_fa[c], theta_fa_std[c], shapes, state)
-            p_new[i], gamma = bayes_with_branches(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf,
-                                                  1.1754943508222875e-38 if particles.itemsize == 4
-                                                  else 2.2250738585072014e-308)
+            p_new[i], gamma = bayes_with_branches(particles[r, i], td if hit else 1.0 - td, tf if hit else 1.0 - tf, tiny)
             w_new[i] = weights[r, i] * gamma
             total += w_new[i]
             square += w_new[i] * w_new[i]

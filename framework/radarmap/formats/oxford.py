@@ -352,7 +352,8 @@ def scan_keyframes(odometry: Odometry, scan_stamps_us: list[int],
     Raises
     ------
     DataError
-        If two consecutive scans are not linked by rows (and ``unlinked`` is None).
+        If two consecutive scans are not linked by rows (and ``unlinked`` is None); if no row
+        holds the first scan (with ``unlinked`` too: its pose is the map frame).
     """
     _check_duplicates(odometry, where)
     by_source = {int(s): i for i, s in enumerate(odometry.source_radar_us)}

@@ -141,16 +141,16 @@ class OxfordSource(ScanSource):
         if p.poses == "odometry":
             key_times, key_poses, first_key = oxford.scan_keyframes(
                 oxford.read_odometry(self._odometry_path), stamps, str(self._odometry_path), unlinked=unlinked)
+            linked = np.ones(len(stamps), dtype=bool)
+            linked[unlinked or []] = False
+            key_of = np.where(linked, first_key + np.cumsum(linked) - 1, -1)
         else:
-            key_times, key_poses, first_key = np.array([stamps[0]]), np.zeros((1, 3)), 0
-        linked = np.ones(len(stamps), dtype=bool)
-        linked[unlinked or []] = False
-        key_of = (np.where(linked, first_key + np.cumsum(linked) - 1, -1) if p.poses == "odometry"
-                  else np.zeros(len(stamps), dtype=np.int64))        # identity: every scan at the one key
+            # identity: every scan at the one key
+            key_times, key_poses, key_of = np.array([stamps[0]]), np.zeros((1, 3)), np.zeros(len(stamps), dtype=int)
         # poses may be extrapolated by up to one scan interval beyond the odometry's ends
         margin = int(np.median(np.diff(key_times))) if key_times.size > 1 else MAX_STAMP_OFFSET_US
         # the map frame is scan 0's sensor at its first azimuth, whether or not scan 0 reads
-        anchor = inverse(interpolate_poses(np.array([stamps[0]]), key_times, key_poses)[0])
+        anchor = inverse(_pose_at(stamps[0], key_times, key_poses))
         keys = _Keyframes(key_times, key_poses, key_of, margin, anchor)
         for index, (path, stamp) in enumerate(zip(files, stamps)):
             yield functools.partial(self._read_scan, index, path, stamp, keys)
@@ -187,8 +187,7 @@ class OxfordSource(ScanSource):
                             "the odometry does not cover this scan")
         azimuth_poses = interpolate_poses(times, key_times, key_poses) if p.motion_compensation else None
         # compensated, its pose at its file stamp (the first azimuth); else its own key (mid-scan)
-        scan_pose = (interpolate_poses(np.array([stamp]), key_times, key_poses)[0] if p.motion_compensation
-                     else key_poses[keys.key_of[index]])
+        scan_pose = _pose_at(stamp, key_times, key_poses) if p.motion_compensation else key_poses[keys.key_of[index]]
         scan = Scan(
             power=oxford.counts_to_power(image.counts[keep], p.db_per_count),
             azimuths_rad=oxford.encoder_to_azimuth(image.encoder[keep], p.encoder_size),
@@ -215,3 +214,8 @@ class _Keyframes:
     margin_us: int
     anchor: np.ndarray
     n_bins: int | None = None
+
+
+def _pose_at(stamp_us: int, key_times_us: np.ndarray, key_poses: np.ndarray) -> np.ndarray:
+    """The pose (x, y, yaw) at ``stamp_us``, interpolated along the keys, in the odometry's frame."""
+    return interpolate_poses(np.array([stamp_us]), key_times_us, key_poses)[0]
