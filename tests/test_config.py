@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -250,23 +251,75 @@ def test_a_whole_slot_given_with_set_is_a_type_switch_like_its_type(overrides, e
 
 def test_exporter_file_names_stay_in_the_output_folder_and_do_not_collide(tmp_path):
     """A path in an exporter's file name wrote outside the output folder; one exporter's file
-    under another's name (or run.json's) replaced it without a word."""
+    under another's name (or run.json's) replaced it without a word. The built-in exporters name
+    their files from their parameters, so a collision is refused before any scan is read (before:
+    only once the whole log was mapped, and the map was lost with the error)."""
     import radarmap
 
     for bad in ("../../escaped.npz", "sub/map.npz", "", ".."):
         with pytest.raises(ConfigError, match=r"output.exporters\[0\].filename: must be a plain file name"):
             radarmap.check("default", overrides=[f"output.exporters=[{{type: npz, filename: '{bad}'}}]"])
-    with pytest.raises(ConfigError, match=r"'npz' writes run.json, which the run writes too"):
-        radarmap.run("default", overrides=["source.n_scans=2", "output.exporters=[{type: npz, filename: run.json}]"],
-                     out=tmp_path / "a")
-    with pytest.raises(ConfigError, match=r"'nav2' writes map.yaml, which another exporter writes too"):
-        radarmap.run("default", overrides=["source.n_scans=2", "output.exporters=[{type: npz, filename: map.yaml}, nav2]"],
-                     out=tmp_path / "b")
-    with pytest.raises(ConfigError, match=r"'npz' writes checkpoint.npz, which the run writes too"):
-        radarmap.run("default", overrides=["source.n_scans=2",
-                                           "output.exporters=[{type: npz, filename: checkpoint.npz}]"],
-                     out=tmp_path / "c")
-    assert not any((tmp_path / name).exists() for name in "abc")
+    for exporters, message in [
+        ("[{type: npz, filename: run.json}]", "'npz' writes run.json, which the run writes too"),
+        ("[{type: npz, filename: map.yaml}, nav2]", "'nav2' writes map.yaml, which exporter 'npz' writes too"),
+        ("[{type: npz, filename: checkpoint.npz}]", "'npz' writes checkpoint.npz, which the run writes too"),
+        ("[{type: tiles, folder: map_mean.png}, png]", "'png' writes map_mean.png, which exporter 'tiles' writes too"),
+        ("[{type: nav2, basename: trajectory}, {type: png, prefix: trajectory.tum}]", None),
+    ]:
+        overrides = [f"output.exporters={exporters}"]
+        if message is None:
+            radarmap.check("default", overrides=overrides)
+            continue
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            radarmap.check("default", overrides=overrides)
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            radarmap.run("default", overrides=["source.n_scans=2", *overrides], out=tmp_path / "a")
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("exporters", [
+    "[npz, png, nav2, tiles]",
+    "[{type: npz, filename: m.npz}, {type: png, prefix: p}, {type: nav2, basename: n}, {type: tiles, folder: t}]",
+])
+def test_the_built_in_exporters_name_the_files_they_write(tmp_path, exporters):
+    """The names an exporter gives before the run are the ones it writes (the early check
+    rests on them)."""
+    import radarmap
+
+    overrides = ["source.n_scans=2", f"output.exporters={exporters}"]
+    built = build_pipeline(radarmap.read_config("default", overrides)).exporters
+    assert all(isinstance(exporter, radarmap.NamesOutputs) for exporter in built)
+    record = radarmap.run("default", overrides=overrides, out=tmp_path).record
+    assert [name for exporter in built for name in exporter.output_names()] == record["outputs"][:-2]
+    assert record["outputs"][-2:] == ["trajectory.tum", "run.json"]
+
+
+def test_an_exporter_that_does_not_name_its_files_is_checked_as_it_exports(tmp_path):
+    import radarmap
+    from radarmap.plugin_manager import PluginHost
+
+    class Quiet:
+        name = "quiet"
+
+        @dataclass(frozen=True)
+        class Params:
+            pass
+
+        def __init__(self, params, *, context):
+            pass
+
+        def export(self, occupancy_map, directory):
+            (directory / "map.npz").write_bytes(b"x")
+            return [directory / "map.npz"]
+
+    plugin = type("P", (), {"radarmap_exporters": radarmap.hookimpl(lambda self: [Quiet])})()
+    host = PluginHost(plugins=[plugin])
+    assert not isinstance(Quiet(Quiet.Params(), context=None), radarmap.NamesOutputs)
+    overrides = ["source.n_scans=2", "output.exporters=[npz, quiet]"]
+    radarmap.check("default", overrides=overrides, host=host)
+    with pytest.raises(ConfigError, match=re.escape("'quiet' writes map.npz, which exporter 'npz' writes too")):
+        radarmap.run("default", overrides=overrides, out=tmp_path / "q", host=host)
+    assert not (tmp_path / "q" / "map.npz").exists()
 
 
 def test_a_bounded_grid_beyond_the_memory_limit_is_a_config_error_before_any_scan(tmp_path, capsys):

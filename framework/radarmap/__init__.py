@@ -29,6 +29,7 @@ from .components import (
     KnowsPdSlope,
     LearnsFromMap,
     LiveSource,
+    NamesOutputs,
     Reports,
     SkipsBadScans,
     TabulatesPd,
@@ -76,6 +77,7 @@ __all__ = [
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
     "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",
     "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "TabulatesPd", "Checkpointable",
+    "NamesOutputs",
 ]
 
 

@@ -316,5 +316,16 @@ class Checkpointable(Protocol):
         ...
 
 
+@runtime_checkable
+class NamesOutputs(Protocol):
+    """An exporter that knows from its parameters alone what it will write, so that two
+    exporters writing the same file are refused before any scan is read, not after the mapping."""
+
+    def output_names(self) -> list[str]:
+        """The names of the files and folders it writes into the output folder (the first part
+        of each path it will return from ``export``)."""
+        ...
+
+
 CAPABILITIES = (Validates, Reports, Describes, Closes, CountsScans, SkipsBadScans, LiveSource, HasGroundTruth,
-                LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable)
+                LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable, NamesOutputs)

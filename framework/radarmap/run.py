@@ -29,7 +29,7 @@ from .checkpoint import (
     restore,
     write_checkpoint,
 )
-from .components import HasGroundTruth, LiveSource, Reports, SkipsBadScans
+from .components import HasGroundTruth, LiveSource, NamesOutputs, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
 from .grid import GridSpec, peak_resident_bytes
@@ -97,7 +97,9 @@ def check(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str 
     ConfigError, PluginError
     """
     raw = read_config(config, overrides, base_dir=base_dir)
-    return build_pipeline(raw, host=host, output_dir=out).effective_config
+    assembly = build_pipeline(raw, host=host, output_dir=out)
+    check_output_names(assembly.exporters)
+    return assembly.effective_config
 
 
 def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | Path | None = None,
@@ -165,6 +167,7 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
         raw = read_config(config, overrides, base_dir=base_dir)
         config_file = None if raw.path is None else str(raw.path)
     assembly = build_pipeline(raw, host=host, output_dir=out, observers=observers)
+    check_output_names(assembly.exporters)
     check_writable_folder(assembly.output_dir, "output.dir")
     return execute(assembly, config_file=config_file, config=raw, checkpoint_every=checkpoint_every,
                    resume=checkpoint)
@@ -173,6 +176,33 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
 RUN_FILE = "run.json"
 #: The run's poses, one per scan at mid-revolution, in TUM format (evo reads it).
 TRAJECTORY_FILE = "trajectory.tum"
+#: What the run itself writes into its output folder, beside the exporters' files.
+RESERVED_OUTPUTS = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
+
+
+def check_output_names(exporters: Iterable[Any]) -> None:
+    """Refuse, before any scan is read, an exporter that would write a file the run writes or
+    another exporter writes (of the exporters that name their outputs: :class:`NamesOutputs`;
+    the others are checked as they export).
+
+    Raises
+    ------
+    ConfigError
+    """
+    writers: dict[str, str] = {}
+    for exporter in exporters:
+        if not isinstance(exporter, NamesOutputs):
+            continue
+        for name in dict.fromkeys(exporter.output_names()):
+            if name in RESERVED_OUTPUTS or name in writers:
+                raise _collision(exporter.name, name, writers.get(name))
+            writers[name] = exporter.name
+
+
+def _collision(exporter: str, name: str, other: str | None) -> ConfigError:
+    by = "the run" if other is None else f"exporter {other!r}"
+    return ConfigError(f"output.exporters: {exporter!r} writes {name}, which {by} writes too; give it another "
+                       "file name")
 #: The one setting a resumed run may change: how much memory the map may take.
 RESUMABLE_OVERRIDE = "grid.max_memory_gb"
 #: the errors of at most this many skipped scans are listed in run.json (all are counted)
@@ -381,7 +411,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     outputs: list[Path] = []
     try:
         with staging_directory(out) as stage:
-            reserved = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
+            writers: dict[Path, str] = {}
             for exporter in assembly.exporters:
                 try:
                     written = exporter.export(occupancy_map, stage)
@@ -399,14 +429,13 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                     except (ValueError, IndexError):
                         raise PluginError(f"exporter {exporter.name!r} reports {path}, which is not inside the "
                                           "folder it was given") from None
-                    if name in reserved or out / name in outputs:
+                    if name in RESERVED_OUTPUTS or out / name in outputs:
                         # caught before anything moves: the staged files are dropped
-                        raise ConfigError(f"output.exporters: {exporter.name!r} writes {name}, which "
-                                          f"{'the run' if name in reserved else 'another exporter'}"
-                                          " writes too; give it another file name")
+                        raise _collision(exporter.name, name, writers.get(out / name))
                     if out / name not in exported:
                         exported.append(out / name)
                 outputs.extend(exported)
+                writers.update(dict.fromkeys(exported, exporter.name))
             if len(pipeline.trajectory):
                 write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
                 outputs.append(out / TRAJECTORY_FILE)

@@ -79,6 +79,9 @@ class Nav2Exporter:
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
+    def output_names(self) -> list[str]:
+        return [f"{self.params.basename}.pgm", f"{self.params.basename}.yaml"]
+
     def export(self, occupancy_map: OccupancyMap, directory: Path) -> list[Path]:
         p = self.params
         pixels = trinary_pixels(occupancy_map.mean, occupancy_map.observations > 0, p.occupied_p, p.free_p)

@@ -32,5 +32,8 @@ class NpzExporter:
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
+    def output_names(self) -> list[str]:
+        return [self.params.filename]
+
     def export(self, occupancy_map: OccupancyMap, directory: Path) -> list[Path]:
         return [write_map_npz(directory / self.params.filename, occupancy_map)]

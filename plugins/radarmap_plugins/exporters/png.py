@@ -219,6 +219,9 @@ class PngExporter:
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
+    def output_names(self) -> list[str]:
+        return [f"{self.params.prefix}_{suffix}.png" for suffix in ("mean", "variance")]
+
     def export(self, occupancy_map: OccupancyMap, directory: Path) -> list[Path]:
         p = self.params
         spec = occupancy_map.spec

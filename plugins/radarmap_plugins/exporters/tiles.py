@@ -65,6 +65,9 @@ class TilesExporter:
     def __init__(self, params: Params, *, context: BuildContext) -> None:
         self.params = params
 
+    def output_names(self) -> list[str]:
+        return [self.params.folder]
+
     def export(self, occupancy_map: OccupancyMap, directory: Path) -> list[Path]:
         p = self.params
         return [write_map_tiles(directory / p.folder, occupancy_map, tile_cells=p.tile_cells,
