@@ -89,6 +89,23 @@ def test_an_interrupted_sweep_skips_the_runs_done_and_a_failing_run_is_recorded(
     assert sorted(r["status"] for r in rows_of(out)) == ["ok"] * 4
 
 
+def test_a_sweep_with_a_failed_run_exits_with_its_own_status(tmp_path, capsys):
+    """A script or a cluster job starting a sweep learned of no failure: the exit status was 0
+    whatever the runs did."""
+    from radarmap.cli import EXIT_RUNS_FAILED
+
+    log = tmp_path / "log"
+    assert main(["simulate", "--out", str(log), "--set", "n_scans=3", "--set", "n_azimuths=40"]) == 0
+    sorted((log / "radar").glob("*.png"))[1].write_bytes(b"not a png")     # the second scan
+    argv = ["sweep", str(log / "log.yaml"), "--workers", "1"]
+    capsys.readouterr()
+    assert main([*argv, "--grid", "source.max_scans=1,3", "--out", str(tmp_path / "a")]) == EXIT_RUNS_FAILED
+    err = capsys.readouterr().err
+    assert f"radarmap: sweep: 1 of 2 runs failed; their errors are in {tmp_path / 'a' / RESULTS_FILE}" in err
+    assert sorted(r["status"] for r in rows_of(tmp_path / "a")) == ["failed", "ok"]
+    assert main([*argv, "--grid", "source.max_scans=1", "--out", str(tmp_path / "b")]) == 0
+
+
 def test_a_restart_reruns_what_the_base_config_changed_and_keeps_rows_the_plan_no_longer_holds(tmp_path, monkeypatch):
     """A base config changed between two starts: its runs are not taken as done (they were, by
     their ids alone). A restart with fewer seeds keeps the other seeds' rows (it deleted them).

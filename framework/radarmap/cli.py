@@ -358,6 +358,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                        workers=args.workers)
     print(f"sweep     {report.ok} runs ok, {report.failed} failed, {report.skipped} done before: {report.results}",
           flush=True)
+    if report.failed:
+        # a script or a cluster job that starts the sweep learns of it (the runs' errors are in the rows)
+        print(f"radarmap: sweep: {report.failed} of {report.planned} runs failed; their errors are in "
+              f"{report.results} (started again, the sweep runs them again)", file=sys.stderr, flush=True)
+        return EXIT_RUNS_FAILED
     return 0
 
 
@@ -371,6 +376,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 #: The exit status of a run stopped before the map took more than grid.max_memory_gb.
 EXIT_MEMORY_LIMIT = 3
+#: The exit status of a sweep of which some runs failed (the others finished and are recorded).
+EXIT_RUNS_FAILED = 4
 
 COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluate": cmd_evaluate,
             "evaluate-trajectory": cmd_evaluate_trajectory, "sweep": cmd_sweep, "plot": cmd_plot}
