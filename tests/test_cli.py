@@ -30,7 +30,7 @@ def test_run_writes_every_output_and_a_complete_record(tmp_path, capsys):
     assert code == 0, err
     assert {p.name for p in tmp_path.iterdir()} == OUTPUTS
     record = json.loads((tmp_path / "run.json").read_text())
-    assert record["scans"] == {"yielded": 6, "processed": 6, "skipped": 0, "skipped_errors": []}
+    assert record["scans"] == {"yielded": 6, "processed": 6, "skipped": 0, "skipped_errors": [], "repeated_times": 0}
     assert record["config"]["source"]["n_scans"] == 6 and record["config"]["filter"]["type"] == "binary_bayes"
     assert {c["slot"] for c in record["components"]} >= {"source", "detector", "filter", "exporter:nav2"}
     assert all(c["distribution"] == "radarmap" and c["version"] for c in record["components"])

@@ -329,6 +329,30 @@ def test_kiss_icp_follows_a_straight_drive():
     assert odometry.report() == {"scans": 10, "empty": 0}
 
 
+def test_kiss_icp_takes_its_returns_within_its_range_and_counts_a_scan_left_without():
+    """The k strongest came from every range; kiss-icp then dropped those beyond max_range_m:
+    they took the places of returns it would keep, and a scan whose returns all lay beyond gave
+    kiss-icp an empty cloud that was not counted (the car stood still, 'empty': 0)."""
+    pytest.importorskip("kiss_icp")
+    scans, _ = _drive(6, [np.array([6.0, 0.0, 0.0])] * 6)
+    short = radarmap.create("odometry", {"type": "kiss_icp", "z_min_db": 20.0, "min_range_m": 1.0, "max_range_m": 4.0},
+                            context=BuildContext(GridSpec(), np.random.default_rng(0)))
+    for scan in scans:
+        short.estimate(scan)
+    assert short.report() == {"scans": 6, "empty": 6}
+    from radarmap_plugins.odometry import kiss
+
+    taken = []
+    real = kiss.k_strongest
+    kiss.k_strongest = lambda power, ranges_m, *a: taken.append(ranges_m.max()) or real(power, ranges_m, *a)
+    try:
+        radarmap.create("odometry", {"type": "kiss_icp", "z_min_db": 20.0, "min_range_m": 1.0, "max_range_m": 20.0},
+                        context=BuildContext(GridSpec(), np.random.default_rng(0))).estimate(scans[0])
+    finally:
+        kiss.k_strongest = real
+    assert taken[0] < 20.0 <= scans[0].ranges_m[np.searchsorted(scans[0].ranges_m, 20.0)]
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_the_k_strongest_returns_equal_a_sort_of_each_azimuth(dtype):
     from radarmap_plugins.odometry.surfaces import k_strongest

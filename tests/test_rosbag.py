@@ -488,3 +488,50 @@ def test_without_rosbags_the_source_is_unavailable_and_says_what_to_install():
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines() == [
         "True", "[]", "source.type: rosbag needs the optional package rosbags: pip install 'radarmap[ros]'", "1"]
+
+
+def test_a_configuration_topic_without_a_message_is_said_so(tmp_path, context):
+    """The error said the configuration message did not state the bin size: there was none."""
+    store, radar = message_typestore(ros2=True), synthetic_radar()
+    bag = write_bag(tmp_path / "bag", {"/fft": FFT, "/config": CONFIG},
+                    stream("/fft", fft_messages(store, radar, FFT, ros2=True), radar), ros2=True)
+    with pytest.raises(ConfigError, match=r"source\.resolution_m: .*bag does not give the range bin size in metres "
+                                          r"\(its configuration topic '/config' holds no message\)"):
+        source(bag, context)
+
+
+def test_a_topic_of_two_message_types_is_named_with_both(tmp_path, context):
+    """rosbags gives such a topic no type: the errors called it type None."""
+    store, radar = message_typestore(ros2=False), synthetic_radar()
+    path = tmp_path / "mixed.bag"
+    with rosbag1.Writer(path) as writer:
+        fft = writer.add_connection("/fft", ROS1_FFT, typestore=store)
+        text = writer.add_connection("/fft", "std_msgs/msg/String", typestore=store)
+        for _, ns, msg in stream("/fft", fft_messages(store, radar, ROS1_FFT, ros2=False), radar):
+            writer.write(fft, ns, store.serialize_ros1(msg, ROS1_FFT))
+        writer.write(text, int(radar.time_ns[3]) + 1,
+                     store.serialize_ros1(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    geometry = {"resolution_m": 0.1, "encoder_size": ENCODER_SIZE, "azimuth_samples": AZIMUTHS}
+    with pytest.raises(DataError, match=r"its topics: /fft \(nav_ross/msg/FFTData \+ std_msgs/msg/String\)"):
+        source(path, context, **geometry)
+    with pytest.raises(ConfigError, match=r"source\.topic: '/fft' in .*mixed\.bag carries messages of several types "
+                                          r"\(nav_ross/msg/FFTData \+ std_msgs/msg/String\), which the rosbag source "
+                                          r"does not read"):
+        source(path, context, topic="/fft", **geometry)
+
+
+def test_a_message_without_a_time_is_a_data_error(tmp_path, context):
+    """A zero ntp_seconds fell back to a zero header stamp: every azimuth at 1970-01-01, the
+    three revolutions at one time, and trajectory.tum kept one pose of three without a word."""
+    store, radar = message_typestore(ros2=True), synthetic_radar()
+    messages = fft_messages(store, radar, FFT, ros2=True)
+    messages[0].ntp_seconds, messages[0].ntp_split_seconds = 0, 0          # its header stamp is 0 too
+    bag = write_bag(tmp_path / "bag", {"/fft": FFT, "/config": CONFIG},
+                    [("/config", 1, navtech_config(store))] + stream("/fft", messages, radar), ros2=True)
+    with pytest.raises(DataError, match=r"topic '/fft', message 0: header\.stamp: is 0, and ntp_seconds is 0: the "
+                                        r"message has no time"):
+        list(source(bag, context))
+    from radarmap_plugins.rosbag.decoding import FieldError, _ntp_us
+
+    with pytest.raises(FieldError, match="ntp_seconds: is 0: the message has no time"):
+        _ntp_us(0, 5)

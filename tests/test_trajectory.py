@@ -177,3 +177,45 @@ def test_evaluate_trajectory_command(tmp_path, capsys):
     assert main(["evaluate-trajectory", str(tmp_path / "far.tum"), str(ref_path)]) == 1
     assert "same clock" in capsys.readouterr().err
     assert not math.isnan(result["ate"]["translation_m"]["rmse"])
+
+
+def test_a_tum_file_with_a_byte_order_mark_reads(tmp_path):
+    """Some editors write one; its first line was then neither a comment nor a pose."""
+    path = tmp_path / "bom.tum"
+    path.write_text("# t x y z qx qy qz qw\n1 2 3 0 0 0 0 1\n2 3 4 0 0 0 0 1\n", encoding="utf-8-sig")
+    back = read_tum(path)
+    np.testing.assert_array_equal(back.timestamps_s, [1.0, 2.0])
+    np.testing.assert_array_equal(back.poses, [[2.0, 3.0, 0.0], [3.0, 4.0, 0.0]])
+
+
+def test_lengths_that_print_alike_keep_a_drift_row_each():
+    """The rows were named with 6 significant digits: 1234561 and 1234562 m shared one, and
+    50 and 50.0000001 m too."""
+    estimate, reference = _drive(200)
+    for lengths, keys in [((50.0, 50.0000001), ["50", "50.0000001"]),
+                          ((1234561.0, 1234562.0, 10.0), ["1234561.0", "1234562.0", "10"])]:
+        drift = evaluate_trajectory(estimate, reference, lengths_m=lengths)["drift"]
+        assert list(drift["per_length"]) == keys
+        assert [float(k) for k in drift["per_length"]] == list(lengths)
+
+
+def test_a_trajectory_of_one_pose_is_said_so():
+    """It was told its poses did not match in time (are both on the same clock?)."""
+    estimate, reference = _drive(20)
+    one = Trajectory(estimate.timestamps_s[:1], estimate.poses[:1])
+    with pytest.raises(DataError, match="the estimate has 1 pose; at least two are needed"):
+        evaluate_trajectory(one, reference)
+    with pytest.raises(DataError, match="the reference has 1 pose; at least two are needed"):
+        evaluate_trajectory(reference, Trajectory(reference.timestamps_s[:1], reference.poses[:1]))
+
+
+def test_the_recorder_counts_the_poses_it_leaves_out_at_a_repeated_time():
+    """They were dropped from trajectory.tum without a count (run.json: scans.repeated_times)."""
+    recorder = TrajectoryRecorder()
+    for t, x in [(2.0, 0.0), (1.0, 1.0), (2.0, 2.0), (2.0, 3.0), (3.0, 4.0)]:
+        recorder.add(t, np.array([x, 0.0, 0.0]))
+    assert recorder.repeated_times == 2
+    kept = recorder.trajectory()
+    np.testing.assert_array_equal(kept.timestamps_s, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(kept.poses[:, 0], [1.0, 0.0, 4.0])
+    assert TrajectoryRecorder().repeated_times == 0

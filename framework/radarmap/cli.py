@@ -330,7 +330,7 @@ def cmd_evaluate_trajectory(args: argparse.Namespace) -> int:
           f"{_fmt(rpe['rotation_deg']['mean'])} deg mean, {_fmt(rpe['rotation_deg']['max'])} deg max")
     print(f"ATE (SE(2) aligned)  {_fmt(ate['rmse'])} m RMSE, {_fmt(ate['max'])} m max")
     print(f"drift                {_fmt(drift['translation_pct'])} %, {_fmt(drift['rotation_deg_per_100m'])} deg/100 m "
-          f"over sub-sequences of {', '.join(f'{v:g}' for v in drift['lengths_m'])} m")
+          f"over sub-sequences of {', '.join(drift['per_length'])} m")
     for length, row in drift["per_length"].items():
         print(f"  {length:>6} m           {row['pairs']} pairs: {_fmt(row['translation_pct'])} %, "
               f"{_fmt(row['rotation_deg_per_100m'])} deg/100 m")

@@ -377,7 +377,9 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                         "platform": platform.platform()},
         "resumed_after_scans": None if resume is None else resume.scans_yielded,
         "scans": {"yielded": summary.scans_yielded, "processed": processed, "skipped": len(skipped),
-                  "skipped_errors": skipped[:MAX_SKIPPED_LISTED]},
+                  "skipped_errors": skipped[:MAX_SKIPPED_LISTED],
+                  # at a time an earlier scan has: mapped, but not a pose of trajectory.tum
+                  "repeated_times": pipeline.trajectory.repeated_times},
         "timings_s": {stage: round(seconds, 6) for stage, seconds in summary.timings_s.items()},
         "timings_ms_per_scan": {stage: round(1e3 * seconds / processed, 3)
                                 for stage, seconds in summary.timings_s.items()},

@@ -3,7 +3,9 @@
 A TUM trajectory file has one pose per line, ``timestamp_s x y z qx qy qz qw`` (the pose of the
 sensor in the map frame, its orientation a unit quaternion), and ``#`` comment lines. radarmap
 writes planar poses (z = 0, rotation about z only) and reads any TUM file whose poses are
-planar: a tilt above :data:`MAX_TILT_RAD` is refused rather than silently dropped.
+planar: a tilt above :data:`MAX_TILT_RAD` is refused rather than silently dropped. The height
+z is not read: trajectories are compared in the plane (a reference over hills, from GPS/INS, as
+evo compares it with every z set to 0).
 """
 
 from __future__ import annotations
@@ -71,14 +73,20 @@ class TrajectoryRecorder:
         self._poses.extend(float(v) for v in pose)
 
     def trajectory(self) -> Trajectory:
-        """What has been recorded (poses out of time order, as a replayed log may give, are kept
-        once: the later of equal times is dropped)."""
+        """What has been recorded, in time order (poses out of time order, as a replayed log may
+        give, are sorted; of equal times the later pose is dropped: :attr:`repeated_times`)."""
         times = np.frombuffer(self._times, dtype=float).copy()
         poses = np.frombuffer(self._poses, dtype=float).reshape(-1, 3).copy()
         order = np.argsort(times, kind="stable")
         times, poses = times[order], poses[order]
-        keep = np.r_[True, np.diff(times) > 0] if times.size else np.zeros(0, bool)
+        keep = _first_of_equal_times(times)
         return Trajectory(times[keep], poses[keep])
+
+    @property
+    def repeated_times(self) -> int:
+        """Poses recorded at a time an earlier pose has, which :meth:`trajectory` leaves out."""
+        times = np.sort(np.frombuffer(self._times, dtype=float))
+        return int(times.size - np.count_nonzero(_first_of_equal_times(times)))
 
     def state(self) -> dict[str, np.ndarray]:
         """The recorded arrays, for a checkpoint."""
@@ -89,6 +97,10 @@ class TrajectoryRecorder:
         """Go back to :meth:`state`'s arrays."""
         self._times = array("d", np.asarray(state["timestamps_s"], dtype=float).tolist())
         self._poses = array("d", np.asarray(state["poses"], dtype=float).ravel().tolist())
+
+
+def _first_of_equal_times(sorted_times: np.ndarray) -> np.ndarray:
+    return np.r_[True, np.diff(sorted_times) > 0] if sorted_times.size else np.zeros(0, bool)
 
 
 def reference_pose(azimuth_times_us: np.ndarray | None, poses: np.ndarray, timestamp_us: int) -> tuple[float, np.ndarray]:
@@ -175,7 +187,7 @@ def read_tum(path: str | Path) -> Trajectory:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")             # a byte-order mark, as some editors write
     except FileNotFoundError:
         raise DataError(f"{path}: no such trajectory file") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -109,6 +109,13 @@ def _summary(values: np.ndarray) -> dict[str, float] | None:
             "median": float(np.median(values)), "max": float(values.max())}
 
 
+def length_key(length_m: float) -> str:
+    """A sub-sequence length as ``drift.per_length`` names it: ``50`` for 50 m, and as many
+    digits as it takes to tell two lengths apart (``50.0000001``)."""
+    short = f"{length_m:g}"
+    return short if float(short) == length_m else repr(float(length_m))
+
+
 def evaluate_trajectory(estimate: Trajectory, reference: Trajectory, *, lengths_m: tuple[float, ...] = DEFAULT_LENGTHS_M,
                         max_difference_s: float = 0.01) -> dict[str, Any]:
     """RPE per frame, ATE after alignment and drift of ``estimate`` against ``reference``.
@@ -133,8 +140,12 @@ def evaluate_trajectory(estimate: Trajectory, reference: Trajectory, *, lengths_
     Raises
     ------
     DataError
-        Fewer than two poses match in time.
+        Either trajectory has fewer than two poses, or fewer than two match in time.
     """
+    for name, trajectory in (("estimate", estimate), ("reference", reference)):
+        if len(trajectory) < 2:
+            raise DataError(f"the {name} has {len(trajectory)} pose{'' if len(trajectory) == 1 else 's'}; "
+                            "at least two are needed")
     est_index, ref_index = associate(estimate, reference, max_difference_s)
     if est_index.size < 2:
         raise DataError(f"only {est_index.size} poses of the estimate (of {len(estimate)}) lie within "
@@ -155,7 +166,7 @@ def evaluate_trajectory(estimate: Trajectory, reference: Trajectory, *, lengths_
         t_pct, r_100 = 100.0 * t / length_m, 100.0 * r / length_m
         all_t.append(t_pct)
         all_r.append(r_100)
-        per_length[f"{length_m:g}"] = {
+        per_length[length_key(length_m)] = {
             "pairs": int(pairs.shape[0]),
             "translation_pct": float(t_pct.mean()) if t_pct.size else None,
             "rotation_deg_per_100m": float(r_100.mean()) if r_100.size else None,

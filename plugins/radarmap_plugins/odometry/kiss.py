@@ -98,7 +98,10 @@ class KissIcp:
         p = self.params
         self.counts["scans"] += 1
         reference_us, dt_s = reference_time(scan)
-        azimuth, bins, _ = k_strongest(scan.power, scan.ranges_m, p.k, p.z_min_db, p.min_range_m)
+        # the k strongest within kiss-icp's range: beyond it, its preprocessing would drop them
+        # after they took the places of returns it keeps (and an emptied cloud went uncounted)
+        inside = int(np.searchsorted(scan.ranges_m, p.max_range_m, side="left"))
+        azimuth, bins, _ = k_strongest(scan.power[:, :inside], scan.ranges_m[:inside], p.k, p.z_min_db, p.min_range_m)
         angle, r = scan.azimuths_rad[azimuth], scan.ranges_m[bins]
         cloud = np.column_stack([r * np.cos(angle), r * np.sin(angle), np.zeros(len(r))])
         # kiss-icp scales the stamps to [0, 1] itself, and its pose is at the latest of them; equal

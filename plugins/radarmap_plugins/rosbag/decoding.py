@@ -68,15 +68,20 @@ class Geometry:
     resolution_m: float | None = None
 
 
-def _stamp_us(stamp: Any, name: str = "header.stamp") -> int:
+def _stamp_us(stamp: Any, name: str = "header.stamp", also: str = "") -> int:
     if not 0 <= stamp.nanosec < 1_000_000_000:
         raise FieldError(f"{name}.nanosec", f"is {stamp.nanosec}, expected nanoseconds below 1e9")
+    if stamp.sec == 0 and stamp.nanosec == 0:
+        # an unset stamp: every azimuth at 1970-01-01, revolutions at one time
+        raise FieldError(name, f"is 0{also}: the message has no time")
     return int(stamp.sec) * 1_000_000 + int(stamp.nanosec) // 1000
 
 
 def _ntp_us(seconds: int, split_ns: int) -> int:
     if not 0 <= split_ns < 1_000_000_000:
         raise FieldError("ntp_split_seconds", f"is {split_ns}, expected nanoseconds below 1e9")
+    if seconds == 0:
+        raise FieldError("ntp_seconds", "is 0: the message has no time")
     return int(seconds) * 1_000_000 + int(split_ns) // 1000
 
 
@@ -105,7 +110,8 @@ def decode_navtech_fft(msg: Any) -> AzimuthRows:
     bins = _bins(msg.data, "data", (np.uint8,))
     if msg.data_length != bins.size:
         raise FieldError("data_length", f"is {msg.data_length}, but data holds {bins.size} bins")
-    stamp = _ntp_us(msg.ntp_seconds, msg.ntp_split_seconds) if msg.ntp_seconds else _stamp_us(msg.header.stamp)
+    stamp = (_ntp_us(msg.ntp_seconds, msg.ntp_split_seconds) if msg.ntp_seconds
+             else _stamp_us(msg.header.stamp, also=", and ntp_seconds is 0"))
     return _one_azimuth(msg.azimuth, stamp, bins)
 
 
@@ -154,6 +160,8 @@ def decode_b_scan(msg: Any) -> AzimuthRows:
     for name, values in (("encoder_values", encoder), ("timestamps", timestamps)):
         if values.shape != (counts.shape[0],):
             raise FieldError(name, f"holds {values.size} values, expected one per image row ({counts.shape[0]})")
+    if not timestamps.any():
+        raise FieldError("timestamps", "are all 0: the message has no time")
     return AzimuthRows(encoder, (timestamps // 1000).astype(np.int64), counts, np.ones(counts.shape[0], dtype=bool))
 
 
@@ -166,6 +174,8 @@ def decode_polar_image(msg: Any) -> AzimuthRows:
     meta = pixels[:, : oxford.METADATA_COLUMNS].copy()
     timestamps = meta[:, 0:8].view("<i8")[:, 0].astype(np.int64)
     encoder = meta[:, 8:10].view("<u2")[:, 0].astype(np.int64)
+    if not timestamps.any():
+        raise FieldError("image", "rows' timestamps are all 0: the message has no time")
     return AzimuthRows(encoder, timestamps, pixels[:, oxford.METADATA_COLUMNS:], meta[:, 10] == oxford.VALID)
 
 

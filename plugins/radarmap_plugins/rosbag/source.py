@@ -77,6 +77,15 @@ def _reading_errors() -> tuple[type[BaseException], ...]:
     return AnyReaderError, Rosbag1Error, Rosbag2Error, SerdeError, TypesysError, sqlite3.DatabaseError, OSError
 
 
+def _topic_types(reader: Any) -> dict[str, str]:
+    """Each topic's message type; ``A + B`` for a topic whose connections carry several (rosbags
+    gives those no type), which the source does not read."""
+    types: dict[str, set[str]] = {name: set() for name in reader.topics}
+    for connection in reader.connections:
+        types.setdefault(connection.topic, set()).add(connection.msgtype)
+    return {name: " + ".join(sorted(found)) or "no type" for name, found in types.items()}
+
+
 def _listing(topics: dict[str, str | None]) -> str:
     return ", ".join(f"{name} ({msgtype})" for name, msgtype in topics.items()) or "none"
 
@@ -159,7 +168,7 @@ class RosbagSource(ScanSource):
                               "ROS 2 bag folder")
         self._typestore = message_typestore(ros2=params.path.suffix != ".bag")
         with self._open() as reader:
-            topics = {name: info.msgtype for name, info in reader.topics.items()}
+            topics = _topic_types(reader)
             self.topic = self._choose_topic(topics)
             self.msgtype = topics[self.topic]
             self.config_topic = self._choose_config_topic(topics)
@@ -195,8 +204,10 @@ class RosbagSource(ScanSource):
             if topic not in topics:
                 raise ConfigError(f"source.topic: {topic!r} is not in {path}; its topics: {_listing(topics)}")
             if topics[topic] not in DATA_FORMATS:
-                raise ConfigError(f"source.topic: {topic!r} in {path} has type {topics[topic]}, which the rosbag "
-                                  f"source does not read; it reads {', '.join(DATA_FORMATS)}")
+                what = (f"carries messages of several types ({topics[topic]})" if " + " in topics[topic]
+                        else f"has type {topics[topic]}")
+                raise ConfigError(f"source.topic: {topic!r} in {path} {what}, which the rosbag source does not read; "
+                                  f"it reads a topic of one of {', '.join(DATA_FORMATS)}")
             return topic
         navtech = {t: m for t, m in topics.items() if m in DATA_FORMATS and m != IMAGE}
         candidates = navtech or {t: m for t, m in topics.items() if m == IMAGE}
@@ -259,8 +270,12 @@ class RosbagSource(ScanSource):
 
     def _resolve_geometry(self) -> Geometry:
         p, config = self.params, self._config
-        found = (f"its configuration message on {self.config_topic!r} does not state it" if self.config_topic
-                 else f"it has no configuration topic ({', '.join(CONFIGURATION_FORMATS)})")
+        if self.config_topic is None:
+            found = f"it has no configuration topic ({', '.join(CONFIGURATION_FORMATS)})"
+        elif self._config_index is None:
+            found = f"its configuration topic {self.config_topic!r} holds no message"
+        else:
+            found = f"its configuration message on {self.config_topic!r} does not state it"
         resolved = {}
         for name, what in (("resolution_m", "the range bin size in metres"),
                            ("encoder_size", "the encoder counts per revolution"),
