@@ -391,3 +391,25 @@ def test_a_moving_radar_is_mapped_live_from_its_own_scans(drive, tmp_path, capsy
     pairs = np.column_stack([np.arange(11), np.arange(1, 12)])
     t_err, r_err = relative_errors(estimate.poses, compose(inverse(truth.poses[0]), truth.poses), pairs)
     assert t_err.max() < 0.15 and r_err.max() < 0.5, (t_err, r_err)
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["--keepalive-s", "nan"], "--keepalive-s: must be 0 (none) or positive seconds, got nan"),
+    (["--keepalive-s", "-2"], "--keepalive-s: must be 0 (none) or positive seconds, got -2.0"),
+    (["--rate", "nan"], "--rate: must be 0 or positive, got nan"),
+    (["--fault", "garbage@5", "--fault", "oversize@5"], "--fault: message 5 has two faults; give one fault per message"),
+])
+def test_emulate_refuses_what_it_cannot_do(log, capsys, arguments, message):
+    """A NaN keep-alive period was a busy loop of keep-alives, a negative one no keep-alive, a
+    NaN rate rate 0; of two faults at one message one was dropped."""
+    assert main(["emulate", str(log), *arguments]) == 1
+    assert message in capsys.readouterr().err
+
+
+def test_a_log_of_many_azimuths_a_second_is_served(tmp_path):
+    """4000 azimuths at 20 Hz is a packet rate above the field's 16 bits: an internal error."""
+    folder = tmp_path / "fast"
+    assert main(["simulate", "--out", str(folder), "--set", "n_scans=2", "--set", "n_azimuths=4000",
+                 "--set", "n_bins=20", "--set", "scan_rate_hz=20"]) == 0
+    configuration = OxfordLog(folder, 0.175).configuration()
+    assert configuration.packet_rate == 65535 and configuration.azimuth_samples == 4000

@@ -24,9 +24,9 @@ AZIMUTHS = 4
 T0_NS = 1_700_000_000_000_000_000
 
 
-def configuration_message(*, bins=BINS, azimuths=AZIMUTHS, width=1, bin_size_m=0.5) -> bytes:
+def configuration_message(*, bins=BINS, azimuths=AZIMUTHS, width=1, bin_size_m=0.5, encoder=400) -> bytes:
     return codec.encode_message(MessageType.CONFIGURATION, codec.encode_configuration(
-        RadarConfiguration(azimuth_samples=azimuths, bin_size_m=bin_size_m, range_in_bins=bins, encoder_size=400,
+        RadarConfiguration(azimuth_samples=azimuths, bin_size_m=bin_size_m, range_in_bins=bins, encoder_size=encoder,
                            rotation_hz=4.0, packet_rate=16, data_width_bytes=width)))
 
 
@@ -245,18 +245,21 @@ def test_a_second_row_on_the_last_azimuth_is_a_duplicate_not_a_revolution():
     assert assembler.tally.revolutions_dropped == 0 and assembler.tally.partial_revolutions == 0
 
 
+#: The emulator's radar in the tests of its clients: 400 azimuths of 8 bins, rows without end.
+EMULATED = RadarConfiguration(azimuth_samples=400, bin_size_m=0.5, range_in_bins=8, encoder_size=5600,
+                              rotation_hz=4.0, packet_rate=1600)
+
+
+def _endless_rows():
+    k = 0
+    while True:
+        yield Row(14 * (k % 400), 1_700_000_000_000_000 + k * 625, np.zeros(8, np.uint8))
+        k += 1
+
+
 def test_the_emulator_keeps_a_client_that_asks_without_reading_bounded():
     logging.getLogger("asyncio").setLevel(logging.CRITICAL)
-
-    def rows():
-        k = 0
-        while True:
-            yield Row(14 * (k % 400), 1_700_000_000_000_000 + k * 625, np.zeros(8, np.uint8))
-            k += 1
-
-    configuration = RadarConfiguration(azimuth_samples=400, bin_size_m=0.5, range_in_bins=8, encoder_size=5600,
-                                       rotation_hz=4.0, packet_rate=1600)
-    with Emulator(rows(), configuration, rate=0, keepalive_s=0) as emu:
+    with Emulator(_endless_rows(), EMULATED, rate=0, keepalive_s=0) as emu:
         client = socket.create_connection(("127.0.0.1", emu.port))
         client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         requests = codec.encode_message(MessageType.CONFIGURATION_REQUEST) * 10_000
@@ -347,3 +350,116 @@ def test_a_host_with_several_addresses_shares_each_attempt_between_them(monkeypa
     assert attempts == [(("slow", 1), 0.25), (("refusing", 1), 0.25)]
     with pytest.raises(ConnectionRefusedError):
         _connect_any([(*entry, ("refusing", 1)), (*entry, ("unreachable", 1))], 0.5)
+
+
+def test_a_repeated_sweep_counter_loses_no_message(radar):
+    """One message sent twice counted 65535 messages lost (the counter's step wrapped)."""
+    def script(connection):
+        for k in range(12):
+            connection.sendall(row_message(k))
+            if k == 5:
+                connection.sendall(row_message(k))
+
+    source = navtech(radar(script).port, max_scans=2)
+    assert len(list(source)) == 2
+    report = source.report()
+    assert (report["messages_lost"], report["duplicate_rows"]) == (0, 1)
+
+
+def test_a_sweep_counter_that_skips_counts_what_it_skipped():
+    from radarmap_plugins.navtech.source import _Session
+
+    session = _Session(navtech(1).params, "radar")
+    for counter in (65534, 65535, 2, 2, 1, 5):     # wraps past 0 and 1; a repeat; one behind; 3 and 4 missing
+        session.count_sweep(counter)
+    assert session.messages_lost == 4
+
+
+def test_a_configuration_refused_closes_the_connection(radar):
+    """describe() raised, but the socket stayed open as long as the error was kept."""
+    closed = threading.Event()
+    source = navtech(radar(lambda connection: closed.set(), first=configuration_message(bins=0)).port)
+    with pytest.raises(DataError, match="4 azimuths x 0 bins; expected both above 0") as refused:
+        source.describe()
+    assert closed.wait(2.0) and refused.value is not None
+
+
+def test_a_configuration_sent_right_after_the_first_is_in_force(radar):
+    """The messages that came in the same read as the first configuration were dropped: the
+    radar's updated geometry was lost and its rows refused."""
+    def script(connection):
+        for k in range(40):
+            row = codec.FftRow(k, 100 * (k % 8), T0_NS + k * 31_250_000, np.full(16, 7, np.uint8))
+            connection.sendall(codec.encode_message(MessageType.FFT_DATA, codec.encode_fft(row, high_precision=False)))
+
+    first = configuration_message() + configuration_message(azimuths=8, bins=16, encoder=800)
+    scans = list(navtech(radar(script, first=first).port, max_scans=2))
+    assert [scan.power.shape for scan in scans] == [(8, 16), (8, 16)]
+
+
+def test_a_start_fallback_due_after_the_read_timeout_is_still_tried():
+    """A read timeout shorter than start_fallback_s (each valid alone) declared the stall before
+    the fallback start was sent: a radar without the non-contour start was never mapped."""
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+
+    def rows():
+        k = 0
+        while True:
+            yield Row(100 * (k % AZIMUTHS), 1_700_000_000_000_000 + k * 62_500, np.zeros(BINS, np.uint8))
+            k += 1
+
+    configuration = RadarConfiguration(azimuth_samples=AZIMUTHS, bin_size_m=0.5, range_in_bins=BINS, encoder_size=400,
+                                       rotation_hz=4.0, packet_rate=16)
+    with Emulator(rows(), configuration, rate=0, keepalive_s=0, non_contour=False) as emu:
+        source = navtech(emu.port, max_scans=2, read_timeout_s=0.5, start_fallback_s=1.0)
+        assert len(list(source)) == 2
+    assert source.report()["stalls"] == 0
+
+
+def test_an_observer_failing_at_the_start_leaves_no_connection_open(radar):
+    """The source had connected to describe itself; the run raised and never closed it."""
+    import radarmap
+
+    closed = threading.Event()
+
+    def script(connection):
+        while connection.recv(4096):
+            pass
+        closed.set()
+
+    class Failing:
+        name = "failing"
+
+        def run_started(self, info):
+            raise RuntimeError("viewer could not start")
+
+        def scan_done(self, step):
+            pass
+
+        def run_finished(self, summary):
+            pass
+
+    port = radar(script).port
+    with pytest.raises(radarmap.PluginError, match="viewer could not start") as failed:
+        radarmap.run({"source": {"type": "navtech", "port": port, "read_timeout_s": 0.6, "start_fallback_s": 0.2},
+                      "noise_model": "exponential", "detector": "fixed", "likelihood": "fixed_pd",
+                      "filter": "binary_bayes", "output": {"exporters": []}}, observers=[Failing()])
+    assert closed.wait(2.0) and failed.value is not None
+
+
+def test_the_emulator_streams_past_a_client_that_does_not_read():
+    """A client that never started streaming and read none of its answers held up the stream of
+    the one that did (every client's buffer was waited for)."""
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+    with Emulator(_endless_rows(), EMULATED, rate=0, keepalive_s=0) as emu:
+        idle = socket.create_connection(("127.0.0.1", emu.port))
+        idle.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        idle.sendall(codec.encode_message(MessageType.CONFIGURATION_REQUEST) * 100_000)
+        deadline = time.monotonic() + 5.0
+        unread = lambda: emu.clients[0].writer.transport.get_write_buffer_size() if emu.clients else 0  # noqa: E731
+        while unread() < 2**19 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert unread() >= 2**19
+        source = navtech(emu.port, max_scans=3, read_timeout_s=1.0)
+        assert len(list(source)) == 3
+        idle.close()

@@ -275,15 +275,20 @@ class Pipeline:
             self.frame_in_source = None
             self.score = PredictiveScore(self.score.warm_up_scans)
         earlier_s = self.summary.wall_time_s
-        self._info = self.info()
+        self._started = []
         try:
+            self._info = self.info()            # a live source connects to describe itself
             self.notify("run_started")
         except BaseException as exc:
-            # the observers told of the start are told of the end (a live view's process stops)
+            # the observers told of the start are told of the end (a live view's process stops),
+            # and the source is closed (a radar's connection)
             self.summary.error = str(exc) or type(exc).__name__
             for observer in self._started:
                 with contextlib.suppress(Exception):
                     observer.run_finished(self.summary)
+            if isinstance(self.source, Closes):
+                with contextlib.suppress(Exception):
+                    self.source.close()
             raise
         start = time.perf_counter()
         failure = None

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import yaml
 
-from radarmap import ConfigError, DataError
+from radarmap import ConfigError, DataError, ParameterError
 from radarmap.formats import oxford
 
 from .codec import DEFAULT_PORT
@@ -65,14 +66,19 @@ def emulate_command(args: argparse.Namespace) -> int:
 
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port: must be 0 to 65535, got {args.port}")
-    if args.rate < 0:
+    if not (math.isfinite(args.rate) and args.rate >= 0):
         raise ConfigError(f"--rate: must be 0 or positive, got {args.rate}")
+    if not (math.isfinite(args.keepalive_s) and args.keepalive_s >= 0):
+        raise ConfigError(f"--keepalive-s: must be 0 (none) or positive seconds, got {args.keepalive_s}")
     if args.repeat < 0:
         raise ConfigError(f"--repeat: must be 0 (forever) or positive, got {args.repeat}")
     try:
         faults = [Fault.parse(text) for text in args.fault]
     except ValueError as exc:
         raise ConfigError(f"--fault: {exc}") from None
+    twice = sorted({f.at for f in faults if sum(g.at == f.at for g in faults) > 1})
+    if twice:
+        raise ConfigError(f"--fault: message {twice[0]} has two faults; give one fault per message")
     path = Path(args.log)
     resolution_m = args.resolution_m
     if resolution_m is None:
@@ -80,7 +86,11 @@ def emulate_command(args: argparse.Namespace) -> int:
     if not 0.0 < resolution_m < 6.5:
         raise ConfigError(f"--resolution-m: must be in (0, 6.5), got {resolution_m}")
     log = OxfordLog(path, resolution_m)
-    configuration = log.configuration(high_precision=args.high_precision)
+    try:
+        configuration = log.configuration(high_precision=args.high_precision)
+    except ParameterError as exc:
+        raise DataError(f"{path}: cannot be served as a Navtech radar: its configuration message would have {exc}") \
+            from None
     emulator = Emulator(log.rows(args.repeat), configuration, port=args.port, rate=args.rate,
                         keepalive_s=args.keepalive_s, faults=faults, non_contour=not args.no_non_contour)
 

@@ -87,7 +87,8 @@ class OxfordLog:
         return RadarConfiguration(azimuth_samples=self.azimuth_samples, bin_size_m=self.resolution_m,
                                   range_in_bins=self.range_in_bins, encoder_size=oxford.ENCODER_SIZE,
                                   rotation_hz=round(rotation_hz, 3),
-                                  packet_rate=int(round(self.azimuth_samples * rotation_hz)),
+                                  # a 16-bit field, for information only
+                                  packet_rate=min(int(round(self.azimuth_samples * rotation_hz)), 65535),
                                   data_width_bytes=2 if high_precision else 1)
 
     def rows(self, repeat: int) -> Iterator[Row]:
@@ -146,6 +147,8 @@ class Emulator:
         self.host, self.port = host, port
         self.rate, self.keepalive_s = rate, keepalive_s
         self.faults = {f.at: f.kind for f in faults}
+        if len(self.faults) < len(faults):
+            raise ValueError("two faults at one message: give one fault per message")
         self.non_contour = non_contour
         self.bins_big_endian = bins_big_endian
         self.clients: list[_Client] = []
@@ -327,6 +330,8 @@ class Emulator:
             elif client.streaming:
                 client.writer.write(data)
         for client in list(self.clients):
+            if not client.streaming:
+                continue                               # one that reads nothing must not hold the stream up
             try:
                 await client.writer.drain()
             except (ConnectionError, OSError):

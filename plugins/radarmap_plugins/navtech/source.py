@@ -406,11 +406,10 @@ class NavtechSource(ScanSource):
         session = _Session(p, self.address, self._halt)
         try:
             session.connect()
-            config = session.wait_for_configuration()
+            self._adopt(session.wait_for_configuration())
         except BaseException:
             session.close()
             raise
-        self._adopt(config)
         return session
 
     def _adopt(self, config: RadarConfiguration) -> None:
@@ -671,8 +670,10 @@ class _Session:
         asked = False
         try:
             while True:
-                for message in self._drain():
+                drained = self._drain()
+                for i, message in enumerate(drained):
                     if message.message_type == MessageType.CONFIGURATION:
+                        self._pending = drained[i + 1:]          # what came after it: messages() has them
                         return self.decode_configuration(message)
                 now = time.monotonic()
                 if now >= deadline:
@@ -697,7 +698,8 @@ class _Session:
 
         The stall's clock is reset only by rows the consumer took (``rows_received`` grew): a
         radar that sends rows which do not fit its configuration stalls too, and the error
-        says why they were refused (``refusal()``, the last reason).
+        says why they were refused (``refusal()``, the last reason). None is declared before
+        the fallback start (at ``fallback_at``) was tried, however short the read timeout.
         """
         p = self.params
         data_deadline = time.monotonic() + p.read_timeout_s
@@ -714,7 +716,7 @@ class _Session:
                 fallback_at = None
                 data_deadline = now + p.read_timeout_s
                 yield codec.Message(_FALLBACK, 0, b"")
-            if now >= data_deadline:
+            if now >= data_deadline and fallback_at is None:     # a stall once the fallback start was tried
                 reason = refusal()
                 raise RadarStalled(f"no FFT data for {p.read_timeout_s:g} s (the radar stalled or stopped streaming)"
                                    if reason is None else
@@ -722,12 +724,18 @@ class _Session:
             self._receive()
 
     def count_sweep(self, counter: int) -> None:
+        """Count the messages missing before this sweep counter (16 bits, wrapping); a counter
+        repeated or behind the last (a duplicate, two messages swapped) misses none."""
         if self._last_sweep is not None:
-            self.messages_lost += (counter - self._last_sweep - 1) % 65536
+            gap = (counter - self._last_sweep - 1) % 65536
+            if gap >= 32768:
+                return
+            self.messages_lost += gap
         self._last_sweep = counter
 
     def _drain(self) -> list[codec.Message]:
-        return list(self.parser.messages(on_error=self._on_bad_header))
+        pending, self._pending = self._pending, []
+        return pending + list(self.parser.messages(on_error=self._on_bad_header))
 
     def _on_bad_header(self, exc: ProtocolError) -> None:
         self.bad_headers += 1
