@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -327,3 +328,99 @@ def test_a_set_path_is_resumed_relative_to_the_folder_the_run_started_in(tmp_pat
     resumed = build_pipeline(checkpoint.config, output_dir=tmp_path / "resumed")
     assert resumed.effective_config["source"]["path"] == str(work / "carpark")
     assert resumed.effective_config["source"]["truth"] == str(work / "carpark" / "truth.npz")
+
+
+class StopAt:
+    """An observer that interrupts the run, as Ctrl-C, once scan ``at`` is mapped."""
+
+    def __init__(self, at):
+        self.at = at
+
+    def run_started(self, info):
+        pass
+
+    def scan_done(self, step):
+        if step.scan.index == self.at:
+            raise KeyboardInterrupt
+
+    def run_finished(self, summary):
+        pass
+
+
+def test_a_set_path_survives_two_resumes_from_other_folders(tmp_path, monkeypatch):
+    """A resume that checkpointed again took its own working folder for the --set paths read
+    back: the second resume looked for the log beside the first resume."""
+    work, elsewhere = tmp_path / "work", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    assert main(["simulate", "--out", str(work / "carpark"), "--set", "n_scans=6", "--set", "n_azimuths=40",
+                 "--set", "n_bins=200"]) == 0
+    out = tmp_path / "out"
+    monkeypatch.chdir(work)
+    with pytest.raises(KeyboardInterrupt):
+        radarmap.run(str(work / "carpark" / "log.yaml"), overrides=["source.path=carpark", "output.exporters=[npz]"],
+                     out=out, checkpoint_every=1, observers=[StopAt(1)])
+    monkeypatch.chdir(elsewhere)
+    with pytest.raises(KeyboardInterrupt):
+        radarmap.run(resume=out, checkpoint_every=1, observers=[StopAt(3)])
+    monkeypatch.chdir(tmp_path)
+    checkpoint = read_checkpoint(out / CHECKPOINT_FILE)
+    assert checkpoint.scans_yielded == 3                 # the checkpoint after the scan before the stop
+    assert build_pipeline(checkpoint.config).effective_config["source"]["path"] == str(work / "carpark")
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+
+
+def test_a_damaged_checkpoint_is_a_data_error(tmp_path, capsys):
+    """A file cut short or with a flipped byte was an internal error (BadZipFile), as were
+    metadata without a key and a map state of other layers."""
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        radarmap.run(config_of([]), out=out, checkpoint_every=1, observers=[StopAt(2)])
+    good = (out / CHECKPOINT_FILE).read_bytes()
+    flipped = bytearray(good)
+    flipped[len(good) // 3] ^= 0xFF
+    for name, data in [("half", good[: len(good) // 2]), ("short", good[:-100]), ("flipped", bytes(flipped))]:
+        (out / CHECKPOINT_FILE).write_bytes(data)
+        assert main(["run", "--resume", str(out)]) == 1, name
+        assert f"{out / CHECKPOINT_FILE}: not a readable checkpoint (BadZipFile" in capsys.readouterr().err, name
+    with np.load(_as_file(tmp_path / "good.npz", good)) as saved:
+        arrays = {k: saved[k] for k in saved.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    for change, message in [(lambda m: m.pop("summary"), "its metadata is not a checkpoint's (KeyError: 'summary')"),
+                            (lambda m: m.update(states=None), "its metadata is not a checkpoint's (AttributeError")]:
+        broken = json.loads(json.dumps(meta))
+        change(broken)
+        np.savez(out / CHECKPOINT_FILE, **{**arrays, "__meta__": np.array(json.dumps(broken))})
+        assert main(["run", "--resume", str(out)]) == 1
+        assert f"{out / CHECKPOINT_FILE}: {message}" in capsys.readouterr().err
+    np.savez(out / CHECKPOINT_FILE, **{k: v for k, v in arrays.items() if not k.startswith("grid/")})
+    assert main(["run", "--resume", str(out)]) == 1
+    assert f"{out / CHECKPOINT_FILE}: its map state lacks 'blocks'" in capsys.readouterr().err
+
+
+def _as_file(path, data):
+    path.write_bytes(data)
+    return path
+
+
+def test_a_bad_scan_mended_before_the_resume_is_refused(tmp_path, capsys):
+    """With on_bad_scan: skip the fast-forward counts good scans: once a skipped file read again,
+    the count landed a scan early, and that scan was mapped twice without a word."""
+    log = tmp_path / "log"
+    assert main(["simulate", "--out", str(log), "--set", "n_scans=6", "--set", "n_azimuths=40",
+                 "--set", "n_bins=200"]) == 0
+    pngs = sorted((log / "radar").glob("*.png"))
+    good = pngs[2].read_bytes()
+    pngs[2].write_bytes(b"not a png")
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        radarmap.run(str(log / "log.yaml"), overrides=["source.on_bad_scan=skip", "output.exporters=[npz]"], out=out,
+                     checkpoint_every=1, observers=[StopAt(4)])
+    checkpoint = read_checkpoint(out / CHECKPOINT_FILE)
+    last = pngs.index(Path(checkpoint.last_scan["label"]))
+    assert last > 2 and checkpoint.scans_yielded == last              # one file before it skipped
+    pngs[2].write_bytes(good)
+    assert main(["run", "--resume", str(out)]) == 1
+    assert (f"its scan {last} is {pngs[last - 1]}, but the checkpoint was taken after {pngs[last]}; the log "
+            "changed since" in capsys.readouterr().err)
+    pngs[2].write_bytes(b"not a png")                  # as it was: the run goes on
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -149,16 +150,11 @@ def test_an_interrupted_growing_run_resumes_to_the_identical_map(tmp_path, name)
     assert_same_map(resumed.occupancy_map, whole.occupancy_map)
 
 
-def test_a_memory_limit_stops_the_run_with_a_checkpoint_and_it_goes_on_with_a_higher_one(tmp_path, capsys,
-                                                                                         monkeypatch):
-    # a fast drive, so that the map keeps growing; a likelihood estimator that learns from the
-    # map and a CFAR detector change state in a scan before the map grows
-    overrides = [*SMALL, *FILTERS["particle"], *GROWING, "source.speed_mps=40", "likelihood.pfa_uncertainty=0.5",
-                 "likelihood.adapt_pfa=true"]
-    whole = radarmap.run("default", overrides=overrides, out=tmp_path / "whole")
+def _room_for_three_scans(overrides, tmp_path, monkeypatch) -> float:
+    """A grid.max_memory_gb that the map of ``overrides`` passes during its fourth scan, with the
+    process's resident memory made deterministic: 1 GiB and the maps' state."""
     pipeline = build_pipeline(radarmap.read_config("default", overrides), output_dir=tmp_path).pipeline
     state_bytes = [pipeline.store.state_bytes() for _ in pipeline.steps()]
-    # the process's resident memory, made deterministic: 1 GiB and the maps' state
     stores, init = [], BlockStore.__init__
 
     def register(self, spec):
@@ -167,7 +163,33 @@ def test_a_memory_limit_stops_the_run_with_a_checkpoint_and_it_goes_on_with_a_hi
 
     monkeypatch.setattr(BlockStore, "__init__", register)
     monkeypatch.setattr(radarmap.grid, "resident_bytes", lambda: 2**30 + sum(s.state_bytes() for s in stores))
-    limit_gb = (2**30 + (state_bytes[2] + state_bytes[3]) // 2) / 2**30       # room for three scans
+    return (2**30 + (state_bytes[2] + state_bytes[3]) // 2) / 2**30
+
+
+def test_a_run_that_cannot_be_resumed_stops_at_its_memory_limit_without_a_checkpoint(tmp_path, capsys, monkeypatch):
+    """With kiss-icp's odometry the stop wrote a checkpoint and promised --resume goes on; the
+    resume then refused it."""
+    pytest.importorskip("kiss_icp")
+    overrides = [*SMALL, *GROWING, "source.speed_mps=40", "odometry.type=kiss_icp", "odometry.z_min_db=20"]
+    limit_gb = _room_for_three_scans(overrides, tmp_path, monkeypatch)
+    out = tmp_path / "limited"
+    status = main(["run", "default", "--quiet", "--out", str(out), *[a for o in overrides for a in ("--set", o)],
+                   "--set", f"grid.max_memory_gb={limit_gb!r}"])
+    assert status == 1
+    assert re.search(r"grid\.max_memory_gb: .* Stopped after \d scans without a checkpoint \(odometry kiss_icp cannot "
+                     r"resume a run: kiss-icp's map lives in its C\+\+ core, which is not saved\): run it again with a "
+                     r"higher grid\.max_memory_gb$", capsys.readouterr().err.strip())
+    assert not (out / CHECKPOINT_FILE).exists()
+
+
+def test_a_memory_limit_stops_the_run_with_a_checkpoint_and_it_goes_on_with_a_higher_one(tmp_path, capsys,
+                                                                                         monkeypatch):
+    # a fast drive, so that the map keeps growing; a likelihood estimator that learns from the
+    # map and a CFAR detector change state in a scan before the map grows
+    overrides = [*SMALL, *FILTERS["particle"], *GROWING, "source.speed_mps=40", "likelihood.pfa_uncertainty=0.5",
+                 "likelihood.adapt_pfa=true"]
+    whole = radarmap.run("default", overrides=overrides, out=tmp_path / "whole")
+    limit_gb = _room_for_three_scans(overrides, tmp_path, monkeypatch)
     out = tmp_path / "limited"
     status = main(["run", "default", "--quiet", "--out", str(out), *[a for o in overrides for a in ("--set", o)],
                    "--set", f"grid.max_memory_gb={limit_gb!r}"])

@@ -632,6 +632,22 @@ def test_kiss_icp_takes_scans_without_azimuth_times_and_refuses_to_resume():
         odometry.restore_state(odometry.checkpoint_state())
 
 
+def test_a_run_with_kiss_icp_is_refused_checkpoints_before_any_scan(tmp_path, capsys):
+    """It was refused only at the resume, whose message sent the user to run again, where the
+    folder's checkpoint sent them back to the resume."""
+    pytest.importorskip("kiss_icp")
+    from radarmap.cli import main
+
+    argv = ["run", "default", "--quiet", "--set", "odometry.type=kiss_icp", "--set", "source.n_scans=3",
+            "--out", str(tmp_path / "out")]
+    assert main([*argv, "--checkpoint-every", "1"]) == 1
+    assert ("checkpoint_every: odometry kiss_icp cannot resume a run: kiss-icp's map lives in its C++ core, which is "
+            "not saved; run without checkpoints") in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    assert main(argv) == 0
+    assert isinstance(radarmap.create("odometry", "kiss_icp"), radarmap.CannotResume)
+
+
 def _noise(scan: Scan) -> Scan:
     """The scan with its power replaced by noise of the same scale as its returns (a scan the
     radar's receiver broke)."""

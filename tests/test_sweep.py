@@ -104,6 +104,11 @@ def test_a_sweep_with_a_failed_run_exits_with_its_own_status(tmp_path, capsys):
     assert f"radarmap: sweep: 1 of 2 runs failed; their errors are in {tmp_path / 'a' / RESULTS_FILE}" in err
     assert sorted(r["status"] for r in rows_of(tmp_path / "a")) == ["failed", "ok"]
     assert main([*argv, "--grid", "source.max_scans=1", "--out", str(tmp_path / "b")]) == 0
+    # started again with a smaller plan: the failed run it no longer holds keeps its row (it was
+    # dropped, and the failure with it)
+    assert main([*argv, "--grid", "source.max_scans=1", "--out", str(tmp_path / "a")]) == 0
+    assert sorted((r["source.max_scans"], r["status"]) for r in rows_of(tmp_path / "a")) == [("1", "ok"),
+                                                                                              ("3", "failed")]
 
 
 def test_a_restart_reruns_what_the_base_config_changed_and_keeps_rows_the_plan_no_longer_holds(tmp_path, monkeypatch):
@@ -158,6 +163,8 @@ def test_the_plan_is_the_cartesian_product_with_every_seed():
     (["detector.pfa=1e-3,"], "--grid 'detector.pfa=1e-3,': an empty value"),
     (["detector.pfa=1e-3,1e-3"], "a value is given twice"),
     (["detector.pfa=1e-3,0.001"], "a value is given twice"),               # one number, two spellings
+    (["grid.resolution_m=1,1.0"], "a value is given twice"),               # an integer and a float
+    (["grid.size_m=[100,80],[100.0,80]"], "a value is given twice"),
     (["detector.pfa=1e-3", "detector.pfa=1e-4"], "--grid detector.pfa: given twice"),
     (["seed=1,2"], "the seed is swept with --seeds N"),
 ])

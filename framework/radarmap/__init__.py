@@ -20,6 +20,7 @@ import numpy as np
 
 from . import components
 from .components import (
+    CannotResume,
     Checkpointable,
     Closes,
     CountsScans,
@@ -77,7 +78,7 @@ __all__ = [
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
     "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",
     "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "TabulatesPd", "Checkpointable",
-    "NamesOutputs",
+    "NamesOutputs", "CannotResume",
 ]
 
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -69,6 +71,9 @@ class Checkpoint:
         Per slot, the component state.
     path : Path or None
         The file it was read from.
+    last_scan : dict or None
+        The identity of the ``scans_yielded``-th scan (``radarmap.pipeline.scan_identity``;
+        None in a checkpoint from before it was kept).
     """
 
     config: RawConfig
@@ -78,6 +83,7 @@ class Checkpoint:
     summary: RunSummary
     states: dict[str, dict[str, Any]]
     path: Path | None = None
+    last_scan: dict[str, Any] | None = None
 
 
 def component_state(component: Any) -> dict[str, Any]:
@@ -118,17 +124,22 @@ def write_checkpoint(path: Path, pipeline: Pipeline, config: RawConfig, config_f
     the start of a scan. An interrupted write leaves the previous checkpoint as it was.
     """
     arrays: dict[str, np.ndarray] = {}
+    yielded = pipeline.source.n_scans_yielded if scans_yielded is None else scans_yielded
     meta: dict[str, Any] = {
         "format": FORMAT,
         "config": config.data,
         # --set strings are relative to the folder the command ran in: kept with their places
         "command_line_values": _command_line_values(config.data),
         "working_dir": os.getcwd(),
+        # each value's own folder: one read back from a checkpoint keeps the first run's
+        "command_line_bases": _command_line_bases(config.data),
         "base_dir": None if config.base_dir is None else str(config.base_dir),
         "origin": config.origin,
         "config_file": config_file,
         "effective_config": json.loads(json.dumps(pipeline.config, default=str)),
-        "scans_yielded": int(pipeline.source.n_scans_yielded if scans_yielded is None else scans_yielded),
+        "scans_yielded": int(yielded),
+        # the scan read last before it, checked when a resumed run has read as many again
+        "last_scan": pipeline.identity_after(yielded),
         "summary": {k: v for k, v in asdict(pipeline.summary).items() if k != "error"},
         "states": {},
     }
@@ -181,29 +192,38 @@ def read_checkpoint(path: Path) -> Checkpoint:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data[_META]))
             arrays = {name: data[name] for name in data.files if name != _META}
-    except (OSError, ValueError, KeyError, EOFError) as exc:
-        raise DataError(f"{path}: not a readable checkpoint ({exc})") from None
-    if meta.get("format") != FORMAT:
-        raise DataError(f"{path}: checkpoint format {meta.get('format')!r}, expected {FORMAT}")
-    states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE, LATENCIES)}
-    for key, value in arrays.items():
-        slot, _, name = key.partition("/")
-        if slot not in states:
-            raise DataError(f"{path}: holds state for {slot!r}, which this version of radarmap does not know "
-                            f"(expected {', '.join(states)}); written by another version?")
-        states[slot][name] = value
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # a file cut short, a flipped byte (a CRC), metadata that is not JSON
+        raise DataError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else None
+        raise DataError(f"{path}: checkpoint format {found!r}, expected {FORMAT}")
     try:
-        summary = RunSummary(**meta["summary"])
-    except TypeError as exc:
-        raise DataError(f"{path}: its run summary does not fit this version of radarmap ({exc})") from None
-    base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
-    path = None if meta["config_file"] is None else Path(meta["config_file"])
-    data = meta["config"]
-    for where in meta.get("command_line_values", []):
-        data = _marked(data, where, meta["working_dir"])
-    return Checkpoint(config=RawConfig(data, base_dir, meta["origin"], path), config_file=meta["config_file"],
-                      effective_config=meta["effective_config"], scans_yielded=int(meta["scans_yielded"]), summary=summary,
-                      states=states, path=checkpoint_path)
+        states = {slot: dict(meta["states"].get(slot, {})) for slot in (*SLOTS, STORE, TRAJECTORY, SCORE, LATENCIES)}
+        for key, value in arrays.items():
+            slot, _, name = key.partition("/")
+            if slot not in states:
+                raise DataError(f"{path}: holds state for {slot!r}, which this version of radarmap does not know "
+                                f"(expected {', '.join(states)}); written by another version?")
+            states[slot][name] = value
+        try:
+            summary = RunSummary(**meta["summary"])
+        except TypeError as exc:
+            raise DataError(f"{path}: its run summary does not fit this version of radarmap ({exc})") from None
+        base_dir = None if meta["base_dir"] is None else Path(meta["base_dir"])
+        config_file = None if meta["config_file"] is None else Path(meta["config_file"])
+        data = meta["config"]
+        places = meta.get("command_line_values", [])
+        bases = meta.get("command_line_bases") or [meta["working_dir"]] * len(places)   # older checkpoints
+        for where, base in zip(places, bases, strict=True):
+            data = _marked(data, where, base)
+        return Checkpoint(config=RawConfig(data, base_dir, meta["origin"], config_file),
+                          config_file=meta["config_file"], effective_config=meta["effective_config"],
+                          scans_yielded=int(meta["scans_yielded"]), summary=summary, states=states,
+                          path=checkpoint_path, last_scan=meta.get("last_scan"))
+    except (KeyError, TypeError, AttributeError, ValueError, IndexError) as exc:
+        raise DataError(f"{path}: its metadata is not a checkpoint's ({type(exc).__name__}: {exc}); written by "
+                        "another version of radarmap?") from None
 
 
 def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
@@ -236,7 +256,13 @@ def restore(pipeline: Pipeline, checkpoint: Checkpoint) -> None:
     for slot in SLOTS:
         if getattr(pipeline, slot) is not None:
             restore_component(getattr(pipeline, slot), checkpoint.states[slot])
-    pipeline.store.restore_state(checkpoint.states[STORE])
+    try:
+        pipeline.store.restore_state(checkpoint.states[STORE])
+    except ValueError as exc:
+        raise DataError(f"{checkpoint.path}: {exc}") from None
+    except KeyError as exc:
+        raise DataError(f"{checkpoint.path}: its map state lacks {exc}; written by another version of "
+                        "radarmap?") from None
     if checkpoint.states[TRAJECTORY]:
         pipeline.trajectory.restore(checkpoint.states[TRAJECTORY])
         pipeline.frame_in_source = checkpoint.states[TRAJECTORY].get("frame_in_source")
@@ -256,6 +282,18 @@ def _command_line_values(data: Any, where: tuple = ()) -> list[list]:
         return [p for k, v in data.items() for p in _command_line_values(v, (*where, k))]
     if isinstance(data, list):
         return [p for i, v in enumerate(data) for p in _command_line_values(v, (*where, i))]
+    return []
+
+
+def _command_line_bases(data: Any) -> list[str]:
+    """The folder each ``--set`` string of a raw config is relative to, in the order of
+    :func:`_command_line_values`: where it was given, or where the run it came from ran."""
+    if isinstance(data, CommandLineValue):
+        return [data.base or os.getcwd()]
+    if isinstance(data, dict):
+        return [b for v in data.values() for b in _command_line_bases(v)]
+    if isinstance(data, list):
+        return [b for v in data for b in _command_line_bases(v)]
     return []
 
 

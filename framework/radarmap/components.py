@@ -317,6 +317,16 @@ class Checkpointable(Protocol):
 
 
 @runtime_checkable
+class CannotResume(Protocol):
+    """A component whose state a checkpoint cannot hold (a library's internals): a run with it
+    is refused ``checkpoint_every`` before any scan, and stops at its memory limit without one."""
+
+    def resume_refusal(self) -> str:
+        """Why a run with it cannot be resumed, a sentence for the error."""
+        ...
+
+
+@runtime_checkable
 class NamesOutputs(Protocol):
     """An exporter that knows from its parameters alone what it will write, so that two
     exporters writing the same file are refused before any scan is read, not after the mapping."""
@@ -328,4 +338,5 @@ class NamesOutputs(Protocol):
 
 
 CAPABILITIES = (Validates, Reports, Describes, Closes, CountsScans, SkipsBadScans, LiveSource, HasGroundTruth,
-                LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable, NamesOutputs)
+                LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable, CannotResume,
+                NamesOutputs)

@@ -12,6 +12,7 @@ import copy
 import math
 import time
 from array import array
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -157,6 +158,8 @@ class Pipeline:
         self.latencies = Latencies()
         #: one pose per scan processed, at its reference time (mid-revolution), in the map frame
         self.trajectory = TrajectoryRecorder()
+        #: the last two scans read: (the source's count of scans yielded with it, its identity)
+        self.recent_scans: deque[tuple[int, dict[str, Any]]] = deque(maxlen=2)
         #: the next-scan predictive score of the current (or last) run
         self.score = PredictiveScore(predictive_warm_up_scans)
         #: where an odometry gave the first scan other poses than its source: the odometry's map
@@ -195,10 +198,12 @@ class Pipeline:
             output_dir=self.output_dir,
         )
 
-    def steps(self, *, skip_scans: int = 0, latencies: Latencies | None = None) -> Iterator[StepResult]:
+    def steps(self, *, skip_scans: int = 0, latencies: Latencies | None = None,
+              last_skipped: Mapping[str, Any] | None = None) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
 
-        ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward). A
+        ``skip_scans`` scans are read and passed over first (a resumed run's fast-forward); the
+        last of them must be ``last_skipped`` (:func:`scan_identity`) where it is given. A
         scan from a live source, which says when it arrived, has its latency measured after its
         filter update (:attr:`StepResult.latency_s`, summed up in :attr:`latencies`: a new
         :class:`Latencies`, or ``latencies``, a resumed run's so far).
@@ -206,18 +211,29 @@ class Pipeline:
         self.latencies = Latencies() if latencies is None else latencies
         # numba's thread count is the calling thread's own setting
         numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+        self.recent_scans.clear()
         scans = iter(self.source)
         for done in range(skip_scans):
             # read again, not timed again: the run they were timed in counted them
-            if self._stage("source", {}, None, next, scans, None, record=False) is None:
+            scan = self._stage("source", {}, None, next, scans, None, record=False)
+            if scan is None:
                 raise DataError(f"source {getattr(self.source, 'name', '')!r} yielded {done} scans, but the "
                                 f"checkpoint was taken after {skip_scans}; is it the same log?")
+            self._read(scan)
+        if skip_scans and last_skipped is not None and self.recent_scans[-1][1] != dict(last_skipped):
+            # a scan skipped as bad then, readable now (or the other way round): the count lands
+            # elsewhere in the log, and a scan would be mapped twice or never
+            raise DataError(f"source {getattr(self.source, 'name', '')!r}: its scan {skip_scans} is "
+                            f"{_named(self.recent_scans[-1][1])}, but the checkpoint was taken after "
+                            f"{_named(last_skipped)}; the log changed since (a bad scan mended, a file added or "
+                            "removed): run it again from the start")
         feedback = self.likelihood.feedback if isinstance(self.likelihood, LearnsFromMap) else None
         while True:
             timings: dict[str, float] = {}
             scan = self._stage("source", timings, None, next, scans, None)
             if scan is None:
                 break
+            self._read(scan)
             if self.scan_starting is not None:
                 self.scan_starting(scan)
             # poses: from the radar itself, or the source's passed through
@@ -256,8 +272,17 @@ class Pipeline:
             self.notify("scan_done", step)
             yield step
 
+    def _read(self, scan: Scan) -> None:
+        self.recent_scans.append((int(getattr(self.source, "n_scans_yielded", 0)), scan_identity(scan)))
+
+    def identity_after(self, scans_yielded: int) -> dict[str, Any] | None:
+        """:func:`scan_identity` of the scan the source yielded as its ``scans_yielded``-th, if
+        it was one of the last two read."""
+        return next((identity for count, identity in self.recent_scans if count == scans_yielded), None)
+
     def run(self, *, resume: RunSummary | None = None, skip_scans: int = 0,
-            after_step: Callable[[StepResult], None] | None = None) -> RunSummary:
+            after_step: Callable[[StepResult], None] | None = None,
+            last_skipped: Mapping[str, Any] | None = None) -> RunSummary:
         """Process every scan; return the summary. Observers see the start and the end.
 
         Parameters
@@ -266,6 +291,8 @@ class Pipeline:
             The counters of the run this one continues (a checkpoint's); None starts afresh.
         skip_scans : int
             Source scans to pass over first (see :meth:`steps`).
+        last_skipped : mapping or None
+            The identity the last of them must have (see :meth:`steps`).
         after_step : callable or None
             Called with each step once the filter has taken it (checkpointing).
         """
@@ -293,7 +320,8 @@ class Pipeline:
         start = time.perf_counter()
         failure = None
         try:
-            for step in self.steps(skip_scans=skip_scans, latencies=None if resume is None else self.latencies):
+            for step in self.steps(skip_scans=skip_scans, latencies=None if resume is None else self.latencies,
+                                   last_skipped=last_skipped):
                 if after_step is not None:
                     # the wall time so far, for a checkpoint taken now
                     self.summary.wall_time_s = earlier_s + time.perf_counter() - start
@@ -398,6 +426,15 @@ class Pipeline:
             for other in errors[1:]:
                 errors[0].add_note(str(other))
             raise errors[0]
+
+
+def scan_identity(scan: Scan) -> dict[str, Any]:
+    """What tells a scan from the others of its log: its time and its label (a file's name)."""
+    return {"timestamp_us": int(scan.timestamp_us), "label": scan.label}
+
+
+def _named(identity: Mapping[str, Any]) -> str:
+    return identity.get("label") or f"the scan of {identity.get('timestamp_us')} us"
 
 
 def project_with_bins(scan: Scan, detections: Any, likelihoods: Any, store: BlockStore) -> Any:

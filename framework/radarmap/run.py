@@ -29,7 +29,7 @@ from .checkpoint import (
     restore,
     write_checkpoint,
 )
-from .components import HasGroundTruth, LiveSource, NamesOutputs, Reports, SkipsBadScans
+from .components import CannotResume, HasGroundTruth, LiveSource, NamesOutputs, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
 from .grid import GridSpec, peak_resident_bytes
@@ -295,6 +295,10 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                         f"on with it (radarmap run --resume {assembly.output_dir}), or remove the file to "
                         "start afresh there")
 
+    refusals = [c.resume_refusal() for c in pipeline.components().values() if isinstance(c, CannotResume)]
+    if checkpoint_every is not None and refusals:
+        raise ConfigError(f"checkpoint_every: {refusals[0]}; run without checkpoints")
+
     def save_checkpoint(step) -> None:
         if pipeline.summary.scans_processed % checkpoint_every == 0:
             assembly.output_dir.mkdir(parents=True, exist_ok=True)
@@ -312,7 +316,10 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         starting.update({slot: copy.deepcopy(component_state(getattr(pipeline, slot))) for slot in SLOTS
                          if slot != "filter"})
 
-    def stop_at_the_limit(exc: MemoryLimitError, during_scan: bool) -> MemoryLimitError:
+    def stop_at_the_limit(exc: MemoryLimitError, during_scan: bool) -> RadarmapError:
+        if refusals:
+            return DataError(f"{exc}. Stopped after {pipeline.summary.scans_processed} scans without a checkpoint "
+                             f"({refusals[0]}): run it again with a higher {RESUMABLE_OVERRIDE}")
         assembly.output_dir.mkdir(parents=True, exist_ok=True)
         if during_scan:
             write_checkpoint(checkpoint_path, pipeline, config, config_file,
@@ -327,6 +334,7 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
         pipeline.scan_starting = scan_starting
     try:
         summary = pipeline.run(resume=None if resume is None else resume.summary, skip_scans=skip,
+                               last_skipped=None if resume is None else resume.last_scan,
                                after_step=save_checkpoint if checkpoint_every is not None else None)
     except MemoryLimitError as exc:
         if config is None:

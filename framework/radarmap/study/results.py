@@ -281,8 +281,8 @@ def write_curves(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:
     return atomic_write(path, write)
 
 
-def read_completed(path: str | Path, header: Sequence[str]) -> dict[str, dict[str, str]]:
-    """The rows of an earlier run of this sweep that finished ok, by run id.
+def read_rows(path: str | Path, header: Sequence[str]) -> dict[str, dict[str, str]]:
+    """The rows of an earlier run of this sweep, ok or failed, by run id.
 
     Parameters
     ----------
@@ -309,7 +309,7 @@ def read_completed(path: str | Path, header: Sequence[str]) -> dict[str, dict[st
         if reader.fieldnames != list(header):
             raise ConfigError(f"{path}: holds another sweep's columns ({', '.join(reader.fieldnames or [])}); "
                               "give this sweep another --out")
-        return {row["run"]: row for row in reader if row["status"] == "ok"}
+        return {row["run"]: row for row in reader}
 
 
 def write_results(path: str | Path, header: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> Path:

@@ -38,7 +38,7 @@ from .results import (
     append_result,
     columns,
     predictive_columns,
-    read_completed,
+    read_rows,
     write_curves,
     write_results,
 )
@@ -95,14 +95,27 @@ def parse_grid(items: Sequence[str]) -> list[tuple[str, list[str]]]:
             raise ConfigError(f"--grid {item!r}: the seed is swept with --seeds N")
         if any(not v for v in values):
             raise ConfigError(f"--grid {item!r}: an empty value; expected KEY=V1,V2,...")
-        # as YAML reads them: 1e-3 and 0.001 are one value
-        parsed = [json.dumps(override_value(v, key), sort_keys=True, default=str) for v in values]
+        # as YAML reads them, numbers as numbers: 1e-3 and 0.001 are one value, and so are 1 and 1.0
+        parsed = [json.dumps(_as_numbers(override_value(v, key)), sort_keys=True, default=str) for v in values]
         if len(set(parsed)) != len(parsed):
             raise ConfigError(f"--grid {item!r}: a value is given twice")
         if key in dict(grid):
             raise ConfigError(f"--grid {key}: given twice; give all its values in one --grid")
         grid.append((key, values))
     return grid
+
+
+def _as_numbers(value: Any) -> Any:
+    """``value`` with its integers as floats, at any depth (a bool stays a bool)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        return float(value)
+    if isinstance(value, list):
+        return [_as_numbers(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _as_numbers(v) for k, v in value.items()}
+    return value
 
 
 def plan_runs(grid: Sequence[tuple[str, Sequence[str]]], seeds: Sequence[int]) -> list[RunSpec]:
@@ -233,7 +246,8 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
             raise ConfigError(f"run {spec.run_id}: {exc}") from None
     header = columns([key for key, _ in grid])
     results = out / RESULTS_FILE
-    done = read_completed(results, header)
+    earlier = read_rows(results, header)
+    done = {run_id: row for run_id, row in earlier.items() if row["status"] == "ok"}
     stale = [spec.run_id for spec in runs if spec.run_id in done
              and not _same_config(out / done[spec.run_id]["folder"] / "run.json", planned[spec.run_id])]
     if stale:
@@ -243,7 +257,7 @@ def run_sweep(config: RawConfig, grid: Sequence[tuple[str, Sequence[str]]], *, s
     out.mkdir(parents=True, exist_ok=True)
     # rows of runs this plan does not hold (fewer seeds or values than before) are kept
     kept = [done[spec.run_id] for spec in runs if spec.run_id in done and spec.run_id not in stale]
-    kept += [row for run_id, row in done.items() if run_id not in planned]
+    kept += [row for run_id, row in earlier.items() if run_id not in planned]          # failed ones too
     write_results(results, header, kept)
     report = SweepReport(planned=len(runs), skipped=len(runs) - len(todo), ok=0, failed=0, results=results)
     token = uuid.uuid4().hex[:12]      # this sweep's tasks, not another's on a shared scheduler

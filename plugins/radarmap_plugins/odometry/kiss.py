@@ -127,6 +127,9 @@ class KissIcp:
             object.__setattr__(out, name, value)
         return out
 
+    def resume_refusal(self) -> str:
+        return "odometry kiss_icp cannot resume a run: kiss-icp's map lives in its C++ core, which is not saved"
+
     def checkpoint_state(self) -> dict[str, Any]:
         """kiss-icp's map lives in its C++ core, which cannot be saved: only the counts are."""
         return {"scans": self.counts["scans"]}
