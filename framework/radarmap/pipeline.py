@@ -273,7 +273,7 @@ class Pipeline:
             yield step
 
     def _read(self, scan: Scan) -> None:
-        self.recent_scans.append((int(getattr(self.source, "n_scans_yielded", 0)), scan_identity(scan)))
+        self.recent_scans.append((int(self.source.n_scans_yielded), scan_identity(scan)))
 
     def identity_after(self, scans_yielded: int) -> dict[str, Any] | None:
         """:func:`scan_identity` of the scan the source yielded as its ``scans_yielded``-th, if

@@ -203,6 +203,8 @@ def _collision(exporter: str, name: str, other: str | None) -> ConfigError:
     by = "the run" if other is None else f"exporter {other!r}"
     return ConfigError(f"output.exporters: {exporter!r} writes {name}, which {by} writes too; give it another "
                        "file name")
+
+
 #: The one setting a resumed run may change: how much memory the map may take.
 RESUMABLE_OVERRIDE = "grid.max_memory_gb"
 #: the errors of at most this many skipped scans are listed in run.json (all are counted)
