@@ -335,9 +335,10 @@ class StopAt:
 
     def __init__(self, at):
         self.at = at
+        self.scans_before = None
 
     def run_started(self, info):
-        pass
+        self.scans_before = info.scans_before
 
     def scan_done(self, step):
         if step.scan.index == self.at:
@@ -360,8 +361,10 @@ def test_a_set_path_survives_two_resumes_from_other_folders(tmp_path, monkeypatc
         radarmap.run(str(work / "carpark" / "log.yaml"), overrides=["source.path=carpark", "output.exporters=[npz]"],
                      out=out, checkpoint_every=1, observers=[StopAt(1)])
     monkeypatch.chdir(elsewhere)
+    resumed = StopAt(3)
     with pytest.raises(KeyboardInterrupt):
-        radarmap.run(resume=out, checkpoint_every=1, observers=[StopAt(3)])
+        radarmap.run(resume=out, checkpoint_every=1, observers=[resumed])
+    assert resumed.scans_before == 1             # the observers are told where the run picks up
     monkeypatch.chdir(tmp_path)
     checkpoint = read_checkpoint(out / CHECKPOINT_FILE)
     assert checkpoint.scans_yielded == 3                 # the checkpoint after the scan before the stop

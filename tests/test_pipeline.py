@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
+import sys
 import types
 from dataclasses import dataclass
 
@@ -189,3 +191,119 @@ def test_progress_line():
     line.close()
     text = stream.getvalue()
     assert text.startswith("\rscan 1/10") and text.endswith("\n") and "scan 10/10" in text
+
+
+def test_a_resumed_runs_progress_counts_on_from_the_scans_mapped_before():
+    """It started again at 1 against the whole log's count, and the rate and the time left
+    were of the wrong scans."""
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    assert format_progress(8, 8, 2.0, first=4) == "scan 8/8  2.0 scans/s  0:00 left"
+    assert format_progress(6, 8, 2.0, first=4) == "scan 6/8  1.0 scans/s  0:02 left"
+    stream = Terminal()
+    line = ProgressLine(8, stream, done=4)
+    line.start -= 10.0
+    for _ in range(4):
+        line.update()
+    line.close()
+    assert stream.getvalue().startswith("\rscan 5/8") and "scan 8/8" in stream.getvalue()
+
+
+def test_the_console_shows_a_live_runs_latency_where_no_progress_line_does(monkeypatch, capsys):
+    """With standard output on a terminal and standard error in a file, the latency was shown
+    nowhere until the end (the console printed it only off a terminal, the progress line only on one)."""
+    from radarmap.cli import _Console
+
+    class Stream(io.StringIO):
+        def __init__(self, tty):
+            super().__init__()
+            self.tty = tty
+
+        def isatty(self):
+            return self.tty
+
+    step = type("Step", (), {"latency_s": 0.25, "scan": type("S", (), {"index": 3})()})()
+    monkeypatch.delenv("RADARMAP_PROGRESS", raising=False)
+    for stdout_tty, stderr_tty, shown in [(True, False, True), (False, False, True), (False, True, False),
+                                          (True, True, False)]:
+        out = Stream(stdout_tty)
+        monkeypatch.setattr(sys, "stdout", out)
+        monkeypatch.setattr(sys, "stderr", Stream(stderr_tty))
+        _Console("c", None).scan_done(step)
+        assert ("live      scan 3: latency 0.250 s" in out.getvalue()) == shown, (stdout_tty, stderr_tty)
+    monkeypatch.setenv("RADARMAP_PROGRESS", "0")
+    out = Stream(True)
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setattr(sys, "stderr", Stream(True))
+    _Console("c", None).scan_done(step)
+    assert "live      scan 3" in out.getvalue()
+
+
+def test_an_observer_cannot_write_into_the_step_it_is_shown(tmp_path):
+    """Its arrays were writable: an observer nudging the azimuths in place changed the map (the
+    simulator hands every scan its one azimuth array and simulates the next scans with it)."""
+    import radarmap
+
+    seen = []
+
+    class Nudger:
+        name = "nudger"
+
+        def run_started(self, info):
+            pass
+
+        def scan_done(self, step):
+            seen.append([(item.name, getattr(part, item.name).flags.writeable)
+                         for part in (step.scan, step.detections, step.likelihoods, step.measurements)
+                         for item in dataclasses.fields(part) if isinstance(getattr(part, item.name), np.ndarray)])
+            step.scan.azimuths_rad[:] += 0.01
+
+        def run_finished(self, summary):
+            pass
+
+    small = ["source.n_scans=2", "source.n_azimuths=60", "source.n_bins=200", "output.exporters=[]"]
+    with pytest.raises(radarmap.PluginError, match="observer 'nudger': scan_done raised ValueError: .*read-only"):
+        radarmap.run("default", overrides=small, out=tmp_path / "a", observers=[Nudger()])
+    assert seen and not any(writeable for name, writeable in seen[0]), seen[0]
+    assert {"power", "azimuths_rad", "mask", "theta_d", "cells"} <= {name for name, _ in seen[0]}
+    # the pipeline's own arrays stay as they were: a run after it maps as one without observers
+    assert np.array_equal(radarmap.run("default", overrides=small, out=tmp_path / "b").occupancy_map.mean,
+                          radarmap.run("default", overrides=small, out=tmp_path / "c").occupancy_map.mean)
+
+
+def test_the_hooks_and_observers_told_of_a_start_that_failed_are_told_of_its_end(tmp_path):
+    """Only the observer components were: a plugin's hooks that had seen the start never saw
+    the end (the progress line's state leaked the same way), and an observer after the failing
+    one is told of neither."""
+    import radarmap
+    from radarmap import hookimpl
+    from radarmap.plugin_manager import PluginHost
+
+    calls = []
+    plugin = types.ModuleType("recorder_plugin")
+    plugin.radarmap_run_started = hookimpl(lambda info: calls.append("hook started"))
+    plugin.radarmap_run_finished = hookimpl(lambda info, summary: calls.append(f"hook finished: {summary.error}"))
+
+    class Component:
+        def __init__(self, name, fail=False):
+            self.name, self.fail = name, fail
+
+        def run_started(self, info):
+            if self.fail:
+                raise RuntimeError("no display")
+            calls.append(f"{self.name} started")
+
+        def scan_done(self, step):
+            pass
+
+        def run_finished(self, summary):
+            calls.append(f"{self.name} finished")
+
+    with pytest.raises(radarmap.PluginError, match="observer 'b': run_started raised RuntimeError: no display"):
+        radarmap.run("default", overrides=["source.n_scans=2", "source.n_azimuths=60", "output.exporters=[]"],
+                     out=tmp_path, host=PluginHost(plugins=[plugin]),
+                     observers=[Component("a"), Component("b", fail=True), Component("c")])
+    assert calls == ["hook started", "a started",
+                     "hook finished: observer 'b': run_started raised RuntimeError: no display", "a finished"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import socket
 import sys
 import warnings
@@ -197,6 +198,41 @@ def test_viewer_urls():
     assert viewer_url("rerun+http://host:1/proxy") == "rerun+http://host:1/proxy"
     with pytest.raises(radarmap.ParameterError, match="connect"):
         viewer_url("host:99999")
+    # URLs the viewer refuses were taken, and the recording lost once the writer started
+    assert viewer_url("rerun+http://127.0.0.1:9876") == "rerun+http://127.0.0.1:9876/proxy"
+    assert viewer_url("rerun+https://host:443/proxy/") == "rerun+https://host:443/proxy"
+    for bad in ("rerun+http://", "rerun+http://host:99999/proxy", "rerun+http://host:9876/other",
+                "rerun+http://:9876/proxy", "rerun+http://host/proxy"):
+        with pytest.raises(radarmap.ParameterError, match="expected a viewer's URL rerun\\+http://HOST:PORT/proxy"):
+            viewer_url(bad)
+
+
+@needs_rerun
+@pytest.mark.parametrize("exporter", ["{type: npz, filename: run.rrd}", "{type: tiles, folder: run.rrd}"])
+def test_a_recording_and_an_exporter_of_one_name_are_refused_before_the_run(exporter):
+    """The npz was moved over the recording without a word; a tiles folder of its name failed
+    once the whole log was mapped."""
+    with pytest.raises(radarmap.ConfigError, match=re.escape(
+            "observers: 'rerun' writes run.rrd, which exporter " f"'{exporter.split(',')[0][7:]}' writes too")):
+        radarmap.check("default", overrides=[f"output.exporters=[{exporter}]", "observers=[{type: rerun, save: run.rrd}]"])
+    radarmap.check("default", overrides=[f"output.exporters=[{exporter}]", "observers=[{type: rerun, save: view.rrd}]"])
+
+
+@needs_rerun
+def test_a_run_failing_in_its_exports_leaves_the_earlier_recording(tmp_path):
+    """The recording was named when the scans ended, before the exports: a run that failed in
+    them wrote nothing else, but replaced the earlier run's run.rrd."""
+    small = ["source.n_azimuths=60", "source.n_bins=200", "observers=[{type: rerun}]"]
+    radarmap.run("default", overrides=[*small, "source.n_scans=2", "output.exporters=[npz]"], out=tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert "run.rrd" in before
+    (tmp_path / "map_tiles").mkdir()
+    (tmp_path / "map_tiles" / "notes.txt").write_text("not a run's output")      # the tiles exporter refuses it
+    with pytest.raises(radarmap.DataError, match="map_tiles: is a folder that is not empty"):
+        radarmap.run("default", overrides=[*small, "source.n_scans=3", "output.exporters=[npz, tiles]"], out=tmp_path)
+    after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert {name: after[name] for name in before} == before
+    assert set(after) - set(before) == {"run.partial.rrd"}             # what the failed run recorded
 
 
 @needs_rerun

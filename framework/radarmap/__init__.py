@@ -23,6 +23,7 @@ from .components import (
     CannotResume,
     Checkpointable,
     Closes,
+    Commits,
     CountsScans,
     Describes,
     EstimatesNoise,
@@ -78,7 +79,7 @@ __all__ = [
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
     "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",
     "HasGroundTruth", "LearnsFromMap", "EstimatesNoise", "KnowsPdSlope", "TabulatesPd", "Checkpointable",
-    "NamesOutputs", "CannotResume",
+    "NamesOutputs", "CannotResume", "Commits",
 ]
 
 

@@ -228,8 +228,8 @@ def with_view(config: RawConfig, observer: dict[str, object]) -> RawConfig:
 class _Console:
     """Says what a run is about to read and compute, once every component is built.
 
-    From a live source, with standard output no terminal (a log file; on a terminal the
-    progress line shows it), it also prints the latest latency every ``LIVE_REPORT_EVERY_S``.
+    From a live source, where no progress line shows it (standard error no terminal, or
+    ``RADARMAP_PROGRESS=0``), it also prints the latest latency every ``LIVE_REPORT_EVERY_S``.
     """
 
     name = "console"
@@ -251,8 +251,8 @@ class _Console:
             print(f"resume    {self.resumed}", flush=True)
 
     def scan_done(self, step: StepResult) -> None:
-        if step.latency_s is None or sys.stdout.isatty():
-            return
+        if step.latency_s is None or (sys.stderr.isatty() and os.environ.get("RADARMAP_PROGRESS", "1") != "0"):
+            return                       # the progress line shows it (it draws on a terminal's stderr)
         now = time.monotonic()
         if now >= self._next_report_s:
             self._next_report_s = now + LIVE_REPORT_EVERY_S

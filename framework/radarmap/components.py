@@ -327,9 +327,25 @@ class CannotResume(Protocol):
 
 
 @runtime_checkable
+class Commits(Protocol):
+    """An observer that writes a file into the output folder under a temporary name: told to hold
+    it when the run starts, it names it once the run's outputs are in place, so that a run failing
+    after its scans (in its exports) leaves an earlier run's file as it was."""
+
+    def hold(self) -> None:
+        """Keep the file under its temporary name at the run's end, until :meth:`commit`."""
+        ...
+
+    def commit(self, ok: bool) -> None:
+        """The run's outputs are in place (``ok``), or the run failed after its end: name the file."""
+        ...
+
+
+@runtime_checkable
 class NamesOutputs(Protocol):
-    """An exporter that knows from its parameters alone what it will write, so that two
-    exporters writing the same file are refused before any scan is read, not after the mapping."""
+    """An exporter (or an observer that records to a file) that knows from its parameters alone
+    what it will write into the output folder, so that two writing the same file are refused
+    before any scan is read, not after the mapping."""
 
     def output_names(self) -> list[str]:
         """The names of the files and folders it writes into the output folder (the first part
@@ -339,4 +355,4 @@ class NamesOutputs(Protocol):
 
 CAPABILITIES = (Validates, Reports, Describes, Closes, CountsScans, SkipsBadScans, LiveSource, HasGroundTruth,
                 LearnsFromMap, EstimatesNoise, KnowsPdSlope, TabulatesPd, Checkpointable, CannotResume,
-                NamesOutputs)
+                NamesOutputs, Commits)

@@ -14,7 +14,7 @@ import time
 from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -149,6 +149,8 @@ class Pipeline:
         self.config = dict(config or {})
         self.observers = list(observers)
         self._started: list[Any] = []
+        self._started_hooks: set[str] = set()
+        self._ended_early = False              # a run whose start failed: its end is told to those told of it
         self.output_dir = output_dir
         #: threads of the compiled kernels (None: every core numba may use); results do not depend on it
         self.threads = threads
@@ -186,8 +188,9 @@ class Pipeline:
             self._info = self.info()
         return self._info
 
-    def info(self) -> RunInfo:
-        """What the observers are told when a run starts (a new object, from the components as they are)."""
+    def info(self, scans_before: int = 0) -> RunInfo:
+        """What the observers are told when a run starts (a new object, from the components as
+        they are; ``scans_before``: a resumed run's scans passed over)."""
         source = self.source
         return RunInfo(
             config=copy.deepcopy(self.config),
@@ -196,6 +199,7 @@ class Pipeline:
             source=source.describe() if isinstance(source, Describes) else getattr(source, "name", type(source).__name__),
             expected_scans=source.expected_scans if isinstance(source, CountsScans) else None,
             output_dir=self.output_dir,
+            scans_before=scans_before,
         )
 
     def steps(self, *, skip_scans: int = 0, latencies: Latencies | None = None,
@@ -208,9 +212,17 @@ class Pipeline:
         filter update (:attr:`StepResult.latency_s`, summed up in :attr:`latencies`: a new
         :class:`Latencies`, or ``latencies``, a resumed run's so far).
         """
-        self.latencies = Latencies() if latencies is None else latencies
-        # numba's thread count is the calling thread's own setting
+        # numba's thread count is the calling thread's own setting, and the caller's again after
+        previous = numba.get_num_threads()
         numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+        try:
+            yield from self._steps(skip_scans, latencies, last_skipped)
+        finally:
+            numba.set_num_threads(previous)
+
+    def _steps(self, skip_scans: int, latencies: Latencies | None,
+               last_skipped: Mapping[str, Any] | None) -> Iterator[StepResult]:
+        self.latencies = Latencies() if latencies is None else latencies
         self.recent_scans.clear()
         scans = iter(self.source)
         for done in range(skip_scans):
@@ -268,7 +280,9 @@ class Pipeline:
             self.trajectory.add(*reference_pose(scan.azimuth_timestamps_us, scan.poses_per_azimuth(), scan.timestamp_us))
 
             self._count(detections.mask, measurements)
-            step = StepResult(scan, detections, likelihoods, measurements, timings, latency_s)
+            # what the observers and the caller see: the scan's arrays as read-only views (an
+            # observer writing into them changed later scans, whose source reuses an array)
+            step = StepResult(*map(_read_only, (scan, detections, likelihoods, measurements)), timings, latency_s)
             self.notify("scan_done", step)
             yield step
 
@@ -302,17 +316,21 @@ class Pipeline:
             self.frame_in_source = None
             self.score = PredictiveScore(self.score.warm_up_scans)
         earlier_s = self.summary.wall_time_s
-        self._started = []
+        self._info, self._started, self._started_hooks = None, [], set()
         try:
-            self._info = self.info()            # a live source connects to describe itself
+            self._info = self.info(skip_scans)            # a live source connects to describe itself
             self.notify("run_started")
         except BaseException as exc:
-            # the observers told of the start are told of the end (a live view's process stops),
-            # and the source is closed (a radar's connection)
+            # the observers told of the start (hooks and components) are told of the end (a live
+            # view's process stops), and the source is closed (a radar's connection)
             self.summary.error = str(exc) or type(exc).__name__
-            for observer in self._started:
-                with contextlib.suppress(Exception):
-                    observer.run_finished(self.summary)
+            if self._info is not None:
+                self._ended_early = True
+                try:
+                    with contextlib.suppress(Exception):
+                        self.notify("run_finished", self.summary)
+                finally:
+                    self._ended_early = False
             if isinstance(self.source, Closes):
                 with contextlib.suppress(Exception):
                     self.source.close()
@@ -402,18 +420,24 @@ class Pipeline:
                 raise error
             errors.append(error)
 
+        if event == "run_started":
+            self._started, self._started_hooks = [], set()
         if self.host is not None:
             arguments = {OBSERVER_ARGUMENTS[event]: value, "info": info}
             hook = f"radarmap_{event}"
             for impl in reversed(getattr(self.host.pm.hook, hook).get_hookimpls()):
+                if event == "run_finished" and self._ended_early and impl.plugin_name not in self._started_hooks:
+                    continue               # a start that failed: only the plugins told of it
                 try:
                     impl.function(**{name: arguments[name] for name in impl.argnames})
+                    if event == "run_started":
+                        self._started_hooks.add(impl.plugin_name)
                 except Exception as exc:
                     failed(PluginError(f"{self.host.plugin_of(impl.plugin_name)}: observer {hook} raised "
                                        f"{type(exc).__name__}: {exc}"), exc)
-        if event == "run_started":
-            self._started = []
         for observer in self.observers:
+            if event == "run_finished" and self._ended_early and observer not in self._started:
+                continue
             try:
                 getattr(observer, event)(info if value is None else value)
                 if event == "run_started":
@@ -426,6 +450,18 @@ class Pipeline:
             for other in errors[1:]:
                 errors[0].add_note(str(other))
             raise errors[0]
+
+
+def _read_only(value: Any) -> Any:
+    """A copy of a dataclass object whose arrays are read-only views of its arrays (no data copied)."""
+    out = copy.copy(value)
+    for item in fields(value):
+        array = getattr(value, item.name)
+        if isinstance(array, np.ndarray) and array.flags.writeable:
+            view = array.view()
+            view.flags.writeable = False
+            object.__setattr__(out, item.name, view)
+    return out
 
 
 def scan_identity(scan: Scan) -> dict[str, Any]:

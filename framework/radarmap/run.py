@@ -29,7 +29,7 @@ from .checkpoint import (
     restore,
     write_checkpoint,
 )
-from .components import CannotResume, HasGroundTruth, LiveSource, NamesOutputs, Reports, SkipsBadScans
+from .components import CannotResume, Commits, HasGroundTruth, LiveSource, NamesOutputs, Reports, SkipsBadScans
 from .config import RawConfig, apply_overrides, load_config, locate_config
 from .errors import ConfigError, DataError, MemoryLimitError, PluginError, RadarmapError
 from .grid import GridSpec, peak_resident_bytes
@@ -98,7 +98,7 @@ def check(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str 
     """
     raw = read_config(config, overrides, base_dir=base_dir)
     assembly = build_pipeline(raw, host=host, output_dir=out)
-    check_output_names(assembly.exporters)
+    check_output_names(assembly)
     return assembly.effective_config
 
 
@@ -167,7 +167,7 @@ def run(config: ConfigLike = None, *, overrides: Iterable[str] = (), out: str | 
         raw = read_config(config, overrides, base_dir=base_dir)
         config_file = None if raw.path is None else str(raw.path)
     assembly = build_pipeline(raw, host=host, output_dir=out, observers=observers)
-    check_output_names(assembly.exporters)
+    check_output_names(assembly)
     check_writable_folder(assembly.output_dir, "output.dir")
     return execute(assembly, config_file=config_file, config=raw, checkpoint_every=checkpoint_every,
                    resume=checkpoint)
@@ -180,29 +180,30 @@ TRAJECTORY_FILE = "trajectory.tum"
 RESERVED_OUTPUTS = (RUN_FILE, TRAJECTORY_FILE, CHECKPOINT_FILE)
 
 
-def check_output_names(exporters: Iterable[Any]) -> None:
-    """Refuse, before any scan is read, an exporter that would write a file the run writes or
-    another exporter writes (of the exporters that name their outputs: :class:`NamesOutputs`;
-    the others are checked as they export).
+def check_output_names(assembly: Assembly) -> None:
+    """Refuse, before any scan is read, an exporter or observer (a recording) that would write a
+    file the run writes or another one writes (of those that name their outputs:
+    :class:`NamesOutputs`; the other exporters are checked as they export).
 
     Raises
     ------
     ConfigError
     """
     writers: dict[str, str] = {}
-    for exporter in exporters:
-        if not isinstance(exporter, NamesOutputs):
-            continue
-        for name in dict.fromkeys(exporter.output_names()):
-            if name in RESERVED_OUTPUTS or name in writers:
-                raise _collision(exporter.name, name, writers.get(name))
-            writers[name] = exporter.name
+    for key, components in (("output.exporters", assembly.exporters), ("observers", assembly.pipeline.observers)):
+        for component in components:
+            if not isinstance(component, NamesOutputs):
+                continue
+            what = f"{'exporter' if key == 'output.exporters' else 'observer'} {component.name!r}"
+            for name in dict.fromkeys(component.output_names()):
+                if name in RESERVED_OUTPUTS or name in writers:
+                    raise _collision(key, component.name, name, writers.get(name))
+                writers[name] = what
 
 
-def _collision(exporter: str, name: str, other: str | None) -> ConfigError:
-    by = "the run" if other is None else f"exporter {other!r}"
-    return ConfigError(f"output.exporters: {exporter!r} writes {name}, which {by} writes too; give it another "
-                       "file name")
+def _collision(key: str, component: str, name: str, other: str | None) -> ConfigError:
+    return ConfigError(f"{key}: {component!r} writes {name}, which {other or 'the run'} writes too; give it "
+                       "another file name")
 
 
 #: The one setting a resumed run may change: how much memory the map may take.
@@ -284,6 +285,22 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
     PluginError
         If a component or exporter fails.
     """
+    holders = [observer for observer in assembly.pipeline.observers if isinstance(observer, Commits)]
+    for observer in holders:
+        observer.hold()
+    ok = False
+    try:
+        report = _execute(assembly, config_file=config_file, config=config, checkpoint_every=checkpoint_every,
+                          resume=resume)
+        ok = True
+        return report
+    finally:
+        for observer in holders:
+            observer.commit(ok)
+
+
+def _execute(assembly: Assembly, *, config_file: str | None, config: RawConfig | None,
+             checkpoint_every: int | None, resume: Checkpoint | None) -> RunReport:
     pipeline = assembly.pipeline
     started = _now()
     checkpoint_path = assembly.output_dir / CHECKPOINT_FILE
@@ -443,11 +460,11 @@ def execute(assembly: Assembly, *, config_file: str | None = None, config: RawCo
                                           "folder it was given") from None
                     if name in RESERVED_OUTPUTS or out / name in outputs:
                         # caught before anything moves: the staged files are dropped
-                        raise _collision(exporter.name, name, writers.get(out / name))
+                        raise _collision("output.exporters", exporter.name, name, writers.get(out / name))
                     if out / name not in exported:
                         exported.append(out / name)
                 outputs.extend(exported)
-                writers.update(dict.fromkeys(exported, exporter.name))
+                writers.update(dict.fromkeys(exported, f"exporter {exporter.name!r}"))
             if len(pipeline.trajectory):
                 write_tum(stage / TRAJECTORY_FILE, pipeline.trajectory.trajectory())
                 outputs.append(out / TRAJECTORY_FILE)

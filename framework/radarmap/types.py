@@ -425,6 +425,8 @@ class RunInfo:
         Scans the source says it will yield, where it knows.
     output_dir : Path or None
         Where the run's outputs go (None for a pipeline run without outputs).
+    scans_before : int
+        Scans of the source a resumed run passes over, mapped before it (0 for a new run).
     """
 
     config: Mapping[str, Any]
@@ -433,6 +435,7 @@ class RunInfo:
     source: str
     expected_scans: int | None = None
     output_dir: Path | None = None
+    scans_before: int = 0
 
 
 @dataclass

@@ -19,7 +19,8 @@ REFRESH_S = 0.2
 DELAY_S = 0.5
 
 
-def format_progress(done: int, total: int | None, elapsed_s: float, latency_s: float | None = None) -> str:
+def format_progress(done: int, total: int | None, elapsed_s: float, latency_s: float | None = None,
+                    first: int = 0) -> str:
     """The progress line, e.g. ``scan 12/198  8.3 scans/s  0:22 left``.
 
     Parameters
@@ -32,8 +33,10 @@ def format_progress(done: int, total: int | None, elapsed_s: float, latency_s: f
         Time since the run started.
     latency_s : float or None
         The latest scan's latency (a live source), shown as ``latency 0.42 s``.
+    first : int
+        Of ``done``, the scans a resumed run found mapped (not in the rate).
     """
-    rate = done / elapsed_s if elapsed_s > 0 else 0.0
+    rate = (done - first) / elapsed_s if elapsed_s > 0 else 0.0
     count = f"scan {done}/{total}" if total else f"scan {done}"
     line = f"{count}  {rate:.1f} scans/s"
     if total and rate > 0 and done <= total:
@@ -47,12 +50,12 @@ def format_progress(done: int, total: int | None, elapsed_s: float, latency_s: f
 class ProgressLine:
     """Redraws one status line on a terminal stream, at most every ``REFRESH_S`` seconds."""
 
-    def __init__(self, total: int | None, stream: TextIO) -> None:
+    def __init__(self, total: int | None, stream: TextIO, done: int = 0) -> None:
         self.total = total
         self.stream = stream
         self.start = time.monotonic()
         self.last = 0.0
-        self.done = 0
+        self.done = self.first = done         # a resumed run's scans mapped before it
         self.width = 0
         self.latency_s: float | None = None
 
@@ -64,7 +67,7 @@ class ProgressLine:
         if now - self.start < DELAY_S or now - self.last < REFRESH_S:
             return
         self.last = now
-        self._draw(format_progress(self.done, self.total, now - self.start, self.latency_s))
+        self._draw(format_progress(self.done, self.total, now - self.start, self.latency_s, self.first))
 
     def _draw(self, line: str) -> None:
         self.stream.write("\r" + line.ljust(self.width))
@@ -73,7 +76,8 @@ class ProgressLine:
 
     def close(self) -> None:
         if self.width:
-            self._draw(format_progress(self.done, self.total, time.monotonic() - self.start, self.latency_s))
+            self._draw(format_progress(self.done, self.total, time.monotonic() - self.start, self.latency_s,
+                                       self.first))
             self.stream.write("\n")
             self.stream.flush()
 
@@ -88,7 +92,7 @@ _lines: dict[int, ProgressLine] = {}
 @hookimpl
 def radarmap_run_started(info):
     if enabled(sys.stderr):
-        _lines[id(info)] = ProgressLine(info.expected_scans, sys.stderr)
+        _lines[id(info)] = ProgressLine(info.expected_scans, sys.stderr, info.scans_before)
 
 
 @hookimpl

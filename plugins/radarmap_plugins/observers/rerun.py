@@ -48,6 +48,7 @@ import sys
 import tempfile
 import threading
 import time
+import urllib.parse
 import warnings
 import weakref
 from dataclasses import dataclass
@@ -109,12 +110,29 @@ def viewer_url(address: str) -> str:
         For anything else.
     """
     if address.startswith(("rerun+http://", "rerun+https://")):
-        return address
+        return _checked_url(address)
     match = _HOST_PORT.match(address)
     if match is None or not 0 < int(match.group(2)) < 65536:
         raise ParameterError("connect", "expected a viewer's HOST:PORT (e.g. 127.0.0.1:9876) or a "
                                         f"rerun+http:// URL, got {address!r}")
     return f"rerun+http://{address}/proxy"
+
+
+def _checked_url(address: str) -> str:
+    """A ``rerun+http(s)://HOST:PORT/proxy`` URL as the viewer takes it (``/proxy`` added where the
+    path is empty), or a ParameterError: rerun's writer refused the others only once started, and
+    the whole recording was lost."""
+    parts = urllib.parse.urlsplit(address)
+    try:
+        port = parts.port
+    except ValueError:
+        port = -1
+    path = parts.path.rstrip("/")
+    if not parts.hostname or port is None or not 0 < port < 65536 or path not in ("", "/proxy") \
+            or parts.query or parts.fragment:
+        raise ParameterError("connect", "expected a viewer's URL rerun+http://HOST:PORT/proxy (or HOST:PORT), got "
+                                        f"{address!r}")
+    return urllib.parse.urlunsplit((parts.scheme, parts.netloc, "/proxy", "", ""))
 
 
 def detection_points_m(scan: Scan, mask: np.ndarray, max_points: int | None = None) -> np.ndarray:
@@ -286,6 +304,12 @@ class RerunView:
         self.started_s = 0.0
         self.map_time_s = self.last_map_s = 0.0
         self.recording: tuple[Path, Path] | None = None      # (being written, where it goes)
+        self.held = False                    # named at commit(), once the run's outputs are in place
+
+    def output_names(self) -> list[str]:
+        """The recording's file, where it is in the output folder (``save`` relative)."""
+        save = self.params.save
+        return [] if save is None or Path(save).is_absolute() else [Path(save).parts[0]]
 
     def validate(self, pipeline: Any) -> None:
         """Keep the pipeline's filter, whose map the view shows."""
@@ -296,6 +320,8 @@ class RerunView:
             raise RuntimeError("the rerun view has no filter to show: build it from a config, or call "
                                "validate(pipeline) first")
         params = self.params
+        if self.recording is not None:       # held by a run that was never committed
+            self._name_recording(ok=False)
         save = None
         if params.save is not None:
             # written beside under another name, and named at the end: a failed run does not
@@ -366,9 +392,23 @@ class RerunView:
             process, self.process = self.process, None
             for message in process.finish():
                 warnings.warn(f"rerun view: {message}", stacklevel=2)
-            self._name_recording(summary)
+            if summary.error is not None or not self.held:
+                self._name_recording(ok=summary.error is None)
 
-    def _name_recording(self, summary: RunSummary) -> None:
+    def hold(self) -> None:
+        """Keep the recording under its temporary name at the run's end, until :meth:`commit`."""
+        self.held = True
+
+    def commit(self, ok: bool) -> None:
+        """The run's outputs are in place (``ok``), or it failed after its scans: the recording
+        under its name, or as ``NAME.partial.rrd``."""
+        self.held = False
+        try:
+            self._name_recording(ok=ok)
+        except OSError as exc:              # the run's own outcome is the one to report
+            warnings.warn(f"rerun view: the recording was not named: {exc}", stacklevel=2)
+
+    def _name_recording(self, ok: bool) -> None:
         """The recording under its name, or, for a run that did not finish (an error, Ctrl-C),
         beside it as ``NAME.partial.rrd`` (what it recorded; a resumed run records the rest)."""
         if self.recording is None:
@@ -376,7 +416,7 @@ class RerunView:
         (writing, path), self.recording = self.recording, None
         if not writing.exists():
             return
-        target = path if summary.error is None else path.with_name(f"{path.stem}.partial{path.suffix}")
+        target = path if ok else path.with_name(f"{path.stem}.partial{path.suffix}")
         sync_file(writing)
         os.replace(writing, target)
         sync_folder(target.parent)
