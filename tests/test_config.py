@@ -206,9 +206,24 @@ def test_packaged_configs_are_found_by_name_and_all_build(host):
     with pytest.raises(ConfigError, match=r"singel_bearing: no such config file.*did you mean 'single_bearing'"):
         locate_config("singel_bearing")
     for name, path in names.items():
-        if name in ("oxford", "radiate", "recommended") and not (Path(path).parent / "../../shared/data/real").exists():
+        if name in ("oxford", "radiate", "recommended") and not (Path.cwd() / "../shared/data/real").exists():
             continue                       # real data are not part of the repository
         build_pipeline(load_config(path), host=host)
+
+
+def test_a_packaged_configs_paths_are_taken_from_the_working_directory(tmp_path, monkeypatch):
+    """They were taken from the packaged file's folder: after a plain pip install that is
+    site-packages/radarmap/configs, and `radarmap run recommended` found no data beside the
+    repository."""
+    monkeypatch.chdir(tmp_path)
+    for name in ("oxford", "radiate", "recommended"):
+        raw = load_config(packaged_configs()[name])
+        assert raw.base_dir == tmp_path
+        with pytest.raises(ConfigError, match=re.escape(f"source.path: {tmp_path.parent / 'shared' / 'data' / 'real'}")):
+            build_pipeline(raw)
+    own = tmp_path / "mine.yaml"
+    own.write_text("source: {type: simulator}\n")
+    assert load_config(own).base_dir == tmp_path and load_config(str(own)).base_dir == tmp_path.resolve()
 
 
 def test_config_file_that_is_not_a_mapping(tmp_path):

@@ -34,24 +34,6 @@ def test_threads_is_checked_and_recorded(tmp_path):
     assert radarmap.check("default", overrides=["threads=2"])["threads"] == 2
 
 
-@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one core")
-@pytest.mark.parametrize("filter_section", ["{type: particle, n_particles: 20}",
-                                            "{type: particle, n_particles: 10, mixing: full, n_likelihood_samples: 3}"])
-def test_the_particle_updates_do_not_depend_on_how_their_tasks_are_handed_out(tmp_path, monkeypatch, filter_section):
-    """Two threads taking the kernels' tasks one, or a few, at a time, or in two even halves
-    (numba's static schedule, chunk size 0), give the same particles."""
-    from radarmap_plugins.filters import particle
-
-    maps = []
-    for tasks in (0, 1, particle.TASKS_PER_GRAB):
-        monkeypatch.setattr(particle, "TASKS_PER_GRAB", tasks)
-        maps.append(radarmap.run("default", overrides=[*SHORT, f"filter={filter_section}", "threads=2"],
-                                 out=tmp_path / str(tasks)).occupancy_map)
-    for other in maps[1:]:
-        for field in ("mean", "variance"):
-            np.testing.assert_array_equal(getattr(maps[0], field), getattr(other, field))
-
-
 def test_a_run_gives_the_caller_its_thread_count_back(tmp_path):
     """A library caller's own numba code ran on the run's thread count after it (numba's
     setting is the calling thread's)."""

@@ -131,7 +131,8 @@ def locate_config(argument: str | Path | None) -> Path:
 
 
 def load_config(path: str | Path) -> RawConfig:
-    """Read a YAML config file. Relative paths inside it are relative to its folder."""
+    """Read a YAML config file. Relative paths inside it are relative to its folder, in a
+    packaged config to the folder the command runs in (:func:`config_base_dir`)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -145,7 +146,17 @@ def load_config(path: str | Path) -> RawConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of {', '.join(TOP_LEVEL_KEYS)} at the top level, "
                           f"got {type(data).__name__}")
-    return RawConfig(data, path.resolve().parent, str(path), path)
+    return RawConfig(data, config_base_dir(path), str(path), path)
+
+
+def config_base_dir(path: Path) -> Path:
+    """The folder a config file's relative paths are taken from: its own, or for a packaged
+    config the working directory. A packaged config is installed with the package, wherever
+    pip puts it, and points at data beside the repository (``../shared/data/real``): from the
+    repository's root, as the README's commands run, in an installed copy as in the source tree."""
+    folder = path.resolve().parent
+    packaged = Path(str(importlib.resources.files("radarmap.configs"))).resolve()
+    return Path.cwd() if folder == packaged else folder
 
 
 def split_override(item: str, example: str = "detector.pfa=1e-4") -> tuple[str, Any]:

@@ -5,17 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-import numba
 import numpy as np
 
 from radarmap import BuildContext, CellMeasurements, OccupancyMap, check_range
 
 from .particle_kernels import decode, encode, full_update, paired_update, weighted_means
 from .streams import draw_key
-
-#: Tasks of the update kernels a thread takes at a time (numba's parallel chunk size; the
-#: results do not depend on it: every cell draws from its own stream).
-TASKS_PER_GRAB = 4
 
 
 class ParticleFilter:
@@ -127,15 +122,12 @@ class ParticleFilter:
         rows = self._rows(m.cells)
         arrays = [np.ascontiguousarray(np.broadcast_to(v, m.cells.shape), dtype=np.float64)
                   for v in (m.theta_d, m.theta_d_std, m.theta_fa, m.theta_fa_std)]
-        # the kernels' tasks (chunks of cells) go to the threads a few at a time as they finish:
-        # cells differ in work (rejections, resampling), and an even split left a core idle
-        with numba.parallel_chunksize(TASKS_PER_GRAB):
-            if self.params.mixing == "paired":
-                paired_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
-                              self.params.resample_below, draw_key(self.rng))
-            else:
-                full_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
-                            self.params.n_likelihood_samples, draw_key(self.rng))
+        if self.params.mixing == "paired":
+            paired_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
+                          self.params.resample_below, draw_key(self.rng))
+        else:
+            full_update(self._particles.values, self._weights.values, rows, m.detected, *arrays,
+                        self.params.n_likelihood_samples, draw_key(self.rng))
         self.cells.observations[m.cells] += 1
 
     def particles_of(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
