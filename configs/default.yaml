@@ -4,7 +4,7 @@
 #
 # Clamping is off: every bin is a measurement here, including bins hidden behind a car, so
 # with OctoMap's clamps the last few scans that see a wall only through the cars would erase
-# it (ROC AUC 0.66 with clamps against 0.95 without; see the README).
+# it (ROC AUC 0.707 with clamps against 0.952 without; see the README).
 seed: 0
 source:      {type: simulator, scene: carpark}
 noise_model: {type: exponential}

@@ -191,3 +191,21 @@ def test_evaluate_scores_a_map_against_a_truth_file(tmp_path, capsys):
     assert code == 0 and out.splitlines()[0].startswith("cells_scored")
     code, _, err = run(["evaluate", str(tmp_path / "nope.npz"), str(log / "truth.npz")], capsys)
     assert code == 1 and err == f"radarmap: data error: {tmp_path / 'nope.npz'}: no such file\n"
+
+
+def test_a_warning_is_one_line_on_the_command_line(monkeypatch, capsys):
+    """A warning (an unreachable viewer) showed Python's format: a path into the framework and
+    the line of code that warned."""
+    import warnings
+
+    from radarmap import cli
+
+    def warns(args):
+        warnings.warn("rerun view: the viewer could not be reached", UserWarning, stacklevel=1)
+        return 0
+
+    monkeypatch.setitem(cli.COMMANDS, "check", warns)
+    assert main(["check", "default"]) == 0
+    assert capsys.readouterr().err == "radarmap: warning: rerun view: the viewer could not be reached\n"
+    with pytest.warns(UserWarning, match="the viewer could not be reached"):      # --debug: Python's own
+        assert main(["--debug", "check", "default"]) == 0

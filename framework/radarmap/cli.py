@@ -17,6 +17,7 @@ import re
 import sys
 import time
 import traceback
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -383,6 +384,12 @@ COMMANDS = {"run": cmd_run, "check": cmd_check, "plugins": cmd_plugins, "evaluat
             "evaluate-trajectory": cmd_evaluate_trajectory, "sweep": cmd_sweep, "plot": cmd_plot}
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the command line shows it: one line, not the code that warned (--debug
+    shows Python's own)."""
+    print(f"{PROG}: warning: {message}", file=sys.stderr if file is None else file, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -400,7 +407,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.host = host
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            if not args.debug:
+                warnings.showwarning = _one_line_warning
+            return args.handler(args)
     except RadarmapError as exc:
         if args.debug:
             traceback.print_exc()
