@@ -307,3 +307,23 @@ def test_the_hooks_and_observers_told_of_a_start_that_failed_are_told_of_its_end
                      observers=[Component("a"), Component("b", fail=True), Component("c")])
     assert calls == ["hook started", "a started",
                      "hook finished: observer 'b': run_started raised RuntimeError: no display", "a finished"]
+
+
+def test_an_observer_object_given_twice_is_refused(tmp_path):
+    """It was told of every event twice (the config refuses an observer listed twice)."""
+    import radarmap
+
+    class Counter:
+        def run_started(self, info):
+            pass
+
+        def scan_done(self, step):
+            pass
+
+        def run_finished(self, summary):
+            pass
+
+    counter = Counter()
+    with pytest.raises(radarmap.ConfigError, match="observers: one observer object is given twice"):
+        radarmap.run("default", overrides=["source.n_scans=1", "output.exporters=[]"], out=tmp_path,
+                     observers=[counter, counter])

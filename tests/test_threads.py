@@ -29,7 +29,10 @@ def test_threads_is_checked_and_recorded(tmp_path):
     with pytest.raises(radarmap.ConfigError, match="threads"):
         radarmap.check("default", overrides=["threads=two"])
     report = radarmap.run("default", overrides=[*SHORT, "source.max_scans=1", "threads=1"], out=tmp_path)
-    assert report.record["config"]["threads"] == 1
+    assert report.record["config"]["threads"] == 1 and report.record["environment"]["threads"] == 1
+    # more than numba has: capped, and run.json says what the run used (it said 99 alone)
+    many = radarmap.run("default", overrides=[*SHORT, "source.max_scans=1", "threads=99"], out=tmp_path / "many")
+    assert many.record["environment"]["threads"] == numba.config.NUMBA_NUM_THREADS
     assert "threads" not in radarmap.check("default")              # null: every core, not written
     assert radarmap.check("default", overrides=["threads=2"])["threads"] == 2
 

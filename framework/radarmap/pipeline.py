@@ -202,6 +202,12 @@ class Pipeline:
             scans_before=scans_before,
         )
 
+    @property
+    def threads_used(self) -> int:
+        """The compiled kernels' threads in a run: ``threads``, at most as many as numba has
+        (every core numba may use where ``threads`` is None)."""
+        return min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS)
+
     def steps(self, *, skip_scans: int = 0, latencies: Latencies | None = None,
               last_skipped: Mapping[str, Any] | None = None) -> Iterator[StepResult]:
         """Process the source's scans one by one, yielding each scan's :class:`StepResult`.
@@ -214,7 +220,7 @@ class Pipeline:
         """
         # numba's thread count is the calling thread's own setting, and the caller's again after
         previous = numba.get_num_threads()
-        numba.set_num_threads(min(self.threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(self.threads_used)
         try:
             yield from self._steps(skip_scans, latencies, last_skipped)
         finally:
@@ -603,6 +609,9 @@ def build_pipeline(config: RawConfig, *, host: PluginHost | None = None,
             effective[section][field] = plain[kind.name]
         elif plain[kind.name]:
             effective[kind.key] = plain[kind.name]
+    observers = list(observers)
+    if len({id(o) for o in observers}) < len(observers):
+        raise ConfigError("observers: one observer object is given twice (it would be told of every event twice)")
     pipeline = Pipeline(store=store, host=host, config=effective, observers=[*built["observer"], *observers],
                         output_dir=out, threads=threads, predictive_warm_up_scans=output.predictive_warm_up_scans,
                         **parts)

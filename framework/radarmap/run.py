@@ -401,7 +401,9 @@ def _execute(assembly: Assembly, *, config_file: str | None, config: RawConfig |
         "plugins": [{"plugin": p.name, "distribution": p.distribution, "version": p.version}
                     for p in assembly.host.plugins()],
         "environment": {"python": platform.python_version(), "numpy": np.__version__,
-                        "platform": platform.platform()},
+                        "platform": platform.platform(),
+                        # the threads the compiled kernels ran on (``threads`` capped at numba's)
+                        "threads": pipeline.threads_used},
         "resumed_after_scans": None if resume is None else resume.scans_yielded,
         "scans": {"yielded": summary.scans_yielded, "processed": processed, "skipped": len(skipped),
                   "skipped_errors": skipped[:MAX_SKIPPED_LISTED],
