@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -343,3 +344,32 @@ def test_town_ground_truth_covers_the_town():
     assert grid.size_m[0] > 700.0 and grid.size_m[1] > 390.0
     truth = source.ground_truth(grid)
     assert 0.1 < truth.occupied.mean() < 0.5 and 0.5 < truth.scorable.mean() < 1.0
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"scan_rate_hz": 1.5e6}, "scan_rate_hz: must be in [0.001, 1e+06]"),
+    ({"scan_rate_hz": 1e-14}, "scan_rate_hz: must be in [0.001, 1e+06]"),
+    ({"scan_rate_hz": 3000.0}, "scan_rate_hz: at most 2500 Hz for 400 azimuths (a microsecond an azimuth"),
+    ({"leakage_snr_db": 4000.0}, "leakage_snr_db: must be in [-300, 300]"),
+    ({"multipath_loss_db": -4000.0}, "multipath_loss_db: must be in [-300, 300]"),
+    ({"quantize_db_per_count": 1e9}, "quantize_db_per_count: must be in (0, 10]"),
+])
+def test_rates_and_powers_the_simulator_cannot_give_are_config_errors(override, message):
+    """Before: a rate of 1e12 Hz stamped every scan alike and 1e-14 Hz overflowed the stamps;
+    4000 dB of leakage or of multipath loss ended the first scan in an OverflowError; a
+    quantisation of 1e9 dB a count made every bin 1."""
+    with pytest.raises(radarmap.ConfigError, match=re.escape(message)):
+        radarmap.create("source", {"type": "simulator", **override})
+
+
+@pytest.mark.parametrize("noise_power_db", ["-30", "150"])
+def test_simulate_refuses_a_noise_power_its_counts_cannot_hold(tmp_path, capsys, noise_power_db):
+    """8-bit counts of 0.5 dB hold 0 to 127.5 dB: a noise power of -30 dB wrote a log of zeros,
+    150 dB one of 255s, without a word."""
+    from radarmap.cli import main
+
+    assert main(["simulate", "--out", str(tmp_path / "log"), "--set", "n_scans=2", "--set", "n_azimuths=20",
+                 "--set", f"noise_power_db={noise_power_db}"]) == 1
+    assert ("--set noise_power_db: the log's 8-bit counts of 0.5 dB hold 0 to 127.5 dB; expected a noise power in "
+            f"[0, 127.5) dB, got {float(noise_power_db):g}") in capsys.readouterr().err
+    assert not (tmp_path / "log").exists()

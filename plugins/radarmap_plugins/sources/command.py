@@ -83,6 +83,12 @@ def simulate_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"--set scan_rate_hz: the oxford source reads revolutions of at most "
                           f"{MAX_SCAN_SPAN_US / 1e6:g} s; expected >= {1e6 / MAX_SCAN_SPAN_US:g} Hz, got "
                           f"{source.params.scan_rate_hz:g}")
+    top_db = 255 * args.db_per_count
+    if not 0.0 <= source.params.noise_power_db < top_db:
+        # the counts clip at 0 and 255: below, every bin reads 0; above, most read 255
+        raise ConfigError(f"--set noise_power_db: the log's 8-bit counts of {args.db_per_count:g} dB hold 0 to "
+                          f"{top_db:g} dB; expected a noise power in [0, {top_db:g}) dB, got "
+                          f"{source.params.noise_power_db:g}")
     try:
         truth_grid = source.truth_grid(args.truth_resolution)
     except ValueError as exc:

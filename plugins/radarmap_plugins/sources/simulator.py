@@ -112,7 +112,8 @@ class SimulatorSource(ScanSource):
                 if getattr(self, name) == SCENE_DEFAULT:
                     object.__setattr__(self, name, value)
             check_range("speed_mps", self.speed_mps, low=0.0)
-            check_range("scan_rate_hz", self.scan_rate_hz, low=0.0, low_open=True)
+            # a scan every 17 minutes at the slowest (a drive's stamps stay far inside int64)
+            check_range("scan_rate_hz", self.scan_rate_hz, low=1e-3, high=1e6)
             if self.n_scans == SCENE_DEFAULT:
                 # a scene without a scan count of its own is driven once round, at the speed set
                 if scene.path is None or self.speed_mps == 0:
@@ -133,7 +134,15 @@ class SimulatorSource(ScanSource):
             check_range("range_spread_bins", self.range_spread_bins, low=0.0, high=50.0)
             check_range("clutter_shape", self.clutter_shape, low=0.1, high=20.0)
             if self.quantize_db_per_count is not None:
-                check_range("quantize_db_per_count", self.quantize_db_per_count, low=0.0, low_open=True)
+                check_range("quantize_db_per_count", self.quantize_db_per_count, low=0.0, high=10.0, low_open=True)
+            if 1e6 / (self.scan_rate_hz * self.n_azimuths) < 1.0:
+                # the stamps are whole microseconds: azimuths (and scans) at one time otherwise
+                raise ParameterError("scan_rate_hz", f"at most {1e6 / self.n_azimuths:g} Hz for {self.n_azimuths} "
+                                                     f"azimuths (a microsecond an azimuth, the stamps' resolution), "
+                                                     f"got {self.scan_rate_hz:g}")
+            for name in ("multipath_loss_db", "leakage_snr_db"):
+                if getattr(self, name) is not None:
+                    check_range(name, getattr(self, name), low=-300.0, high=300.0)     # powers stay finite
             if self.n_azimuths * self.n_bins > 50_000_000:
                 raise ParameterError("n_bins", f"{self.n_azimuths} x {self.n_bins} bins per scan is too large")
 
