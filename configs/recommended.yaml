@@ -10,10 +10,10 @@
 # repository: CC BY-NC-SA 4.0), with the dataset's poses. For another source set `source`;
 # one without poses (RADIATE, a live radar) also needs `odometry: {type: cfear}`:
 #   radarmap run recommended --set "source={type: radiate, path: PATH}" --set odometry.type=cfear
-# (a relative PATH, and the one below, are taken from the folder the command runs in: run it
-# from the repository's root)
+# (a relative PATH given with --set is taken from the folder the command runs in; the one
+# below from this file's folder, in an installed copy from configs/ in the working folder)
 seed: 0
-source:      {type: oxford, path: ../shared/data/real/oxford-radar-robotcar-tiny}
+source:      {type: oxford, path: ../../shared/data/real/oxford-radar-robotcar-tiny}
 noise_model: {type: exponential}
 detector:    {type: so, pfa: 1.0e-3, n_train: 20, n_guard: 2}
 likelihood:

@@ -206,24 +206,31 @@ def test_packaged_configs_are_found_by_name_and_all_build(host):
     with pytest.raises(ConfigError, match=r"singel_bearing: no such config file.*did you mean 'single_bearing'"):
         locate_config("singel_bearing")
     for name, path in names.items():
-        if name in ("oxford", "radiate", "recommended") and not (Path.cwd() / "../shared/data/real").exists():
+        beside = load_config(path).base_dir / "../../shared/data/real"
+        if name in ("oxford", "radiate", "recommended") and not beside.exists():
             continue                       # real data are not part of the repository
         build_pipeline(load_config(path), host=host)
 
 
-def test_a_packaged_configs_paths_are_taken_from_the_working_directory(tmp_path, monkeypatch):
-    """They were taken from the packaged file's folder: after a plain pip install that is
-    site-packages/radarmap/configs, and `radarmap run recommended` found no data beside the
-    repository."""
-    monkeypatch.chdir(tmp_path)
+def test_an_installed_copys_packaged_configs_find_the_data_beside_the_repository(tmp_path):
+    """After a plain pip install the packaged configs are in site-packages, and their paths to
+    the data beside the repository (../../shared/data/real from configs/) led into site-packages:
+    `radarmap run recommended` from the repository's root found no data."""
+    from radarmap.config import base_for
+
+    installed = tmp_path / "site-packages" / "radarmap" / "configs"
+    checkout, root = tmp_path / "repo" / "configs", tmp_path / "repo"
+    for folder in (installed, checkout):
+        folder.mkdir(parents=True)
+    (root / "pyproject.toml").write_text("")
+    assert base_for(installed, installed, root) == checkout                 # run from the repository's root
+    assert base_for(installed, installed, tmp_path) == installed            # elsewhere: as before
+    assert base_for(checkout, checkout, tmp_path) == checkout               # a source checkout: its own folder
+    assert base_for(tmp_path, installed, root) == tmp_path                  # a user's file: its own folder
     for name in ("oxford", "radiate", "recommended"):
         raw = load_config(packaged_configs()[name])
-        assert raw.base_dir == tmp_path
-        with pytest.raises(ConfigError, match=re.escape(f"source.path: {tmp_path.parent / 'shared' / 'data' / 'real'}")):
-            build_pipeline(raw)
-    own = tmp_path / "mine.yaml"
-    own.write_text("source: {type: simulator}\n")
-    assert load_config(own).base_dir == tmp_path and load_config(str(own)).base_dir == tmp_path.resolve()
+        assert (raw.base_dir / "../../shared/data/real").resolve() == (Path(__file__).resolve().parents[2] / "shared"
+                                                                          / "data" / "real")
 
 
 def test_config_file_that_is_not_a_mapping(tmp_path):

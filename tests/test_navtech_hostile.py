@@ -370,9 +370,14 @@ def test_a_sweep_counter_that_skips_counts_what_it_skipped():
     from radarmap_plugins.navtech.source import _Session
 
     session = _Session(navtech(1).params, "radar")
-    for counter in (65534, 65535, 2, 2, 1, 5):     # wraps past 0 and 1; a repeat; one behind; 3 and 4 missing
+    for counter in (65534, 65535, 2, 2, 1, 5):     # wraps past 0 (missing); 1 late; a repeat; 3 and 4 missing
         session.count_sweep(counter)
-    assert session.messages_lost == 4
+    assert session.messages_lost == 3
+    for counter in (10, 12, 11, 13):               # a swap: nothing lost
+        session.count_sweep(counter)
+    assert session.messages_lost == 3 + 4        # 6 to 9, between 5 and 10
+    session.count_sweep(13 + 40000)                # a long loss is counted, not taken for a late message
+    assert session.messages_lost == 7 + 39999
 
 
 def test_a_configuration_refused_closes_the_connection(radar):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import sys
@@ -268,9 +269,18 @@ def test_an_observer_cannot_write_into_the_step_it_is_shown(tmp_path):
         radarmap.run("default", overrides=small, out=tmp_path / "a", observers=[Nudger()])
     assert seen and not any(writeable for name, writeable in seen[0]), seen[0]
     assert {"power", "azimuths_rad", "mask", "theta_d", "cells"} <= {name for name, _ in seen[0]}
-    # the pipeline's own arrays stay as they were: a run after it maps as one without observers
-    assert np.array_equal(radarmap.run("default", overrides=small, out=tmp_path / "b").occupancy_map.mean,
-                          radarmap.run("default", overrides=small, out=tmp_path / "c").occupancy_map.mean)
+
+    class Trier(Nudger):                             # tries to write, is refused, and lets the run go on
+        def scan_done(self, step):
+            with contextlib.suppress(ValueError):
+                step.scan.azimuths_rad[:] += 0.01
+            with contextlib.suppress(ValueError):
+                step.detections.mask[...] = False
+
+    tried = radarmap.run("default", overrides=small, out=tmp_path / "b", observers=[Trier()]).occupancy_map
+    plain = radarmap.run("default", overrides=small, out=tmp_path / "c").occupancy_map
+    np.testing.assert_array_equal(tried.mean, plain.mean)
+    np.testing.assert_array_equal(tried.observations, plain.observations)
 
 
 def test_the_hooks_and_observers_told_of_a_start_that_failed_are_told_of_its_end(tmp_path):

@@ -201,8 +201,12 @@ def test_viewer_urls():
     # URLs the viewer refuses were taken, and the recording lost once the writer started
     assert viewer_url("rerun+http://127.0.0.1:9876") == "rerun+http://127.0.0.1:9876/proxy"
     assert viewer_url("rerun+https://host:443/proxy/") == "rerun+https://host:443/proxy"
+    # as rerun takes them: its default port, a viewer behind an HTTPS proxy, a relay
+    assert viewer_url("rerun+http://127.0.0.1/proxy") == "rerun+http://127.0.0.1/proxy"
+    assert viewer_url("rerun+https://viewer.example.org/proxy") == "rerun+https://viewer.example.org/proxy"
+    assert viewer_url("rerun+http://127.0.0.1:9876/relay") == "rerun+http://127.0.0.1:9876/relay"
     for bad in ("rerun+http://", "rerun+http://host:99999/proxy", "rerun+http://host:9876/other",
-                "rerun+http://:9876/proxy", "rerun+http://host/proxy"):
+                "rerun+http://:9876/proxy", "rerun+http://host:9876/proxy?x=1"):
         with pytest.raises(radarmap.ParameterError, match="expected a viewer's URL rerun\\+http://HOST:PORT/proxy"):
             viewer_url(bad)
 

@@ -131,8 +131,8 @@ def locate_config(argument: str | Path | None) -> Path:
 
 
 def load_config(path: str | Path) -> RawConfig:
-    """Read a YAML config file. Relative paths inside it are relative to its folder, in a
-    packaged config to the folder the command runs in (:func:`config_base_dir`)."""
+    """Read a YAML config file. Relative paths inside it are relative to its folder (for a
+    packaged config of an installed copy, see :func:`base_for`)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -150,13 +150,20 @@ def load_config(path: str | Path) -> RawConfig:
 
 
 def config_base_dir(path: Path) -> Path:
-    """The folder a config file's relative paths are taken from: its own, or for a packaged
-    config the working directory. A packaged config is installed with the package, wherever
-    pip puts it, and points at data beside the repository (``../shared/data/real``): from the
-    repository's root, as the README's commands run, in an installed copy as in the source tree."""
-    folder = path.resolve().parent
-    packaged = Path(str(importlib.resources.files("radarmap.configs"))).resolve()
-    return Path.cwd() if folder == packaged else folder
+    """The folder a config file's relative paths are taken from (:func:`base_for`)."""
+    return base_for(path.resolve().parent, Path(str(importlib.resources.files("radarmap.configs"))).resolve(),
+                    Path.cwd())
+
+
+def base_for(folder: Path, packaged: Path, working: Path) -> Path:
+    """A config file's own ``folder``; for a packaged config of an installed copy (``packaged``
+    not a source checkout's ``configs/``, beside its ``pyproject.toml``), ``configs/`` in the
+    ``working`` folder where there is one. The packaged configs point at data beside the
+    repository (``../../shared/data/real`` from ``configs/``): an installed copy, in
+    site-packages, finds it when run from the repository's root, as the README's commands run."""
+    if folder != packaged or (packaged.parent / "pyproject.toml").is_file():
+        return folder
+    return working / "configs" if (working / "configs").is_dir() else folder
 
 
 def split_override(item: str, example: str = "detector.pfa=1e-4") -> tuple[str, Any]:

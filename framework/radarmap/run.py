@@ -57,7 +57,8 @@ def read_config(config: ConfigLike, overrides: Iterable[str] = (), *, base_dir: 
         ``KEY=VALUE`` items as ``--set`` takes them (``detector.pfa=1e-4``).
     base_dir : str or Path or None
         For a mapping: the folder its relative paths are relative to (default: the working
-        directory). A file's paths are relative to its own folder.
+        directory). A file's paths are relative to its own folder
+        (:func:`radarmap.config.base_for`).
 
     Returns
     -------

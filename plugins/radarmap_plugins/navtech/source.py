@@ -593,6 +593,11 @@ def _connect_any(addresses: list[tuple], timeout_s: float) -> socket.socket:
 _FALLBACK = -1
 
 
+#: A sweep counter this far behind the last one is a message that arrived late; farther, the
+#: counter went on past a loss (16 bits wrap in under a second at 80 000 messages a second).
+LATE_SWEEPS = 1024
+
+
 class _Session:
     """One TCP connection to the radar: framing, timeouts, and the sweep counter."""
 
@@ -724,13 +729,17 @@ class _Session:
             self._receive()
 
     def count_sweep(self, counter: int) -> None:
-        """Count the messages missing before this sweep counter (16 bits, wrapping); a counter
-        repeated or behind the last (a duplicate, two messages swapped) misses none."""
+        """Count the messages missing before this sweep counter (16 bits, wrapping): a repeat of
+        the last misses none, and one at most :data:`LATE_SWEEPS` behind it arrived late (two
+        messages swapped), so it is no longer missing."""
         if self._last_sweep is not None:
-            gap = (counter - self._last_sweep - 1) % 65536
-            if gap >= 32768:
+            behind = (self._last_sweep - counter) % 65536
+            if behind == 0:
                 return
-            self.messages_lost += gap
+            if behind <= LATE_SWEEPS:
+                self.messages_lost = max(self.messages_lost - 1, 0)
+                return
+            self.messages_lost += (counter - self._last_sweep - 1) % 65536
         self._last_sweep = counter
 
     def _drain(self) -> list[codec.Message]:

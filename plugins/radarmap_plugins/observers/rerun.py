@@ -119,20 +119,20 @@ def viewer_url(address: str) -> str:
 
 
 def _checked_url(address: str) -> str:
-    """A ``rerun+http(s)://HOST:PORT/proxy`` URL as the viewer takes it (``/proxy`` added where the
-    path is empty), or a ParameterError: rerun's writer refused the others only once started, and
-    the whole recording was lost."""
+    """A ``rerun+http(s)://HOST[:PORT]/proxy`` (or ``/relay``) URL as the viewer takes it, ``/proxy``
+    added where the path is empty; a ParameterError for what rerun refuses (it did so only once its
+    writer had started, and the whole recording was lost)."""
     parts = urllib.parse.urlsplit(address)
     try:
         port = parts.port
     except ValueError:
         port = -1
-    path = parts.path.rstrip("/")
-    if not parts.hostname or port is None or not 0 < port < 65536 or path not in ("", "/proxy") \
+    path = parts.path.rstrip("/") or "/proxy"
+    if not parts.hostname or (port is not None and not 0 < port < 65536) or path not in ("/proxy", "/relay") \
             or parts.query or parts.fragment:
         raise ParameterError("connect", "expected a viewer's URL rerun+http://HOST:PORT/proxy (or HOST:PORT), got "
                                         f"{address!r}")
-    return urllib.parse.urlunsplit((parts.scheme, parts.netloc, "/proxy", "", ""))
+    return urllib.parse.urlunsplit((parts.scheme, parts.netloc, path, "", ""))
 
 
 def detection_points_m(scan: Scan, mask: np.ndarray, max_points: int | None = None) -> np.ndarray:
