@@ -379,3 +379,29 @@ def test_simulate_writes_the_log_config_of_the_scene_it_ran(tmp_path):
     assert "--scene single_bearing" in text
     assert radarmap.read_config(tmp_path / "log" / "log.yaml").data["grid"] == \
         radarmap.read_config("single_bearing").data["grid"]
+
+
+def test_the_log_config_of_an_envelope_simulation_whitens_a_rayleigh_envelope(tmp_path):
+    """A log of the envelope (output: envelope) was mapped with the exponential noise model of
+    power, whose whitening of an envelope is wrong: its false-alarm rate is not the design's."""
+    from radarmap.cli import main
+
+    for output, noise_model in (("envelope", "rayleigh"), ("power", "exponential")):
+        folder = tmp_path / output
+        assert main(["simulate", "--out", str(folder), "--set", "n_scans=2", "--set", "n_azimuths=40",
+                     "--set", f"output={output}"]) == 0
+        config = radarmap.read_config(folder / "log.yaml")
+        assert config.data["noise_model"]["type"] == noise_model
+    # each log whitened by its config: the same power (the same draws; an envelope's count is half
+    # the power's dB, so the two logs round differently), where the exponential model on the
+    # envelope gives about its square root
+    from radarmap.pipeline import build_pipeline
+
+    def median_whitened(folder, *overrides):
+        pipeline = build_pipeline(radarmap.read_config(folder / "log.yaml", list(overrides))).pipeline
+        scan = next(iter(pipeline.source))
+        return float(np.median(pipeline.noise_model.whiten(scan.power, scan.ranges_m)))
+
+    power = median_whitened(tmp_path / "power")
+    assert 0.85 < median_whitened(tmp_path / "envelope") / power < 1.15
+    assert median_whitened(tmp_path / "envelope", "noise_model.type=exponential") / power < 0.5

@@ -120,6 +120,9 @@ def _log_config(args: argparse.Namespace, source: SimulatorSource) -> str:
     base["source"] = {"type": "oxford", "path": ".", "resolution_m": source.params.resolution_m,
                       "db_per_count": args.db_per_count, "truth": "truth.npz"}
     base["output"] = dict(base.get("output") or {}, dir="out")
+    if source.params.output == "envelope":
+        # the log's counts are then the envelope's dB: its noise is Rayleigh, not exponential power
+        base["noise_model"] = {"type": "rayleigh"}
     header = (f"# Maps the log written by `radarmap simulate --scene {scene} --seed {args.seed}`;\n"
               "# paths are relative to this file.\n")
     return header + yaml.safe_dump(base, sort_keys=False, default_flow_style=None)
