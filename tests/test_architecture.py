@@ -254,3 +254,14 @@ def test_a_source_whose_params_do_not_inherit_source_params_is_refused_saying_wh
     with pytest.raises(radarmap.PluginError, match=r"a source's `Params` must inherit from radarmap.SourceParams "
                                                    r"so that every source takes `max_scans`, `on_bad_scan`"):
         Registry("source", PluginHost(load_entrypoints=False, plugins=[plugin]))
+
+
+def test_importable_finds_an_optional_library_without_importing_it(monkeypatch):
+    """The registration hooks' one check of an optional library (three copies of it before)."""
+    import sys
+
+    assert radarmap.importable("numpy") and not radarmap.importable("no_such_library_here")
+    monkeypatch.setitem(sys.modules, "numpy_stand_in", None)           # `import numpy_stand_in` fails
+    assert not radarmap.importable("numpy_stand_in")
+    monkeypatch.delitem(sys.modules, "json", raising=False)
+    assert radarmap.importable("json") and "json" not in sys.modules

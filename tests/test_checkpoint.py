@@ -17,6 +17,7 @@ from radarmap.checkpoint import CHECKPOINT_FILE, read_checkpoint, restore, write
 from radarmap.cli import main
 from radarmap.mapio import read_map_npz
 from radarmap.pipeline import build_pipeline
+from helpers import Observer
 
 N_SCANS = 7
 SMALL = [f"source.n_scans={N_SCANS}", "source.n_azimuths=60", "source.n_bins=240", "grid.resolution_m=0.5",
@@ -330,7 +331,7 @@ def test_a_set_path_is_resumed_relative_to_the_folder_the_run_started_in(tmp_pat
     assert resumed.effective_config["source"]["truth"] == str(work / "carpark" / "truth.npz")
 
 
-class StopAt:
+class StopAt(Observer):
     """An observer that interrupts the run, as Ctrl-C, once scan ``at`` is mapped."""
 
     def __init__(self, at):
@@ -343,9 +344,6 @@ class StopAt:
     def scan_done(self, step):
         if step.scan.index == self.at:
             raise KeyboardInterrupt
-
-    def run_finished(self, summary):
-        pass
 
 
 def test_a_set_path_survives_two_resumes_from_other_folders(tmp_path, monkeypatch):

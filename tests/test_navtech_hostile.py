@@ -18,6 +18,7 @@ from radarmap_plugins.navtech import codec
 from radarmap_plugins.navtech.assembler import RevolutionAssembler
 from radarmap_plugins.navtech.codec import MessageType, RadarConfiguration
 from radarmap_plugins.navtech.emulator import MAX_UNREAD_BYTES, Emulator, Row
+from helpers import Observer
 
 BINS = 8
 AZIMUTHS = 4
@@ -432,17 +433,9 @@ def test_an_observer_failing_at_the_start_leaves_no_connection_open(radar):
             pass
         closed.set()
 
-    class Failing:
-        name = "failing"
-
+    class Failing(Observer):
         def run_started(self, info):
             raise RuntimeError("viewer could not start")
-
-        def scan_done(self, step):
-            pass
-
-        def run_finished(self, summary):
-            pass
 
     port = radar(script).port
     with pytest.raises(radarmap.PluginError, match="viewer could not start") as failed:

@@ -18,6 +18,7 @@ from radarmap.config import RawConfig
 from radarmap.pipeline import Pipeline, build_pipeline
 from radarmap.plugin_manager import PluginHost
 from radarmap_plugins.observers.progress import ProgressLine, format_progress
+from helpers import Observer
 
 CONFIG = {
     "source": {"type": "simulator", "scene": "carpark", "n_scans": 3, "n_azimuths": 60, "n_bins": 100},
@@ -249,20 +250,14 @@ def test_an_observer_cannot_write_into_the_step_it_is_shown(tmp_path):
 
     seen = []
 
-    class Nudger:
+    class Nudger(Observer):
         name = "nudger"
-
-        def run_started(self, info):
-            pass
 
         def scan_done(self, step):
             seen.append([(item.name, getattr(part, item.name).flags.writeable)
                          for part in (step.scan, step.detections, step.likelihoods, step.measurements)
                          for item in dataclasses.fields(part) if isinstance(getattr(part, item.name), np.ndarray)])
             step.scan.azimuths_rad[:] += 0.01
-
-        def run_finished(self, summary):
-            pass
 
     small = ["source.n_scans=2", "source.n_azimuths=60", "source.n_bins=200", "output.exporters=[]"]
     with pytest.raises(radarmap.PluginError, match="observer 'nudger': scan_done raised ValueError: .*read-only"):
@@ -296,7 +291,7 @@ def test_the_hooks_and_observers_told_of_a_start_that_failed_are_told_of_its_end
     plugin.radarmap_run_started = hookimpl(lambda info: calls.append("hook started"))
     plugin.radarmap_run_finished = hookimpl(lambda info, summary: calls.append(f"hook finished: {summary.error}"))
 
-    class Component:
+    class Component(Observer):
         def __init__(self, name, fail=False):
             self.name, self.fail = name, fail
 
@@ -304,9 +299,6 @@ def test_the_hooks_and_observers_told_of_a_start_that_failed_are_told_of_its_end
             if self.fail:
                 raise RuntimeError("no display")
             calls.append(f"{self.name} started")
-
-        def scan_done(self, step):
-            pass
 
         def run_finished(self, summary):
             calls.append(f"{self.name} finished")
@@ -323,17 +315,7 @@ def test_an_observer_object_given_twice_is_refused(tmp_path):
     """It was told of every event twice (the config refuses an observer listed twice)."""
     import radarmap
 
-    class Counter:
-        def run_started(self, info):
-            pass
-
-        def scan_done(self, step):
-            pass
-
-        def run_finished(self, summary):
-            pass
-
-    counter = Counter()
+    counter = Observer()
     with pytest.raises(radarmap.ConfigError, match="observers: one observer object is given twice"):
         radarmap.run("default", overrides=["source.n_scans=1", "output.exporters=[]"], out=tmp_path,
                      observers=[counter, counter])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import radarmap
+from helpers import Observer
 
 SHORT = ["source.max_scans=6", "detector.type=os", "detector.pfa=1e-6", "likelihood.type=swerling1",
          "likelihood.non_detection=snr_prior", "filter.type=moment", "output.exporters=[]"]
@@ -46,15 +47,9 @@ def test_a_run_gives_the_caller_its_thread_count_back(tmp_path):
         radarmap.run("default", overrides=[*SHORT, "source.max_scans=1", f"threads={numba.config.NUMBA_NUM_THREADS}"],
                      out=tmp_path / "a")
         assert numba.get_num_threads() == 1
-        class Failing:
-            def run_started(self, info):
-                pass
-
+        class Failing(Observer):
             def scan_done(self, step):
                 raise RuntimeError("a viewer failed")
-
-            def run_finished(self, summary):
-                pass
 
         with pytest.raises(radarmap.PluginError, match="a viewer failed"):
             radarmap.run("default", overrides=[*SHORT, "source.max_scans=1", "threads=2"], out=tmp_path / "b",

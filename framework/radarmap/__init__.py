@@ -52,7 +52,7 @@ from .kinds import component_rng
 from .markers import PROJECT_NAME, hookimpl
 from .params import SourceParams, check_file_name, check_range
 from .plugin_manager import PluginHost
-from .registry import Unavailable
+from .registry import Unavailable, importable
 from .run import RunReport, check, read_config, run
 from .sources import ScanSource
 from .types import (
@@ -74,7 +74,7 @@ __all__ = [
     "PROJECT_NAME", "hookimpl", "create", "run", "check", "read_config", "packaged_configs", "split_override", "RunReport", "component_rng",
     "RadarmapError", "ConfigError", "PluginError", "DataError", "ParameterError", "MissingExtra",
     "MemoryLimitError", "BlockStore",
-    "SourceParams", "check_file_name", "check_range", "ScanSource", "PluginHost", "Unavailable",
+    "SourceParams", "check_file_name", "check_range", "ScanSource", "PluginHost", "Unavailable", "importable",
     "BuildContext", "CellMeasurements", "Detections", "GridSpec", "GroundTruth", "Likelihoods",
     "OccupancyMap", "Pose2D", "Scan", "StepResult", "RunInfo", "RunSummary",
     "components", "Validates", "Reports", "Describes", "Closes", "CountsScans", "SkipsBadScans", "LiveSource",

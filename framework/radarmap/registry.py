@@ -7,6 +7,8 @@ constructed (attributes set in ``__init__``, such as a detector's ``pfa``, exist
 
 from __future__ import annotations
 
+import importlib.util
+
 import dataclasses
 import inspect
 import re
@@ -55,6 +57,16 @@ class Unavailable:
     name: str
     package: str
     extra: str
+
+
+def importable(module: str) -> bool:
+    """Whether ``module`` can be imported, found without importing it (an optional library, whose
+    import may take a second): for a registration hook choosing between a class and an
+    :class:`Unavailable`."""
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):          # ValueError: sys.modules[module] is None
+        return False
 
 
 def protocol_members(protocol: type) -> tuple[list[str], list[str]]:

@@ -37,7 +37,6 @@ process never imports ``rerun``.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -90,10 +89,7 @@ _HOST_PORT = re.compile(r"^(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(\d{1,5})$")
 
 def rerun_missing() -> bool:
     """Whether ``rerun`` cannot be imported, found without importing it (which takes ~1 s)."""
-    try:
-        return importlib.util.find_spec("rerun") is None
-    except (ImportError, ValueError):          # ValueError: sys.modules["rerun"] is None
-        return True
+    return not radarmap.importable("rerun")
 
 
 def display_available() -> bool:

@@ -1,8 +1,6 @@
 """Built-in odometry: ``none`` (the source's poses, the default), ``cfear`` (radar odometry,
 method.md 10) and ``kiss_icp`` (kiss-icp on the same returns; ``pip install 'radarmap[kiss]'``)."""
 
-import importlib.util
-
 import radarmap
 from radarmap import hookimpl
 
@@ -19,6 +17,6 @@ def radarmap_odometry():
     -------
     list of type
     """
-    kiss = KissIcp if importlib.util.find_spec("kiss_icp") is not None else radarmap.Unavailable(
+    kiss = KissIcp if radarmap.importable("kiss_icp") else radarmap.Unavailable(
         KissIcp.name, PACKAGE, EXTRA)
     return [SourcePoses, Cfear, kiss]

@@ -9,23 +9,13 @@ plugin registers :class:`radarmap.Unavailable` in place of the source, so a conf
 ``rosbag`` is told what to install, and nothing else of ``rosbags`` is imported.
 """
 
-import importlib.util
-
 import radarmap
 from radarmap import hookimpl
 
 
-def _rosbags_missing() -> bool:
-    """Whether ``rosbags`` cannot be imported, found without importing it."""
-    try:
-        return importlib.util.find_spec("rosbags") is None
-    except (ImportError, ValueError):          # ValueError: sys.modules["rosbags"] is None
-        return True
-
-
 @hookimpl
 def radarmap_sources():
-    if _rosbags_missing():
+    if not radarmap.importable("rosbags"):
         return [radarmap.Unavailable("rosbag", "rosbags", "ros")]
     from .source import RosbagSource
 
